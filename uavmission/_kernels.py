@@ -1,0 +1,264 @@
+"""Compiled inner loops (numba) of the cost and the flight simulator.
+
+Everything here works on plain arrays; the public wrappers live in
+:mod:`uavmission.cost` and :mod:`uavmission.simulator`.  Shapes:
+
+* ``X``: ``(pop, n_var)`` design vectors, ``n_var = n_uav * n_free * 3``,
+  laid out as ``X[p].reshape(n_uav, n_free, 3)`` with the last axis
+  ``(seg_length_m, seg_angle_deg, speed_m_s)``.
+* ``starts``: ``(n_uav, 2)`` east/north; ``target``: ``(2,)``.
+* ``v0``, ``vf``: ``(n_uav,)`` speeds at the start and at the target.
+* ``masks``: ``(n_uav, ny, nx)`` uint8 obstacle masks (one per UAV, since
+  UAVs may fly at different altitudes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+REF_ANGLE = math.pi / 20.0  # eq. (9)
+
+
+@njit(cache=True)
+def decode_one(x, starts, target, v0, vf, n_free, wp, v):
+    """Fill waypoints ``wp (n_uav, n_free + 2, 2)`` and speeds ``v (n_uav, n_free + 2)``."""
+    n_uav = starts.shape[0]
+    for j in range(n_uav):
+        e = starts[j, 0]
+        n = starts[j, 1]
+        wp[j, 0, 0] = e
+        wp[j, 0, 1] = n
+        v[j, 0] = v0[j]
+        heading = 0.0
+        base = j * n_free * 3
+        for k in range(n_free):
+            length = x[base + 3 * k]
+            # First angle is absolute from east; the others are relative.
+            heading = heading + x[base + 3 * k + 1]
+            h = math.radians(heading)
+            e += length * math.cos(h)
+            n += length * math.sin(h)
+            wp[j, k + 1, 0] = e
+            wp[j, k + 1, 1] = n
+            v[j, k + 1] = x[base + 3 * k + 2]
+        wp[j, n_free + 1, 0] = target[0]
+        wp[j, n_free + 1, 1] = target[1]
+        v[j, n_free + 1] = vf[j]
+
+
+@njit(cache=True)
+def leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival):
+    """Per-leg length, duration and (constant) acceleration; speed varies
+    linearly with time between waypoints, so ``T = 2 L / (v_a + v_b)``."""
+    n_uav = wp.shape[0]
+    n_leg = wp.shape[1] - 1
+    for j in range(n_uav):
+        t = 0.0
+        for k in range(n_leg):
+            de = wp[j, k + 1, 0] - wp[j, k, 0]
+            dn = wp[j, k + 1, 1] - wp[j, k, 1]
+            length = math.sqrt(de * de + dn * dn)
+            dur = 2.0 * length / (v[j, k] + v[j, k + 1])
+            seg_len[j, k] = length
+            seg_dur[j, k] = dur
+            seg_acc[j, k] = (v[j, k + 1] - v[j, k]) / dur if dur > 0.0 else 0.0
+            t_start[j, k] = t
+            t += dur
+        arrival[j] = t
+
+
+@njit(cache=True)
+def position_at(j, t, wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, out):
+    """Position of UAV ``j`` at time ``t`` into ``out[0:2]``; returns the leg
+    index (``n_leg`` once arrived, the UAV then holds at the target)."""
+    n_leg = wp.shape[1] - 1
+    if t >= arrival[j]:
+        out[0] = wp[j, n_leg, 0]
+        out[1] = wp[j, n_leg, 1]
+        return n_leg
+    k = 0
+    while k < n_leg - 1 and t >= t_start[j, k + 1]:
+        k += 1
+    tau = t - t_start[j, k]
+    s = v[j, k] * tau + 0.5 * seg_acc[j, k] * tau * tau
+    length = seg_len[j, k]
+    frac = s / length if length > 0.0 else 0.0
+    out[0] = wp[j, k, 0] + frac * (wp[j, k + 1, 0] - wp[j, k, 0])
+    out[1] = wp[j, k, 1] + frac * (wp[j, k + 1, 1] - wp[j, k, 1])
+    return k
+
+
+@njit(cache=True)
+def _blocked(e, n, mask, east0, north0, cell):
+    ny = mask.shape[0]
+    nx = mask.shape[1]
+    c = math.floor((e - east0) / cell)
+    r = math.floor((n - north0) / cell)
+    # Outside the known terrain counts as an obstacle: the map is the limit.
+    if c < 0 or r < 0 or c >= nx or r >= ny:
+        return True
+    return mask[int(r), int(c)] != 0
+
+
+@njit(cache=True)
+def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, cell,
+                     spacing, sample_penalty, path_penalty, d_safe, r_term, dt, out):
+    """Cost terms ``out (pop, 5)`` = f1…f5 of eqs. (2)–(10) for every row of ``X``."""
+    pop = X.shape[0]
+    n_uav = starts.shape[0]
+    n_wp = n_free + 2
+    n_leg = n_free + 1
+    wp = np.empty((n_uav, n_wp, 2))
+    v = np.empty((n_uav, n_wp))
+    seg_len = np.empty((n_uav, n_leg))
+    seg_dur = np.empty((n_uav, n_leg))
+    seg_acc = np.empty((n_uav, n_leg))
+    t_start = np.empty((n_uav, n_leg))
+    arrival = np.empty(n_uav)
+    direct = np.empty(n_uav)
+    ang = np.empty(n_uav)
+    pos = np.empty((n_uav, 2))
+    leg = np.empty(n_uav, dtype=np.int64)
+    vmax = np.empty(n_uav)
+    n_pair = max(1, n_uav * (n_uav - 1) // 2)
+    next_check = np.empty(n_pair)
+    for j in range(n_uav):
+        de = target[0] - starts[j, 0]
+        dn = target[1] - starts[j, 1]
+        direct[j] = math.sqrt(de * de + dn * dn)
+    d_safe2 = d_safe * d_safe
+    r_term2 = r_term * r_term
+    opt_angle = TWO_PI / n_uav
+
+    for p in range(pop):
+        decode_one(X[p], starts, target, v0, vf, n_free, wp, v)
+        leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+
+        # f1, eqs. (2)-(4): non-dimensional excess length.
+        f1 = 0.0
+        for j in range(n_uav):
+            total = 0.0
+            for k in range(n_leg):
+                total += seg_len[j, k]
+            f1 += total / direct[j] - 1.0
+
+        # f2: samples no farther apart than `spacing` along every leg.
+        f2 = 0.0
+        for j in range(n_uav):
+            mask = masks[j]
+            hits = 0
+            if _blocked(wp[j, 0, 0], wp[j, 0, 1], mask, east0, north0, cell):
+                hits += 1
+            for k in range(n_leg):
+                m = int(math.ceil(seg_len[j, k] / spacing))
+                if m < 1:
+                    m = 1
+                e0 = wp[j, k, 0]
+                n0 = wp[j, k, 1]
+                de = (wp[j, k + 1, 0] - e0) / m
+                dn = (wp[j, k + 1, 1] - n0) / m
+                for i in range(1, m + 1):
+                    if _blocked(e0 + i * de, n0 + i * dn, mask, east0, north0, cell):
+                        hits += 1
+            if hits > 0:
+                f2 += sample_penalty * hits + path_penalty
+
+        # f3, eqs. (5)-(9): azimuth of (last free waypoint - target), sorted descending.
+        for j in range(n_uav):
+            a = math.atan2(wp[j, n_free, 1] - target[1], wp[j, n_free, 0] - target[0])
+            if a < 0.0:
+                a += TWO_PI
+            # insertion into descending order
+            i = j
+            while i > 0 and ang[i - 1] < a:
+                ang[i] = ang[i - 1]
+                i -= 1
+            ang[i] = a
+        f3 = 0.0
+        for j in range(n_uav):
+            nxt = ang[j + 1] if j + 1 < n_uav else ang[0] - TWO_PI
+            f3 += abs(opt_angle - (ang[j] - nxt))
+        f3 /= REF_ANGLE
+
+        # f5, eq. (10): arrival spread.
+        t_max = 0.0
+        for j in range(n_uav):
+            if arrival[j] > t_max:
+                t_max = arrival[j]
+        f5 = 0.0
+        for j in range(n_uav):
+            f5 += (t_max - arrival[j]) / t_max
+
+        # f4: time steps with a pair of flying UAVs closer than d_safe, both
+        # not inside the terminal zone.  A UAV leaves the check on arrival.
+        second_last = 0.0
+        for j in range(n_uav):
+            if arrival[j] < t_max and arrival[j] > second_last:
+                second_last = arrival[j]
+        if n_uav > 1:
+            cnt = 0
+            for j in range(n_uav):
+                if arrival[j] == t_max:
+                    cnt += 1
+            if cnt > 1:
+                second_last = t_max
+        # A pair more than d_safe apart cannot close in faster than the sum
+        # of the two UAVs' top speeds, so it need not be looked at again
+        # before then; this skips most steps without changing the count.
+        for j in range(n_uav):
+            vmax_j = 0.0
+            for k in range(n_wp):
+                if v[j, k] > vmax_j:
+                    vmax_j = v[j, k]
+            vmax[j] = vmax_j
+        for q in range(n_pair):
+            next_check[q] = 0.0
+        f4 = 0.0
+        step = 0
+        while True:
+            t = step * dt
+            if t >= second_last:
+                break
+            earliest = next_check[0]
+            for q in range(1, n_pair):
+                if next_check[q] < earliest:
+                    earliest = next_check[q]
+            if earliest > t:
+                step = int(math.ceil(earliest / dt))
+                continue
+            for j in range(n_uav):
+                leg[j] = position_at(j, t, wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, pos[j])
+            bad = False
+            q = 0
+            for a_ in range(n_uav):
+                for b_ in range(a_ + 1, n_uav):
+                    if next_check[q] <= t and leg[a_] != n_leg and leg[b_] != n_leg:
+                        de = pos[a_, 0] - pos[b_, 0]
+                        dn = pos[a_, 1] - pos[b_, 1]
+                        d2 = de * de + dn * dn
+                        if d2 < d_safe2:
+                            next_check[q] = t + dt
+                            ea = pos[a_, 0] - target[0]
+                            na = pos[a_, 1] - target[1]
+                            eb = pos[b_, 0] - target[0]
+                            nb = pos[b_, 1] - target[1]
+                            if not (ea * ea + na * na < r_term2 or eb * eb + nb * nb < r_term2):
+                                bad = True
+                        else:
+                            gap = math.sqrt(d2) - d_safe
+                            # 0.999: stay clear of rounding at the boundary.
+                            next_check[q] = t + 0.999 * gap / (vmax[a_] + vmax[b_])
+                    q += 1
+            if bad:
+                f4 += 1.0
+            step += 1
+
+        out[p, 0] = f1
+        out[p, 1] = f2
+        out[p, 2] = f3
+        out[p, 3] = f4
+        out[p, 4] = f5

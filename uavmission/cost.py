@@ -1,0 +1,162 @@
+"""The paper's cost, eqs. (1)–(10), as a problem object separate from the optimiser.
+
+Design vector layout (``n_var = n_uav * n_free * 3``)::
+
+    x.reshape(n_uav, n_free, 3)[j, k] = (seg_length_m, seg_angle_deg, speed_m_s)
+
+for UAV ``j`` and free waypoint ``k``: the segment from waypoint ``k`` to
+``k + 1`` (waypoint 0 is the start), its direction (for ``k = 0`` absolute,
+counter-clockwise from east; otherwise relative to the previous segment) and
+the speed at its end.  The last leg runs from the last free waypoint to the
+target; the start and target speeds are fixed by the scenario.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _kernels
+from .scenario import ResolvedScenario
+from .terrain import Terrain
+
+N_TERMS = 5
+
+
+@dataclass(frozen=True, eq=False)
+class Paths:
+    """Decoded paths of one design vector.
+
+    Attributes
+    ----------
+    waypoints_m : ndarray, shape (n_uav, n_free + 2, 2)
+        East/north of start, free waypoints and target.
+    speeds_m_s : ndarray, shape (n_uav, n_free + 2)
+        Speed at each waypoint.
+    t_s : ndarray, shape (n_uav, n_free + 2)
+        Planned time at each waypoint (launch at 0).
+    leg_length_m, leg_duration_s : ndarray, shape (n_uav, n_free + 1)
+    """
+
+    waypoints_m: np.ndarray
+    speeds_m_s: np.ndarray
+    t_s: np.ndarray
+    leg_length_m: np.ndarray
+    leg_duration_s: np.ndarray
+
+    @property
+    def arrival_s(self) -> np.ndarray:
+        return self.t_s[:, -1]
+
+    @property
+    def length_m(self) -> np.ndarray:
+        return self.leg_length_m.sum(axis=1)
+
+
+def paths_from_waypoints(waypoints_m: np.ndarray, speeds_m_s: np.ndarray) -> Paths:
+    """Leg timing of given waypoints/speeds, as the simulator flies them."""
+    wp = np.ascontiguousarray(waypoints_m, dtype=np.float64)
+    v = np.ascontiguousarray(speeds_m_s, dtype=np.float64)
+    n_uav, n_wp = v.shape
+    seg_len = np.empty((n_uav, n_wp - 1))
+    seg_dur = np.empty_like(seg_len)
+    seg_acc = np.empty_like(seg_len)
+    t_start = np.empty_like(seg_len)
+    arrival = np.empty(n_uav)
+    _kernels.leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+    t = np.concatenate([t_start, arrival[:, None]], axis=1)
+    return Paths(wp, v, t, seg_len, seg_dur)
+
+
+class CoordinationProblem:
+    """The coordinated path-planning cost over one terrain.
+
+    Parameters
+    ----------
+    scenario : ResolvedScenario
+    terrain : Terrain
+
+    Attributes
+    ----------
+    lower, upper : ndarray, shape (n_var,)
+        Bounds of the design vector.
+    weights : ndarray, shape (5,)
+    masks : ndarray, shape (n_uav, ny, nx), uint8
+        Grown obstacle mask of each UAV (at its flight altitude).
+    """
+
+    def __init__(self, scenario: ResolvedScenario, terrain: Terrain):
+        doc = scenario.doc
+        self.scenario = scenario
+        self.terrain = terrain
+        self.n_uav = scenario.n_uav
+        self.n_free = doc.path.free_waypoints
+        self.n_var = self.n_uav * self.n_free * 3
+        masks = []
+        cache: dict[float, np.ndarray] = {}
+        for alt in scenario.alt_m:
+            if float(alt) not in cache:
+                cache[float(alt)] = terrain.obstacles(float(alt), doc.flight.vertical_clearance_m,
+                                                      doc.flight.margin_m).astype(np.uint8)
+            masks.append(cache[float(alt)])
+        self.masks = np.ascontiguousarray(np.stack(masks))
+        lo = np.empty((self.n_uav, self.n_free, 3))
+        hi = np.empty_like(lo)
+        for j, u in enumerate(doc.uav):
+            lo[j, :, 0], hi[j, :, 0] = doc.path.seg_length_m
+            lo[j, :, 1], hi[j, :, 1] = doc.path.seg_angle_deg
+            lo[j, 0, 1], hi[j, 0, 1] = scenario.first_angle_deg[j]
+            lo[j, :, 2], hi[j, :, 2] = u.speed_min_m_s, u.speed_max_m_s
+        self.lower = lo.ravel()
+        self.upper = hi.ravel()
+        c = doc.cost
+        self.weights = np.array([c.w1, c.w2, c.w3, c.w4, c.w5], dtype=float)
+        self.starts = np.ascontiguousarray(scenario.starts_m, dtype=float)
+        self.target = np.ascontiguousarray(scenario.target_m, dtype=float)
+        self.v0 = np.array([u.speed_initial_m_s for u in doc.uav], dtype=float)
+        self.vf = np.array([u.speed_final_m_s for u in doc.uav], dtype=float)
+        # Half a cell: no cell can be stepped over between two samples.
+        self.sample_spacing_m = terrain.cell_m / 2.0
+        self.d_safe_m = doc.coordination.d_safe_m
+        self.terminal_radius_m = scenario.terminal_radius_m
+        self.dt_s = doc.coordination.dt_s
+        self.sample_penalty = c.obstacle_sample_penalty
+        self.path_penalty = c.obstacle_path_penalty
+
+    def terms(self, X: np.ndarray) -> np.ndarray:
+        """Cost terms f1…f5 of a population: ``X (pop, n_var)`` → ``(pop, 5)``."""
+        X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
+        if X.shape[1] != self.n_var:
+            raise ValueError(f"design vectors have {X.shape[1]} variables; this problem has {self.n_var}")
+        out = np.empty((X.shape[0], N_TERMS))
+        t = self.terrain
+        _kernels.population_terms(
+            X, self.starts, self.target, self.v0, self.vf, self.n_free, self.masks,
+            t.east0_m, t.north0_m, t.cell_m, self.sample_spacing_m, self.sample_penalty,
+            self.path_penalty, self.d_safe_m, self.terminal_radius_m, self.dt_s, out,
+        )
+        return out
+
+    def cost(self, terms: np.ndarray) -> np.ndarray:
+        """Weighted sum, eq. (1): ``(pop, 5)`` → ``(pop,)``."""
+        return terms @ self.weights
+
+    @staticmethod
+    def feasible(terms: np.ndarray) -> np.ndarray:
+        """No obstacle sample and no safety violation: ``(pop, 5)`` → ``(pop,)`` bool."""
+        return (terms[:, 1] == 0.0) & (terms[:, 3] == 0.0)
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``X (pop, n_var)`` → ``(cost (pop,), feasible (pop,) bool)``."""
+        terms = self.terms(X)
+        return self.cost(terms), self.feasible(terms)
+
+    def decode(self, x: np.ndarray) -> Paths:
+        """One design vector ``(n_var,)`` → its :class:`Paths`."""
+        x = np.ascontiguousarray(x, dtype=np.float64).ravel()
+        n_wp = self.n_free + 2
+        wp = np.empty((self.n_uav, n_wp, 2))
+        v = np.empty((self.n_uav, n_wp))
+        _kernels.decode_one(x, self.starts, self.target, self.v0, self.vf, self.n_free, wp, v)
+        return paths_from_waypoints(wp, v)

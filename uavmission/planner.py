@@ -1,0 +1,128 @@
+"""From a scenario to a timed multi-UAV plan: terrain → problem → DE → simulation."""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .cost import CoordinationProblem, Paths
+from .de import DEResult, DifferentialEvolution, Generation
+from .errors import InfeasiblePlanWarning, TerrainError
+from .scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
+from .simulator import Timeline, min_separation_m, simulate
+from .terrain import SyntheticConstants, Terrain, geotiff_terrain, synthetic_terrain
+
+log = logging.getLogger(__name__)
+
+
+def build_terrain(sc: ResolvedScenario) -> Terrain:
+    """The scenario's terrain on its ENU grid."""
+    spec = sc.doc.terrain
+    if isinstance(spec, SyntheticTerrainSpec):
+        return synthetic_terrain(
+            constants=SyntheticConstants(**spec.constants.model_dump()), side_m=spec.side_m,
+            cells=spec.cells, domain=spec.domain, sea_level=spec.sea_level,
+            height_scale_m=spec.height_scale_m,
+        )
+    assert isinstance(spec, GeoTiffTerrainSpec)
+    path = sc.geotiff_path()
+    if not path.is_file():
+        raise TerrainError(f"{sc.loaded.label}: terrain.path = {spec.path!r}: no such GeoTIFF file ({path})")
+    try:
+        return geotiff_terrain(path, sc.frame, cell_m=spec.cell_m, extent_m=spec.extent_m)
+    except TerrainError as exc:
+        raise TerrainError(f"{sc.loaded.label}: terrain.path: {exc}") from None
+
+
+def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationProblem) -> None:
+    """Start and target points must be on the terrain and outside obstacles."""
+    label = sc.loaded.label
+    w, s, e, n = terrain.extent_m
+    allowed = f"the terrain covers east {w:.0f}..{e:.0f} m, north {s:.0f}..{n:.0f} m"
+    pts = [("target", sc.target_m, None)] + [
+        (f"uav[{j}] ({u.name!r}).start", sc.starts_m[j], j) for j, u in enumerate(sc.doc.uav)
+    ]
+    for key, p, j in pts:
+        where = f"east_m = {p[0]:.1f}, north_m = {p[1]:.1f}"
+        if not bool(terrain.contains(p[0], p[1])):
+            raise sc.loaded.error(key, f"{where} is outside the terrain; {allowed}")
+        r, c = terrain.cell_index(p[0], p[1])
+        for jj in range(sc.n_uav) if j is None else [j]:
+            if problem.masks[jj, r, c]:
+                elev = terrain.elevation_m[r, c]
+                raise sc.loaded.error(
+                    key,
+                    f"{where} is inside an obstacle for {sc.doc.uav[jj].name!r} (terrain {elev:.0f} m, "
+                    f"obstacles are terrain >= alt_m - vertical_clearance_m = "
+                    f"{sc.alt_m[jj] - sc.doc.flight.vertical_clearance_m:.0f} m, grown by margin_m = "
+                    f"{sc.doc.flight.margin_m:.0f} m); move it to open water",
+                )
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A finished plan: the optimiser's result decoded and simulated."""
+
+    scenario: ResolvedScenario
+    terrain: Terrain
+    problem: CoordinationProblem
+    result: DEResult
+    paths: Paths
+    timeline: Timeline
+    terms: np.ndarray  # (5,)
+    seed: int
+    optimizer_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.problem.feasible(self.terms[None])[0])
+
+    @property
+    def cost(self) -> float:
+        return float(self.terms @ self.problem.weights)
+
+    @property
+    def arrival_spread_pct(self) -> float:
+        a = self.paths.arrival_s
+        return float(100.0 * (a.max() - a.min()) / a.max())
+
+    @property
+    def min_separation_m(self) -> float:
+        return min_separation_m(self.timeline, self.scenario.target_m, self.scenario.terminal_radius_m)
+
+    @property
+    def approach_deg(self) -> np.ndarray:
+        """Azimuth (deg, CCW from east) of each final approach as seen from the
+        target, i.e. of ``last free waypoint - target``, eq. (5)."""
+        d = self.paths.waypoints_m[:, -2] - self.paths.waypoints_m[:, -1]
+        return np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0
+
+
+def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | None = None,
+         population: int | None = None, terrain: Terrain | None = None,
+         callback: Callable[[Generation], object] | None = None) -> Plan:
+    """Optimise the scenario; the keyword overrides replace its ``[de]`` values."""
+    de = sc.doc.de
+    seed = de.seed if seed is None else seed
+    generations = de.generations if generations is None else generations
+    population = de.population if population is None else population
+    terrain = build_terrain(sc) if terrain is None else terrain
+    problem = CoordinationProblem(sc, terrain)
+    check_points(sc, terrain, problem)
+    t0 = time.perf_counter()
+    solver = DifferentialEvolution(problem, population=population, F=de.F, Cr=de.Cr, seed=seed)
+    result = solver.solve(generations, callback=callback)
+    optimizer_s = time.perf_counter() - t0
+    log.info("%s: %s (%d evaluations, %.2f s)", sc.name, result.message, result.nfev, optimizer_s)
+    if not result.feasible:
+        warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
+                      InfeasiblePlanWarning, stacklevel=2)
+    paths = problem.decode(result.x)
+    timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
+    terms = problem.terms(result.x[None])[0]
+    return Plan(sc, terrain, problem, result, paths, timeline, terms, int(seed), optimizer_s)

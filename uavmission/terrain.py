@@ -1,0 +1,248 @@
+"""Terrain on the planner's ENU grid, and the obstacles derived from it.
+
+A :class:`Terrain` is a regular grid of square cells in the local ENU frame:
+``elevation_m`` has shape ``(ny, nx)``, row ``i`` / column ``j`` is the cell
+whose centre is at ``east = east0_m + (j + 0.5) * cell_m`` and
+``north = north0_m + (i + 0.5) * cell_m`` (row 0 is the southern edge).
+Elevations are metres above sea level; sea and nodata are ``0``.
+
+Two sources fill it: :func:`synthetic_terrain` (the paper's eq. (20)) and
+:func:`geotiff_terrain` (any GeoTIFF DEM, resampled onto the ENU grid).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from .errors import TerrainError, TerrainWarning
+from .frame import EnuFrame
+
+
+@dataclass(frozen=True, eq=False)
+class Terrain:
+    """Elevation on a square-cell ENU grid.
+
+    Attributes
+    ----------
+    east0_m, north0_m : float
+        ENU coordinates of the grid's south-west corner (cell edge).
+    cell_m : float
+        Side of one square cell in metres.
+    elevation_m : ndarray, shape (ny, nx)
+        Elevation above sea level of each cell centre; sea/nodata is 0.
+    source : str
+        Human-readable origin ("synthetic eq. (20)" or the GeoTIFF path).
+    """
+
+    east0_m: float
+    north0_m: float
+    cell_m: float
+    elevation_m: np.ndarray
+    source: str
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.elevation_m.shape  # type: ignore[return-value]
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """``(west, south, east, north)`` edges in ENU metres."""
+        ny, nx = self.shape
+        return (
+            self.east0_m,
+            self.north0_m,
+            self.east0_m + nx * self.cell_m,
+            self.north0_m + ny * self.cell_m,
+        )
+
+    def contains(self, east_m, north_m) -> np.ndarray:
+        w, s, e, n = self.extent_m
+        east_m, north_m = np.asarray(east_m), np.asarray(north_m)
+        return (east_m >= w) & (east_m < e) & (north_m >= s) & (north_m < n)
+
+    def cell_index(self, east_m, north_m) -> tuple[np.ndarray, np.ndarray]:
+        """Row and column of the cells holding the points (may be out of range)."""
+        col = np.floor((np.asarray(east_m) - self.east0_m) / self.cell_m).astype(np.int64)
+        row = np.floor((np.asarray(north_m) - self.north0_m) / self.cell_m).astype(np.int64)
+        return row, col
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """ENU centres, each of shape ``(ny, nx)``: ``(east_m, north_m)``."""
+        ny, nx = self.shape
+        east = self.east0_m + (np.arange(nx) + 0.5) * self.cell_m
+        north = self.north0_m + (np.arange(ny) + 0.5) * self.cell_m
+        return np.meshgrid(east, north)
+
+    def obstacles(self, alt_m: float, clearance_m: float, margin_m: float) -> np.ndarray:
+        """Obstacle mask, shape ``(ny, nx)``, dtype bool.
+
+        A cell is an obstacle when its elevation reaches ``alt_m - clearance_m``
+        or when it lies within ``margin_m`` (horizontally, centre to centre) of
+        such a cell: the paper's "equivalent obstacle ground growing", which
+        makes the point-mass UAV account for its size and track error.
+        """
+        solid = self.elevation_m >= (alt_m - clearance_m)
+        if margin_m <= 0 or not solid.any():
+            return solid
+        # Distance from every free cell centre to the nearest solid cell centre.
+        dist = ndimage.distance_transform_edt(~solid, sampling=self.cell_m)
+        return dist <= margin_m
+
+
+@dataclass(frozen=True)
+class SyntheticConstants:
+    """Constants a…g of the paper's eq. (20)."""
+
+    a: float
+    b: float
+    c: float
+    d: float
+    e: float
+    f: float
+    g: float
+
+
+def eq20(x, y, k: SyntheticConstants):
+    """The paper's height-field, eq. (20), in its own units (as printed,
+    including ``f`` used both as amplitude and as frequency)."""
+    r = np.sqrt(x * x + y * y)
+    return (
+        np.sin(y + k.a)
+        + k.b * np.sin(x)
+        + k.c * np.cos(k.d * r)
+        + k.e * np.cos(y)
+        + k.f * np.sin(k.f * r)
+        + k.g * np.cos(y)
+    )
+
+
+def synthetic_elevation_m(east_m, north_m, *, constants: SyntheticConstants, side_m: float,
+                          domain: tuple[float, float], sea_level: float,
+                          height_scale_m: float, east0_m: float, north0_m: float):
+    """Elevation in metres of eq. (20) mapped onto the ENU square.
+
+    ENU ``[east0, east0 + side]`` maps linearly to the function's
+    ``[domain[0], domain[1]]`` (same for north/y); elevation is
+    ``height_scale_m * (z - sea_level)``, clipped at 0 (sea).
+    """
+    lo, hi = domain
+    scale = (hi - lo) / side_m
+    x = lo + (np.asarray(east_m) - east0_m) * scale
+    y = lo + (np.asarray(north_m) - north0_m) * scale
+    return np.maximum(height_scale_m * (eq20(x, y, constants) - sea_level), 0.0)
+
+
+def synthetic_terrain(*, constants: SyntheticConstants, side_m: float, cells: int,
+                      domain: tuple[float, float] = (-6.0, 6.0), sea_level: float = 0.0,
+                      height_scale_m: float = 100.0) -> Terrain:
+    """The paper's synthetic island terrain over the square ``[-side/2, side/2]²``.
+
+    The ENU origin is the centre of the square.
+    """
+    east0 = north0 = -side_m / 2.0
+    cell = side_m / cells
+    centres = east0 + (np.arange(cells) + 0.5) * cell
+    e, n = np.meshgrid(centres, centres)
+    elev = synthetic_elevation_m(
+        e, n, constants=constants, side_m=side_m, domain=domain, sea_level=sea_level,
+        height_scale_m=height_scale_m, east0_m=east0, north0_m=north0,
+    )
+    return Terrain(east0, north0, cell, np.ascontiguousarray(elev, dtype=np.float64),
+                   "synthetic eq. (20)")
+
+
+def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
+                    extent_m: tuple[float, float, float, float] | None = None) -> Terrain:
+    """Read a GeoTIFF DEM in any CRS and resample it bilinearly onto an ENU grid.
+
+    Parameters
+    ----------
+    path : Path
+        The DEM.  It must have a CRS; band 1 is the elevation in metres.
+    frame : EnuFrame
+        The planner's frame.
+    cell_m : float, optional
+        ENU cell size; default: the DEM's own resolution in metres at its centre.
+    extent_m : (west, south, east, north), optional
+        ENU extent to cover; default: the ENU bounding box of the DEM's
+        footprint (a DEM in a rotated CRS leaves sea in the corners).
+
+    Nodata, NaN, and cells outside the DEM count as sea (elevation 0).
+    """
+    import rasterio
+    from pyproj import CRS, Transformer
+    from rasterio.errors import RasterioIOError
+
+    try:
+        ds = rasterio.open(path)
+    except RasterioIOError as exc:
+        raise TerrainError(f"{path}: cannot read GeoTIFF: {exc}") from None
+    with ds:
+        if ds.crs is None:
+            raise TerrainError(
+                f"{path}: the GeoTIFF has no CRS; a DEM needs one (EPSG code or WKT) "
+                "to be placed in the ENU frame (set it with e.g. `rio edit-info --crs EPSG:4326`)"
+            )
+        if ds.count < 1:
+            raise TerrainError(f"{path}: the GeoTIFF has no band")
+        band = ds.read(1, masked=True).astype(np.float64)
+        dem = band.filled(np.nan)
+        dem_crs = CRS.from_user_input(ds.crs.to_wkt())
+        inv = ~ds.transform
+        bounds = ds.bounds
+        res = ds.res
+
+    to_dem = Transformer.from_crs("EPSG:4979", dem_crs, always_xy=True)
+    to_geo = Transformer.from_crs(dem_crs, "EPSG:4979", always_xy=True)
+
+    if extent_m is None or cell_m is None:
+        # The DEM footprint in ENU, from a densified outline.
+        t = np.linspace(0.0, 1.0, 101)
+        l, b, r, tp = bounds.left, bounds.bottom, bounds.right, bounds.top
+        xs = np.concatenate([l + (r - l) * t, np.full_like(t, r), r - (r - l) * t, np.full_like(t, l)])
+        ys = np.concatenate([np.full_like(t, b), b + (tp - b) * t, np.full_like(t, tp), tp - (tp - b) * t])
+        lon, lat = to_geo.transform(xs, ys)
+        e, n = frame.horizontal_to_enu(lat, lon)
+        q = len(t)
+        if extent_m is None:
+            # The footprint's bounding box in ENU; parts outside the DEM are sea.
+            extent_m = (float(e.min()), float(n.min()), float(e.max()), float(n.max()))
+        if cell_m is None:
+            # DEM resolution in metres: the outline's size over its pixel count.
+            # DEM resolution in metres: the footprint's mean side over its pixels.
+            ny_px = round((bounds.top - bounds.bottom) / res[1])
+            nx_px = round((bounds.right - bounds.left) / res[0])
+            side_e = np.hypot(np.diff(e[:q]), np.diff(n[:q])).sum()
+            side_n = np.hypot(np.diff(e[q:2 * q]), np.diff(n[q:2 * q])).sum()
+            cell_m = float(max(side_e / nx_px, side_n / ny_px))
+    west, south, east, north = extent_m
+    if not (east > west and north > south):
+        raise TerrainError(f"{path}: the ENU extent {extent_m} is empty (is the ENU origin inside the DEM?)")
+    nx = max(1, int(math.floor((east - west) / cell_m)))
+    ny = max(1, int(math.floor((north - south) / cell_m)))
+    ce = west + (np.arange(nx) + 0.5) * cell_m
+    cn = south + (np.arange(ny) + 0.5) * cell_m
+    E, N = np.meshgrid(ce, cn)
+    lat, lon = frame.horizontal_to_geodetic(E.ravel(), N.ravel())
+    x, y = to_dem.transform(lon, lat, np.zeros_like(lat))[:2]
+    cols, rows = inv * (np.asarray(x), np.asarray(y))
+    # Pixel centres are at +0.5; map_coordinates indexes centres at integers.
+    rows = np.asarray(rows) - 0.5
+    cols = np.asarray(cols) - 0.5
+    nan = np.isnan(dem)
+    filled = np.where(nan, 0.0, dem)
+    elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
+    # A sample touching nodata counts as sea, as does anything outside the DEM.
+    near_nodata = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
+                                          mode="constant", cval=1.0) > 0.5
+    elev = np.where(near_nodata, 0.0, elev)
+    elev = np.maximum(elev, 0.0).reshape(ny, nx)
+    if np.all(elev <= 0.0):
+        warnings.warn(f"{path}: no land above sea level inside the ENU extent", TerrainWarning, stacklevel=2)
+    return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path))
