@@ -13,6 +13,7 @@ import numpy as np
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
 from .errors import InfeasiblePlanWarning, TerrainError
+from .refine import Refinement, time_on_target
 from .scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
 from .simulator import Timeline, min_separation_m, simulate
 from .terrain import SyntheticConstants, Terrain, geotiff_terrain, synthetic_terrain
@@ -72,6 +73,8 @@ class Plan:
     terrain: Terrain
     problem: CoordinationProblem
     result: DEResult
+    x: np.ndarray  # (n_var,) the plan's design vector (after refinement)
+    refinement: Refinement | None
     paths: Paths
     timeline: Timeline
     terms: np.ndarray  # (5,)
@@ -122,7 +125,13 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     if not result.feasible:
         warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
                       InfeasiblePlanWarning, stacklevel=2)
-    paths = problem.decode(result.x)
+    x = result.x
+    refinement = None
+    if sc.doc.coordination.time_on_target:
+        refinement = time_on_target(problem, x)
+        log.info("%s: time-on-target refinement: %s", sc.name, refinement.message)
+        x = refinement.x
+    paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
-    terms = problem.terms(result.x[None])[0]
-    return Plan(sc, terrain, problem, result, paths, timeline, terms, int(seed), optimizer_s)
+    terms = problem.terms(x[None])[0]
+    return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s)

@@ -151,6 +151,7 @@ class CoordinationSpec(_Strict):
     d_safe_m: float = Field(gt=0)
     terminal_radius_m: float | None = Field(default=None, ge=0)
     dt_s: float = Field(default=1.0, gt=0, le=60)
+    time_on_target: bool = True  # re-time the legs after optimisation (refine.py)
 
 
 class CostSpec(_Strict):
@@ -158,9 +159,9 @@ class CostSpec(_Strict):
     # under 10, any obstacle hit costs over 1000.
     w1: float = Field(default=1.0, ge=0)
     w2: float = Field(default=10.0, ge=0)
-    w3: float = Field(default=1.0, ge=0)
+    w3: float = Field(default=8.0, ge=0)
     w4: float = Field(default=10.0, ge=0)
-    w5: float = Field(default=200.0, ge=0)
+    w5: float = Field(default=300.0, ge=0)
     obstacle_sample_penalty: float = Field(default=1.0, ge=0)
     obstacle_path_penalty: float = Field(default=100.0, ge=0)
 

@@ -1,0 +1,123 @@
+"""Time-on-target refinement: equalise the arrival times by re-timing the legs.
+
+After optimisation the paths are kept and only the speeds at the free
+waypoints change.  For a common arrival time ``T`` each UAV's speeds are
+moved towards its top speed (to arrive earlier) or its bottom speed (later)
+by one factor ``alpha`` in ``[-1, 1]``::
+
+    c' = c + alpha * (v_max - c)   (alpha >= 0)
+    c' = c + alpha * (c - v_min)   (alpha < 0)
+
+Arrival time is monotone in ``alpha``, so bisection finds the ``alpha`` that
+hits ``T``.  Several ``T`` across the range every UAV can reach are tried
+together with small staggers around them (one batch of the cost) and the
+feasible one with the lowest cost wins; the separation check (f4) is re-run
+by that same cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cost import CoordinationProblem
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Outcome of :func:`time_on_target`."""
+
+    x: np.ndarray  # (n_var,) refined design vector (equal to the input if not improved)
+    spread_before_s: float
+    spread_after_s: float
+    applied: bool
+    message: str
+
+
+def _arrival(L: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Arrival times: ``L (..., n_leg)``, ``v (..., n_leg + 1)`` → ``(...)``."""
+    return (2.0 * L / (v[..., :-1] + v[..., 1:])).sum(axis=-1)
+
+
+def _speeds(c, alpha, vmin, vmax):
+    a = alpha[..., None]
+    return np.where(a >= 0, c + a * (vmax - c), c + a * (c - vmin))
+
+
+def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: float = 0.01,
+                   n_candidates: int = 33, stagger_frac: float = 0.0045) -> Refinement:
+    """Re-time the legs of ``x (n_var,)`` so that all UAVs arrive together.
+
+    Returns the refined vector only if it stays feasible (f2 = f4 = 0 when
+    the input was) and does not cost more than the input.
+    """
+    x = np.asarray(x, dtype=float).ravel()
+    paths = problem.decode(x)
+    arr = paths.arrival_s
+    before = float(arr.max() - arr.min())
+    if problem.n_uav < 2 or before <= tolerance_s:
+        return Refinement(x, before, before, False, "arrivals already together")
+    doc = problem.scenario.doc
+    vmin = np.array([u.speed_min_m_s for u in doc.uav])
+    vmax = np.array([u.speed_max_m_s for u in doc.uav])
+    X = x.reshape(problem.n_uav, problem.n_free, 3)
+    L = paths.leg_length_m  # (n_uav, n_leg)
+    c = X[:, :, 2]
+    # Earliest and latest arrival each UAV can make on its path.
+    full = lambda alpha: _arrival(L, np.concatenate(
+        [problem.v0[:, None], _speeds(c, np.full(problem.n_uav, alpha), vmin[:, None], vmax[:, None]),
+         problem.vf[:, None]], axis=1))
+    earliest, latest = full(1.0), full(-1.0)
+    lo_T, hi_T = float(earliest.max()), float(latest.min())
+    if lo_T > hi_T:
+        return Refinement(x, before, before, False,
+                          f"speed limits do not allow a common arrival (earliest possible "
+                          f"{lo_T:.1f} s is after the latest possible {hi_T:.1f} s)")
+    # Candidate schedules: a common time T (the current mean first: the
+    # smallest change), then small staggers around it, which separate pairs
+    # that would otherwise cross the terminal zone's edge together.
+    mid = float(np.clip(arr.mean(), lo_T, hi_T))
+    Ts = np.unique(np.concatenate([[mid], np.linspace(lo_T, hi_T, n_candidates)]))
+    Ts = Ts[np.argsort(np.abs(Ts - mid), kind="stable")]
+    n = problem.n_uav
+    if n <= 4:
+        grid = np.array(np.meshgrid(*[[-1.0, -0.5, 0.0, 0.5, 1.0]] * n, indexing="ij")).reshape(n, -1).T
+    else:
+        ramp = np.linspace(-1.0, 1.0, n)
+        grid = np.array([np.zeros(n), ramp, -ramp, np.roll(ramp, n // 2), -np.roll(ramp, n // 2)])
+    grid = grid[np.argsort(np.abs(grid).sum(axis=1), kind="stable")]
+    targets = [np.repeat(Ts[:, None], n, axis=1)]
+    for T in Ts[:3]:
+        targets.append(np.clip(T + stagger_frac * T * grid[1:], earliest, latest))
+    targets = np.vstack(targets)  # (nC, n_uav)
+    nT = targets.shape[0]
+    cand = np.repeat(X[None], nT, axis=0)  # (nC, n_uav, n_free, 3)
+    for j in range(n):
+        a_lo = np.full(nT, -1.0)
+        a_hi = np.full(nT, 1.0)
+        for _ in range(60):
+            a = 0.5 * (a_lo + a_hi)
+            v = np.concatenate([np.full((nT, 1), problem.v0[j]),
+                                _speeds(c[j][None], a, vmin[j], vmax[j]),
+                                np.full((nT, 1), problem.vf[j])], axis=1)
+            t = _arrival(L[j][None], v)
+            late = t > targets[:, j]
+            a_lo = np.where(late, a, a_lo)  # too late: speed up
+            a_hi = np.where(late, a_hi, a)
+        cand[:, j, :, 2] = _speeds(c[j][None], 0.5 * (a_lo + a_hi), vmin[j], vmax[j])
+    flat = cand.reshape(nT, -1)
+    terms = problem.terms(np.vstack([x[None], flat]))
+    cost = problem.cost(terms)
+    feas = problem.feasible(terms)
+    ok = feas[1:] if feas[0] else np.ones(nT, bool)
+    ok &= cost[1:] <= cost[0]
+    if not ok.any():
+        return Refinement(x, before, before, False,
+                          "no common arrival time keeps the plan feasible; kept the optimiser's timing")
+    best = int(np.flatnonzero(ok)[np.argmin(cost[1:][ok])])
+    xr = flat[best].copy()
+    after_arr = problem.decode(xr).arrival_s
+    after = float(after_arr.max() - after_arr.min())
+    return Refinement(xr, before, after, True,
+                      f"arrival spread {before:.2f} s -> {after:.3f} s")
