@@ -111,7 +111,10 @@ def run_scipy(problem: CoordinationProblem, seed: int) -> dict:
     init = uniform_population(problem, np.random.default_rng(seed))
     bounds = list(zip(problem.lower, problem.upper))
 
+    counted = [0]
+
     def func(XT):  # vectorized: XT has shape (n_var, S)
+        counted[0] += XT.shape[1]
         return problem.cost(problem.terms(XT.T))
 
     t0 = time.perf_counter()
@@ -124,7 +127,13 @@ def run_scipy(problem: CoordinationProblem, seed: int) -> dict:
         )
     wall = time.perf_counter() - t0
     # With an init array, popsize is ignored: the population is init's 50 rows.
-    return _summary(problem, res.x, wall, int(res.nfev), int(res.nit), message=str(res.message))
+    # With vectorized=True scipy's nfev counts calls of func, not design
+    # vectors, so the evaluations are counted here as well.
+    out = _summary(problem, res.x, wall, counted[0], int(res.nit), message=str(res.message))
+    out["scipy_nfev"] = int(res.nfev)
+    if abs(out["cost"] - float(res.fun)) > 1e-9 * max(1.0, abs(float(res.fun))):
+        out["message"] += f"; res.fun = {float(res.fun)!r} differs from the re-evaluated cost"
+    return out
 
 
 def _summary(problem, x, wall, nfev, nit, message="") -> dict:
@@ -182,8 +191,11 @@ def main(argv=None) -> int:
             print(f"{name:<12} {s:>4} | {u['wall_s']:>6.2f} {u['cost']:>10.3f} {_yn(u['feasible']):>5} "
                   f"{u['nfev']:>6} | {sp['wall_s']:>7.2f} {sp['cost']:>10.3f} {_yn(sp['feasible']):>5} "
                   f"{sp['nfev']:>6} | {ratio:>10.2f}")
-            if sp["nfev"] != POP * GENERATIONS:
-                print(f"    note: scipy used {sp['nfev']} evaluations, not {POP * GENERATIONS} ({sp['message']})")
+            if sp["nfev"] != POP * GENERATIONS or sp["nit"] != GENERATIONS - 1:
+                print(f"    note: scipy used {sp['nfev']} evaluations in {sp['nit']} generations, not "
+                      f"{POP * GENERATIONS} in {GENERATIONS - 1} ({sp['message']})")
+            elif "differs" in sp["message"]:
+                print(f"    note: {sp['message']}")
     print("-" * len(hdr))
     u_t = sum(r[2]["wall_s"] for r in rows)
     s_t = sum(r[3]["wall_s"] for r in rows)
@@ -195,8 +207,12 @@ def main(argv=None) -> int:
           f"{s_t:>7.2f} {s_c:>10.3f} {f'{s_f}/{len(rows)}':>5} {'':>6} | {u_t / s_t:>10.2f}")
     print("(total row: summed wall times, median final cost, feasible runs; "
           "time ratio = uavmission wall time / scipy wall time)")
-    print(f"uavmission's nfev counts the initial population plus {GENERATIONS} generations "
-          f"({POP} + {GENERATIONS} x {POP}); scipy's maxiter={GENERATIONS - 1} gives {POP} x {GENERATIONS}.")
+    print(f"nfev = design vectors evaluated: uavmission's initial population plus {GENERATIONS} generations "
+          f"({POP} + {GENERATIONS} x {POP}); scipy's initial population plus maxiter={GENERATIONS - 1} "
+          f"generations ({POP} x {GENERATIONS}),")
+    calls = sorted({r[3]["scipy_nfev"] for r in rows})
+    print(f"counted in the objective: scipy's own res.nfev with vectorized=True counts calls of the "
+          f"objective instead ({', '.join(map(str, calls))}).")
     return 0
 
 

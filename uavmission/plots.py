@@ -168,9 +168,11 @@ def plot_map(plan: "Plan", path) -> None:
     fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=9.5, frameon=False)
 
     status = "feasible" if plan.feasible else "INFEASIBLE"
+    ref = getattr(plan, "refinement", None)
+    refined = ", arrival times refined" if ref is not None and getattr(ref, "applied", False) else ""
     fig.suptitle(f"{sc.name}: {status}, arrival spread {plan.arrival_spread_pct:.2f} %, "
                  f"cost {plan.cost:.4g}\n"
-                 f"seed {plan.seed}, {plan.result.nit} generations, {plan.result.nfev} evaluations; "
+                 f"seed {plan.seed}, {plan.result.nit} generations, {plan.result.nfev} evaluations{refined}; "
                  f"approach azimuth = target \u2192 last free waypoint, deg CCW from east", fontsize=12)
     _save(fig, path, dpi=100)
 

@@ -89,7 +89,7 @@ class PairSeparation:
     b: int
     t_s: np.ndarray
     distance_m: np.ndarray
-    exempt: np.ndarray  # both inside the terminal zone
+    exempt: np.ndarray  # at least one of the two inside the terminal zone
 
 
 def pair_separations(tl: Timeline, target_m: np.ndarray, terminal_radius_m: float) -> list[PairSeparation]:
@@ -110,7 +110,7 @@ def pair_separations(tl: Timeline, target_m: np.ndarray, terminal_radius_m: floa
         d = np.hypot(ea[ia] - eb[ib], na[ia] - nb[ib])
         ra = np.hypot(ea[ia] - target_m[0], na[ia] - target_m[1])
         rb = np.hypot(eb[ib] - target_m[0], nb[ib] - target_m[1])
-        out.append(PairSeparation(a, b, t, d, (ra < terminal_radius_m) & (rb < terminal_radius_m)))
+        out.append(PairSeparation(a, b, t, d, (ra < terminal_radius_m) | (rb < terminal_radius_m)))
     return out
 
 

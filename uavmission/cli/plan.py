@@ -1,0 +1,80 @@
+"""``uavmission plan``: optimise a scenario and write the plan directory."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from .main import EXIT_RUNTIME, handle_errors, setup_logging
+
+
+@click.command("plan")
+@click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path),
+              help="Output directory [default: out/<scenario name>].")
+@click.option("--seed", type=click.IntRange(min=0), help="Seed of every random stream [default: the scenario's].")
+@click.option("--generations", type=click.IntRange(min=0), help="DE generations [default: the scenario's].")
+@click.option("--population", type=click.IntRange(min=4), help="DE population size [default: the scenario's].")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout instead of the table.")
+@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar, only errors.")
+@handle_errors
+def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, quiet):
+    """Plan coordinated paths for SCENARIO (a .toml file; default: the
+    built-in paper case 1) and write plan.json, timeline.csv, map.png and
+    convergence.png to the output directory."""
+    from tqdm import tqdm
+
+    from ..output import summary, write_plan_dir
+    from ..planner import build_terrain, plan
+    from ..scenario import load_scenario, resolve
+
+    setup_logging(verbose, quiet)
+    sc = resolve(load_scenario(scenario))
+    terrain = build_terrain(sc)
+    out_dir = output if output is not None else Path("out") / sc.name
+    n_gen = sc.doc.de.generations if generations is None else generations
+    bar = tqdm(total=n_gen, desc=sc.name, unit="gen", file=sys.stderr, disable=quiet or not n_gen,
+               leave=False, dynamic_ncols=True)
+
+    def progress(gen):
+        bar.update(1)
+        bar.set_postfix_str(f"best {gen.best:.4g}" + (" feasible" if gen.any_feasible else ""), refresh=False)
+
+    try:
+        result = plan(sc, seed=seed, generations=generations, population=population, terrain=terrain,
+                      callback=progress)
+    finally:
+        bar.close()
+    write_plan_dir(result, out_dir)
+    s = summary(result)
+    if as_json:
+        s["output"] = str(out_dir)
+        click.echo(json.dumps(s, indent=2))
+    elif not quiet:
+        click.echo(_table(s, out_dir))
+    if not result.feasible:
+        click.echo(f"uavmission: error: {sc.name}: no feasible plan (an obstacle is crossed or d_safe is broken); "
+                   f"outputs written to {out_dir} for inspection", err=True)
+        sys.exit(EXIT_RUNTIME)
+
+
+def _table(s: dict, out_dir: Path) -> str:
+    t = s["terms"]
+    lines = [
+        f"scenario {s['scenario']}  seed {s['seed']}  {'FEASIBLE' if s['feasible'] else 'NOT FEASIBLE'}",
+        f"cost {s['cost']:.4f}   f1 {t['f1']:.4f}  f2 {t['f2']:g}  f3 {t['f3']:.4f}  f4 {t['f4']:g}  f5 {t['f5']:.5f}",
+        f"first feasible generation {s['generations_to_feasible']}   {s['evaluations']} evaluations in "
+        f"{s['optimizer_s']:.2f} s",
+        f"arrival spread {s['arrival_spread_pct']:.3f} % (optimiser {s['arrival_spread_optimizer_pct']:.3f} %)   "
+        f"min separation {s['min_separation_m']} m (d_safe {s['d_safe_m']:g} m, outside {s['terminal_radius_m']:.0f} m of the target)",
+        "",
+        f"{'uav':<12}{'sysid':>6}{'arrival_s':>12}{'length_m':>12}{'approach_deg':>14}",
+    ]
+    for u in s["uavs"]:
+        lines.append(f"{u['name']:<12}{u['sysid']:>6}{u['arrival_s']:>12.2f}{u['length_m']:>12.1f}{u['approach_deg']:>14.1f}")
+    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv, map.png, convergence.png)"]
+    return "\n".join(lines)

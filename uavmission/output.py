@@ -1,0 +1,196 @@
+"""Plan outputs: ``plan.json``, ``timeline.csv``, the PNGs, and atomic writes.
+
+:func:`write_plan_dir` renders every file into a staging directory next to
+the output directory, then moves them in place: a new output directory
+appears whole (one rename), an existing one has each file replaced
+atomically (``os.replace``).  Nothing half-written is left behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from . import __version__
+from .errors import OutputError
+from .planner import Plan
+
+PLAN_SCHEMA = "uavmission.plan/1"
+TIMELINE_COLUMNS = ("t_s", "uav", "east_m", "north_m", "lat_deg", "lon_deg", "alt_m", "speed_m_s")
+
+
+def _f(x: float, nd: int = 6) -> float | None:
+    x = float(x)
+    return None if not math.isfinite(x) else round(x, nd)
+
+
+def summary(plan: Plan) -> dict[str, Any]:
+    """The machine-readable summary printed by ``uavmission plan --json``."""
+    t = plan.terms
+    ff = plan.result.first_feasible_generation
+    sep = plan.min_separation_m
+    return {
+        "scenario": plan.scenario.name,
+        "feasible": plan.feasible,
+        "cost": _f(plan.cost),
+        "terms": {f"f{i + 1}": _f(t[i]) for i in range(5)},
+        "arrival_spread_pct": _f(plan.arrival_spread_pct, 4),
+        "arrival_spread_optimizer_pct": _f(_spread_pct(plan.problem.decode(plan.result.x).arrival_s), 4),
+        "min_separation_m": _f(sep, 2),
+        "d_safe_m": plan.scenario.doc.coordination.d_safe_m,
+        "terminal_radius_m": _f(plan.scenario.terminal_radius_m, 2),
+        "generations_to_feasible": ff,
+        "generations": plan.result.nit,
+        "evaluations": plan.result.nfev,
+        "optimizer_s": _f(plan.optimizer_s, 3),
+        "seed": plan.seed,
+        "message": plan.result.message,
+        "refinement": None if plan.refinement is None else plan.refinement.message,
+        "uavs": [
+            {
+                "name": u.name,
+                "sysid": u.sysid,
+                "arrival_s": _f(plan.paths.arrival_s[j], 3),
+                "length_m": _f(plan.paths.length_m[j], 2),
+                "approach_deg": _f(plan.approach_deg[j], 2),
+            }
+            for j, u in enumerate(plan.scenario.doc.uav)
+        ],
+    }
+
+
+def _spread_pct(a: np.ndarray) -> float:
+    return float(100.0 * (a.max() - a.min()) / a.max())
+
+
+def plan_document(plan: Plan) -> dict[str, Any]:
+    """Everything ``plan.json`` holds (see README, "Outputs")."""
+    sc = plan.scenario
+    frame = sc.frame
+    o = frame.origin
+    tlat, tlon = frame.horizontal_to_geodetic(sc.target_m[0], sc.target_m[1])
+    wp = plan.paths.waypoints_m
+    lat, lon = frame.horizontal_to_geodetic(wp[..., 0], wp[..., 1])
+    uavs = []
+    for j, u in enumerate(sc.doc.uav):
+        points = []
+        for k in range(wp.shape[1]):
+            points.append({
+                "seq": k,
+                "kind": "start" if k == 0 else "target" if k == wp.shape[1] - 1 else "waypoint",
+                "east_m": _f(wp[j, k, 0], 3),
+                "north_m": _f(wp[j, k, 1], 3),
+                "lat_deg": _f(lat[j, k], 9),
+                "lon_deg": _f(lon[j, k], 9),
+                "alt_m": _f(sc.alt_m[j], 3),
+                "speed_m_s": _f(plan.paths.speeds_m_s[j, k], 6),
+                "t_s": _f(plan.paths.t_s[j, k], 6),
+            })
+        uavs.append({
+            "name": u.name,
+            "sysid": u.sysid,
+            "alt_m": _f(sc.alt_m[j], 3),
+            "speed_min_m_s": u.speed_min_m_s,
+            "speed_max_m_s": u.speed_max_m_s,
+            "arrival_s": _f(plan.paths.arrival_s[j], 6),
+            "length_m": _f(plan.paths.length_m[j], 3),
+            "approach_deg": _f(plan.approach_deg[j], 3),
+            "waypoints": points,
+        })
+    return {
+        "schema": PLAN_SCHEMA,
+        "generator": f"uavmission {__version__}",
+        "scenario": {
+            "name": sc.name,
+            "file": None if sc.loaded.path is None else str(sc.loaded.path),
+            "resolved": sc.doc.model_dump(mode="json"),
+        },
+        "frame": {"type": "ENU", "origin": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "alt_m": o.alt_m},
+                  "pipeline": "+proj=cart +ellps=WGS84, +proj=topocentric"},
+        "terrain": {"source": plan.terrain.source, "extent_m": [_f(v, 3) for v in plan.terrain.extent_m],
+                    "cell_m": _f(plan.terrain.cell_m, 3), "shape": list(plan.terrain.shape)},
+        "target": {"east_m": _f(sc.target_m[0], 3), "north_m": _f(sc.target_m[1], 3),
+                   "lat_deg": _f(tlat, 9), "lon_deg": _f(tlon, 9)},
+        "d_safe_m": sc.doc.coordination.d_safe_m,
+        "terminal_radius_m": _f(sc.terminal_radius_m, 3),
+        "dt_s": sc.doc.coordination.dt_s,
+        "design_vector": [float(v) for v in plan.x],
+        "summary": summary(plan),
+        "uavs": uavs,
+        "convergence": {
+            "best": [float(v) for v in plan.result.best_history],
+            "worst": [float(v) for v in plan.result.worst_history],
+            "first_feasible_generation": plan.result.first_feasible_generation,
+        },
+    }
+
+
+def timeline_csv(plan: Plan) -> str:
+    """``timeline.csv`` text: one row per UAV per time step (and at arrival)."""
+    tl = plan.timeline
+    sc = plan.scenario
+    lat, lon = sc.frame.horizontal_to_geodetic(tl.east_m, tl.north_m)
+    alt = sc.alt_m[tl.uav]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(TIMELINE_COLUMNS)
+    names = tl.names
+    for i in range(len(tl)):
+        w.writerow((f"{tl.t_s[i]:.3f}", names[tl.uav[i]], f"{tl.east_m[i]:.3f}", f"{tl.north_m[i]:.3f}",
+                    f"{lat[i]:.9f}", f"{lon[i]:.9f}", f"{alt[i]:.2f}", f"{tl.speed_m_s[i]:.4f}"))
+    return buf.getvalue()
+
+
+def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True) -> list[Path]:
+    """Write ``plan.json``, ``timeline.csv`` and (``images``) the PNGs into ``out_dir``."""
+    from . import plots
+
+    writers: dict[str, Callable[[Path], None]] = {
+        "plan.json": lambda p: p.write_text(json.dumps(plan_document(plan), indent=2) + "\n", encoding="utf-8"),
+        "timeline.csv": lambda p: p.write_text(timeline_csv(plan), encoding="utf-8"),
+    }
+    if images:
+        writers["map.png"] = lambda p: plots.plot_map(plan, p)
+        writers["convergence.png"] = lambda p: plots.plot_convergence(
+            plan.result, p, title=f"{plan.scenario.name}: convergence (seed {plan.seed})")
+    return write_files_atomically(Path(out_dir), writers)
+
+
+def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
+    """Render every file into a staging directory, then move them into ``out_dir``."""
+    out_dir = Path(out_dir)
+    parent = out_dir.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise OutputError(f"{out_dir}: exists and is not a directory")
+        stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create the output directory: {exc}") from None
+    try:
+        for name, write in writers.items():
+            write(stage / name)
+        if not out_dir.exists():
+            os.rename(stage, out_dir)  # the whole directory appears at once
+        else:
+            for name in writers:
+                os.replace(stage / name, out_dir / name)
+            shutil.rmtree(stage, ignore_errors=True)
+    except OSError as exc:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise OutputError(f"{out_dir}: cannot write outputs: {exc}") from None
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return [out_dir / name for name in writers]
