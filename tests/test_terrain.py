@@ -76,7 +76,11 @@ def test_synthetic_islands_sea_is_zero_and_paper_points_are_at_sea():
     assert 150.0 < z.max() < 180.0
     assert 0.10 < (z > 0).mean() < 0.30  # islands in a sea
     # paper-case1's target and starts are in open water.
-    for e, n in [(-1000.0, 250.0), (-3750.0, 3350.0), (4150.0, 2500.0), (-2100.0, -4150.0)]:
+    from uavmission.scenario import load_scenario, resolve
+
+    sc = resolve(load_scenario(None))
+    assert sc.name == "paper-case1"
+    for e, n in [sc.target_m, *sc.starts_m]:
         r, c = t.cell_index(e, n)
         assert z[r, c] == 0.0
 
@@ -262,6 +266,10 @@ def test_mission_islands_geotiff_builds_the_same_terrain():
 
     sc = resolve(load_scenario(MISSION))
     assert sc.geotiff_path().resolve() == PROJECT_TIF.resolve()
+    # Same frame, target and UAVs as paper-case1.
+    ref = resolve(load_scenario(None))
+    assert sc.doc.frame == ref.doc.frame and sc.doc.target == ref.doc.target
+    assert sc.doc.uav == ref.doc.uav and sc.doc.flight == ref.doc.flight
     t = build_terrain(sc)
     np.testing.assert_array_equal(t.elevation_m, _project_terrain().elevation_m)
     # Its target and starts are in open water, off the grown obstacles.
@@ -304,10 +312,6 @@ def test_outside_the_dem_is_sea(flat_utm_dem):
     np.testing.assert_allclose(t.elevation_m[inner], 50.0, atol=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "terrain.py geotiff_terrain samples with map_coordinates(mode='constant'), which returns cval for "
-    "samples between a DEM's outermost pixel centres and its edge, so the outer half-pixel rim of "
-    "every DEM is read as sea"))
 def test_cells_inside_the_dem_edge_pixels_keep_their_elevation(flat_utm_dem):
     path, frame = flat_utm_dem
     # Every cell centre is at least ~35 m inside the DEM footprint (rotation < 1 deg).

@@ -42,6 +42,8 @@ class EnuFrame:
                 f"ENU origin lat_deg={lat}, lon_deg={lon} is outside "
                 "-90 < lat < 90, -180 <= lon <= 180"
             )
+        if not np.isfinite(self.origin.alt_m):
+            raise FrameError(f"ENU origin alt_m={self.origin.alt_m} must be a finite number of metres")
         pipeline = (
             "+proj=pipeline +step +proj=cart +ellps=WGS84 "
             f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat!r} +lon_0={lon!r} "

@@ -106,6 +106,29 @@ class Plan:
         return np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0
 
 
+def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 10):
+    """Re-time the best few feasible individuals of the final population and
+    keep the one that costs least after refinement: the optimiser's best may
+    have paths whose lengths no speed schedule can make arrive together."""
+    pop, cost = result.population, result.population_cost
+    feas = problem.feasible(problem.terms(pop))
+    order = [i for i in np.argsort(cost, kind="stable") if feas[i]] or [int(np.argmin(cost))]
+    best = None
+    seen: list[np.ndarray] = []
+    for i in order:
+        if any(np.array_equal(pop[i], s) for s in seen):
+            continue
+        seen.append(pop[i])
+        r = time_on_target(problem, pop[i])
+        c = float(problem.cost(problem.terms(r.x[None]))[0])
+        if best is None or c < best[0]:
+            best = (c, r)
+        if len(seen) >= n_try:
+            break
+    assert best is not None
+    return best[1].x, best[1]
+
+
 def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | None = None,
          population: int | None = None, terrain: Terrain | None = None,
          callback: Callable[[Generation], object] | None = None) -> Plan:
@@ -128,9 +151,8 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     x = result.x
     refinement = None
     if sc.doc.coordination.time_on_target:
-        refinement = time_on_target(problem, x)
+        x, refinement = _refine_best(problem, result)
         log.info("%s: time-on-target refinement: %s", sc.name, refinement.message)
-        x = refinement.x
     paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
     terms = problem.terms(x[None])[0]

@@ -155,12 +155,12 @@ class CoordinationSpec(_Strict):
 
 
 class CostSpec(_Strict):
-    # Defaults make w2*f2 (and w4*f4) dominate: a feasible plan costs well
-    # under 10, any obstacle hit costs over 1000.
+    # Defaults make w2*f2 and w4*f4 dominate: a feasible plan costs about
+    # 10 or less, an obstacle hit costs over 1000, a time step under d_safe 100.
     w1: float = Field(default=1.0, ge=0)
     w2: float = Field(default=10.0, ge=0)
     w3: float = Field(default=8.0, ge=0)
-    w4: float = Field(default=10.0, ge=0)
+    w4: float = Field(default=100.0, ge=0)
     w5: float = Field(default=300.0, ge=0)
     obstacle_sample_penalty: float = Field(default=1.0, ge=0)
     obstacle_path_penalty: float = Field(default=100.0, ge=0)

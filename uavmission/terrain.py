@@ -231,17 +231,23 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
     E, N = np.meshgrid(ce, cn)
     lat, lon = frame.horizontal_to_geodetic(E.ravel(), N.ravel())
     x, y = to_dem.transform(lon, lat, np.zeros_like(lat))[:2]
-    cols, rows = inv * (np.asarray(x), np.asarray(y))
+    cols, rows = inv @ (np.asarray(x), np.asarray(y))
+    ny_px, nx_px = dem.shape
     # Pixel centres are at +0.5; map_coordinates indexes centres at integers.
     rows = np.asarray(rows) - 0.5
     cols = np.asarray(cols) - 0.5
+    inside = (rows >= -0.5) & (rows <= ny_px - 0.5) & (cols >= -0.5) & (cols <= nx_px - 0.5)
+    # Within the outer half pixel the edge pixel's value holds (no fade to sea).
+    rows = np.where(inside, np.clip(rows, 0.0, ny_px - 1.0), rows)
+    cols = np.where(inside, np.clip(cols, 0.0, nx_px - 1.0), cols)
     nan = np.isnan(dem)
     filled = np.where(nan, 0.0, dem)
     elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
-    # A sample touching nodata counts as sea, as does anything outside the DEM.
-    near_nodata = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
-                                          mode="constant", cval=1.0) > 0.5
-    elev = np.where(near_nodata, 0.0, elev)
+    # A sample mostly weighted on nodata pixels counts as sea, as does
+    # anything outside the DEM.
+    nodata_weight = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
+                                            mode="constant", cval=1.0)
+    elev = np.where((nodata_weight > 0.5) | ~inside, 0.0, elev)
     elev = np.maximum(elev, 0.0).reshape(ny, nx)
     if np.all(elev <= 0.0):
         warnings.warn(f"{path}: no land above sea level inside the ENU extent", TerrainWarning, stacklevel=2)
