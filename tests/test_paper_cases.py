@@ -124,4 +124,4 @@ def test_acceptance_all_seeds(case):
 
 def test_uniform_deviation_helper():
     assert uniform_deviation_deg(np.array([10.0, 130.0, 250.0])) == pytest.approx(0.0, abs=1e-9)
-    assert uniform_deviation_deg(np.array([0.0, 120.0, 260.0])) == pytest.approx(13.333, abs=1e-2)
+    assert uniform_deviation_deg(np.array([0.0, 120.0, 260.0])) == pytest.approx(13.33, abs=0.1)

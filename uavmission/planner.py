@@ -106,7 +106,7 @@ class Plan:
         return np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0
 
 
-def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 10):
+def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 20):
     """Re-time the best few feasible individuals of the final population and
     keep the one that costs least after refinement: the optimiser's best may
     have paths whose lengths no speed schedule can make arrive together."""

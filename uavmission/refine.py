@@ -88,7 +88,7 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
         grid = np.array([np.zeros(n), ramp, -ramp, np.roll(ramp, n // 2), -np.roll(ramp, n // 2)])
     grid = grid[np.argsort(np.abs(grid).sum(axis=1), kind="stable")]
     targets = [np.repeat(Ts[:, None], n, axis=1)]
-    for T in Ts[:3]:
+    for T in Ts[:5]:
         targets.append(np.clip(T + stagger_frac * T * grid[1:], earliest, latest))
     targets = np.vstack(targets)  # (nC, n_uav)
     nT = targets.shape[0]
