@@ -367,8 +367,10 @@ def _format_errors(label: str, exc: ValidationError, raw: Any) -> str:
             lines.append(f"{label}: {where}.source: must be \"synthetic\" or \"geotiff\" (got {err.get('input', {}).get('source') if isinstance(err.get('input'), dict) else None!r})")
         elif err.get("input") is not None and not isinstance(err["input"], dict):
             lines.append(f"{label}: {where} = {err['input']!r}: {msg}")
-        else:
+        elif loc:
             lines.append(f"{label}: {where}: {msg}")
+        else:
+            lines.append(f"{label}: {msg}")
     return "\n".join(lines)
 
 

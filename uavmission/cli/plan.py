@@ -29,12 +29,14 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
     from tqdm import tqdm
 
     from ..output import summary, write_plan_dir
-    from ..planner import build_terrain, plan
+    from ..cost import CoordinationProblem
+    from ..planner import build_terrain, check_points, plan
     from ..scenario import load_scenario, resolve
 
     setup_logging(verbose, quiet)
     sc = resolve(load_scenario(scenario))
     terrain = build_terrain(sc)
+    check_points(sc, terrain, CoordinationProblem(sc, terrain))  # bad points fail before the bar
     out_dir = output if output is not None else Path("out") / sc.name
     n_gen = sc.doc.de.generations if generations is None else generations
     bar = tqdm(total=n_gen, desc=sc.name, unit="gen", file=sys.stderr, disable=quiet or not n_gen,

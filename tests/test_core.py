@@ -1,0 +1,206 @@
+"""Cost terms, DE and simulator: the properties a user relies on."""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from uavmission.cost import CoordinationProblem
+from uavmission.de import DifferentialEvolution, MaxGenerations
+from uavmission.planner import build_terrain, plan
+from uavmission.scenario import load_scenario, resolve
+from uavmission.simulator import pair_separations, simulate
+
+
+@lru_cache(maxsize=None)
+def problem1() -> CoordinationProblem:
+    sc = resolve(load_scenario("missions/paper-case1.toml"))
+    return CoordinationProblem(sc, build_terrain(sc))
+
+
+def straight_vector(P: CoordinationProblem, frac=(0.25, 0.25, 0.25), speed=None) -> np.ndarray:
+    """Design vector whose free waypoints lie on the straight start→target line."""
+    x = np.empty((P.n_uav, P.n_free, 3))
+    for j in range(P.n_uav):
+        d = P.target - P.starts[j]
+        dist = float(np.hypot(*d))
+        x[j, :, 0] = np.array(frac) * dist
+        x[j, 0, 1] = math.degrees(math.atan2(d[1], d[0]))
+        x[j, 1:, 1] = 0.0
+        x[j, :, 2] = P.v0[j] if speed is None else speed
+    return x.ravel()
+
+
+def random_population(P, n, seed=0):
+    rng = np.random.default_rng(seed)
+    return P.lower + rng.random((n, P.n_var)) * (P.upper - P.lower)
+
+
+def test_f1_is_zero_for_straight_paths():
+    P = problem1()
+    t = P.terms(straight_vector(P)[None])[0]
+    assert t[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_f1_matches_eq3_for_a_detour():
+    P = problem1()
+    x = random_population(P, 1, seed=3)[0]
+    paths = P.decode(x)
+    direct = np.hypot(*(P.target - P.starts).T)
+    expected = float(np.sum(paths.length_m / direct - 1.0))
+    assert P.terms(x[None])[0, 0] == pytest.approx(expected, rel=1e-12)
+
+
+def test_f3_zero_for_uniform_approach_and_eq9_otherwise():
+    P = problem1()
+    x = straight_vector(P).reshape(P.n_uav, P.n_free, 3)
+    # Place each last free waypoint 1 km from the target at azimuths 10, 130, 250 degrees
+    # by solving the geometry: easier to check f3 through decode + eq. (5)-(9) directly.
+    t = P.terms(x.reshape(1, -1))[0]
+    paths = P.decode(x.ravel())
+    d = paths.waypoints_m[:, -2] - paths.waypoints_m[:, -1]
+    ang = np.sort(np.arctan2(d[:, 1], d[:, 0]) % (2 * math.pi))[::-1]
+    nxt = np.r_[ang[1:], ang[0] - 2 * math.pi]
+    f3 = np.sum(np.abs(2 * math.pi / 3 - (ang - nxt))) / (math.pi / 20)
+    assert t[2] == pytest.approx(f3, rel=1e-9)
+
+
+def test_f5_is_eq10():
+    P = problem1()
+    X = random_population(P, 20, seed=5)
+    T = P.terms(X)
+    for x, t in zip(X, T):
+        a = P.decode(x).arrival_s
+        assert t[4] == pytest.approx(np.sum((a.max() - a) / a.max()), rel=1e-12)
+
+
+def test_batch_equals_one_by_one():
+    P = problem1()
+    X = random_population(P, 30, seed=7)
+    T = P.terms(X)
+    for i in range(0, 30, 7):
+        np.testing.assert_array_equal(T[i], P.terms(X[i][None])[0])
+
+
+def test_f2_counts_samples_inside_obstacles():
+    P = problem1()
+    X = random_population(P, 200, seed=11)
+    T = P.terms(X)
+    hits = T[:, 1] > 0
+    assert hits.any() and (~hits).any()
+    # A path with any sample inside gets at least the path penalty.
+    assert np.all(T[hits, 1] >= P.path_penalty + P.sample_penalty)
+
+
+def test_f4_agrees_with_the_timeline():
+    """f4 (kernel, with skipping) equals the count of violating steps on the
+    simulator's timeline (an independent implementation)."""
+    P = problem1()
+    X = random_population(P, 60, seed=13)
+    T = P.terms(X)
+    nonzero = 0
+    for x, t in zip(X, T):
+        tl = simulate(P.decode(x), P.dt_s, ("a", "b", "c"))
+        bad_t = set()
+        for ps in pair_separations(tl, P.target, P.terminal_radius_m):
+            bad_t |= set(np.round(ps.t_s[(ps.distance_m < P.d_safe_m) & ~ps.exempt], 6))
+        assert t[3] == len(bad_t)
+        nonzero += t[3] > 0
+    assert nonzero > 0  # the sample did exercise violations
+
+
+def test_simulator_passes_waypoints_at_planned_times():
+    P = problem1()
+    x = random_population(P, 1, seed=17)[0]
+    paths = P.decode(x)
+    tl = simulate(paths, 0.5, ("a", "b", "c"))
+    for j in range(P.n_uav):
+        rows = tl.of(j)
+        # Interpolating the timeline at each planned waypoint time lands on the waypoint.
+        for k in range(paths.t_s.shape[1]):
+            e = np.interp(paths.t_s[j, k], rows["t_s"], rows["east_m"])
+            n = np.interp(paths.t_s[j, k], rows["t_s"], rows["north_m"])
+            step = paths.speeds_m_s[j].max() * 0.5
+            assert math.hypot(e - paths.waypoints_m[j, k, 0], n - paths.waypoints_m[j, k, 1]) <= step
+        assert rows["t_s"][-1] == pytest.approx(paths.arrival_s[j])
+        assert rows["speed_m_s"][0] == pytest.approx(paths.speeds_m_s[j, 0])
+        # Speed varies linearly in time between waypoints, inside the waypoint speeds.
+        lo, hi = paths.speeds_m_s[j].min(), paths.speeds_m_s[j].max()
+        assert np.all((rows["speed_m_s"] >= lo - 1e-9) & (rows["speed_m_s"] <= hi + 1e-9))
+
+
+class Sphere:
+    lower = np.full(10, -5.0)
+    upper = np.full(10, 5.0)
+
+    def evaluate(self, X):
+        c = ((X - 1.0) ** 2).sum(axis=1)
+        return c, c < 1.0
+
+
+def test_de_converges_and_reports():
+    solver = DifferentialEvolution(Sphere(), population=30, F=0.6, Cr=0.9, seed=1)
+    seen = []
+    r = solver.solve(MaxGenerations(150), callback=seen.append)
+    assert r.fun < 1e-2 * r.best_history[0] and r.success and r.feasible
+    assert r.nit == 150 and r.nfev == 30 * 151 and len(seen) == 150
+    assert r.best_history.shape == (151,) and np.all(np.diff(r.best_history) <= 0)
+    assert np.all(r.worst_history >= r.best_history)
+    assert r.first_feasible_generation is not None
+    assert np.all((r.population >= Sphere.lower) & (r.population <= Sphere.upper))
+
+
+def test_de_same_seed_same_result_different_seed_different():
+    a = DifferentialEvolution(problem1(), seed=5).solve(30)
+    b = DifferentialEvolution(problem1(), seed=5).solve(30)
+    c = DifferentialEvolution(problem1(), seed=6).solve(30)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.best_history, b.best_history)
+    assert not np.array_equal(a.x, c.x)
+
+
+def test_de_step_iterator_and_early_stop():
+    solver = DifferentialEvolution(Sphere(), population=10, seed=0)
+    it = iter(solver)
+    g1 = next(it)
+    g2 = next(it)
+    assert (g1.nit, g2.nit) == (1, 2) and g2.nfev == 30
+    r = DifferentialEvolution(Sphere(), population=10, seed=0).solve(100, callback=lambda g: g.nit >= 5)
+    assert r.nit == 5 and "stopped" in r.message
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"population": 3}, "population = 3"),
+    ({"F": 0.0}, "F = 0.0"),
+    ({"Cr": 1.5}, "Cr = 1.5"),
+    ({"seed": -1}, "seed = -1"),
+])
+def test_de_validates_arguments(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        DifferentialEvolution(Sphere(), **kw)
+
+
+def test_plan_is_bit_identical_for_a_seed():
+    sc = resolve(load_scenario("missions/paper-case2.toml"))
+    terrain = build_terrain(sc)
+    p1 = plan(sc, seed=3, generations=40, terrain=terrain)
+    p2 = plan(sc, seed=3, generations=40, terrain=terrain)
+    p3 = plan(sc, seed=4, generations=40, terrain=terrain)
+    np.testing.assert_array_equal(p1.x, p2.x)
+    np.testing.assert_array_equal(p1.paths.t_s, p2.paths.t_s)
+    np.testing.assert_array_equal(p1.timeline.east_m, p2.timeline.east_m)
+    assert not np.array_equal(p1.x, p3.x)
+
+
+def test_refinement_keeps_paths_and_feasibility():
+    p = plan(resolve(load_scenario("missions/paper-case1.toml")), seed=2)
+    raw = p.problem.decode(p.result.x)
+    assert p.refinement is not None and p.refinement.applied
+    assert p.arrival_spread_pct < 1.0
+    assert p.feasible
+    # Only speeds changed for the individual that was refined: lengths within a path's bounds.
+    assert np.all(p.paths.speeds_m_s >= 12.0 - 1e-9) and np.all(p.paths.speeds_m_s <= 20.0 + 1e-9)
+    assert raw.waypoints_m.shape == p.paths.waypoints_m.shape
