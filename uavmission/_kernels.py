@@ -233,6 +233,7 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
             for j in range(n_uav):
                 leg[j] = position_at(j, t, wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, pos[j])
             bad = False
+            sure_until = -1.0
             q = 0
             for a_ in range(n_uav):
                 for b_ in range(a_ + 1, n_uav):
@@ -246,8 +247,27 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
                             na = pos[a_, 1] - target[1]
                             eb = pos[b_, 0] - target[0]
                             nb = pos[b_, 1] - target[1]
-                            if not (ea * ea + na * na < r_term2 or eb * eb + nb * nb < r_term2):
+                            ra2 = ea * ea + na * na
+                            rb2 = eb * eb + nb * nb
+                            if not (ra2 < r_term2 or rb2 < r_term2):
                                 bad = True
+                                # The violation must last until the pair can have
+                                # opened to d_safe or one of them reached the zone.
+                                vsum = vmax[a_] + vmax[b_]
+                                w = (d_safe - math.sqrt(d2)) / vsum
+                                wa = (math.sqrt(ra2) - r_term) / vmax[a_]
+                                wb = (math.sqrt(rb2) - r_term) / vmax[b_]
+                                if wa < w:
+                                    w = wa
+                                if wb < w:
+                                    w = wb
+                                until = t + 0.999 * w
+                                # ...and only while both still fly.
+                                pair_end = arrival[a_] if arrival[a_] < arrival[b_] else arrival[b_]
+                                if until >= pair_end:
+                                    until = pair_end - 1e-9
+                                if until > sure_until:
+                                    sure_until = until
                         else:
                             gap = math.sqrt(d2) - d_safe
                             # 0.999: stay clear of rounding at the boundary.
@@ -255,6 +275,17 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
                     q += 1
             if bad:
                 f4 += 1.0
+                # Steps up to sure_until (and before either UAV of that pair
+                # arrives) violate for certain: count them without looking.
+                last = int(math.floor(sure_until / dt))
+                limit = int(math.ceil(second_last / dt)) - 1
+                if last > limit:
+                    last = limit
+                while last * dt >= second_last:
+                    last -= 1
+                if last > step:
+                    f4 += last - step
+                    step = last
             step += 1
 
         out[p, 0] = f1
