@@ -83,6 +83,7 @@ class DEResult:
     worst_history: np.ndarray
     population: np.ndarray = field(repr=False)
     population_cost: np.ndarray = field(repr=False)
+    population_feasible: np.ndarray = field(repr=False)
 
 
 STREAMS = ("init", "triplet", "donor", "crossover", "index")
@@ -215,4 +216,5 @@ class DifferentialEvolution:
             message=msg, nit=self.nit, nfev=self.nfev, first_feasible_generation=self.first_feasible,
             best_history=np.array(self.best_history), worst_history=np.array(self.worst_history),
             population=self.X.copy(), population_cost=self.cost.copy(),
+            population_feasible=self.feas.copy(),
         )

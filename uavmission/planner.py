@@ -110,8 +110,7 @@ def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 20
     """Re-time the best few feasible individuals of the final population and
     keep the one that costs least after refinement: the optimiser's best may
     have paths whose lengths no speed schedule can make arrive together."""
-    pop, cost = result.population, result.population_cost
-    feas = problem.feasible(problem.terms(pop))
+    pop, cost, feas = result.population, result.population_cost, result.population_feasible
     order = [i for i in np.argsort(cost, kind="stable") if feas[i]] or [int(np.argmin(cost))]
     best = None
     seen: list[np.ndarray] = []
