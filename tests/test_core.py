@@ -95,11 +95,21 @@ def test_f2_counts_samples_inside_obstacles():
     assert np.all(T[hits, 1] >= P.path_penalty + P.sample_penalty)
 
 
-def test_f4_agrees_with_the_timeline():
-    """f4 (kernel, with skipping) equals the count of violating steps on the
-    simulator's timeline (an independent implementation)."""
-    P = problem1()
-    X = random_population(P, 60, seed=13)
+@lru_cache(maxsize=None)
+def problem(case: int) -> CoordinationProblem:
+    sc = resolve(load_scenario(f"missions/paper-case{case}.toml"))
+    return CoordinationProblem(sc, build_terrain(sc))
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_f4_agrees_with_the_timeline(case):
+    """f4 (kernel, with its step skipping) equals the count of violating steps
+    on the simulator's timeline (an independent implementation), on random
+    individuals and on an evolved population, whose UAVs converge on the
+    target together and fly close to d_safe."""
+    P = problem(case)
+    evolved = DifferentialEvolution(P, population=40, seed=case).solve(40).population
+    X = np.concatenate([random_population(P, 40, seed=13 + case), evolved])
     T = P.terms(X)
     nonzero = 0
     for x, t in zip(X, T):

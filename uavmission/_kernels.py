@@ -237,7 +237,9 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
             q = 0
             for a_ in range(n_uav):
                 for b_ in range(a_ + 1, n_uav):
-                    if next_check[q] <= t and leg[a_] != n_leg and leg[b_] != n_leg:
+                    if next_check[q] <= t and (leg[a_] == n_leg or leg[b_] == n_leg):
+                        next_check[q] = math.inf  # arrived UAVs leave the check
+                    elif next_check[q] <= t:
                         de = pos[a_, 0] - pos[b_, 0]
                         dn = pos[a_, 1] - pos[b_, 1]
                         d2 = de * de + dn * dn
@@ -249,7 +251,26 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
                             nb = pos[b_, 1] - target[1]
                             ra2 = ea * ea + na * na
                             rb2 = eb * eb + nb * nb
-                            if not (ra2 < r_term2 or rb2 < r_term2):
+                            if ra2 < r_term2 or rb2 < r_term2:
+                                # Exempt: stays so while the inside UAV cannot
+                                # have left the zone; on its last leg it flies
+                                # straight in and never leaves before arriving.
+                                hold = 0.0
+                                if ra2 < r_term2:
+                                    if leg[a_] == n_leg - 1:
+                                        hold = arrival[a_]
+                                    else:
+                                        hold = t + 0.999 * (r_term - math.sqrt(ra2)) / vmax[a_]
+                                if rb2 < r_term2:
+                                    if leg[b_] == n_leg - 1:
+                                        hb = arrival[b_]
+                                    else:
+                                        hb = t + 0.999 * (r_term - math.sqrt(rb2)) / vmax[b_]
+                                    if hb > hold:
+                                        hold = hb
+                                if hold > next_check[q]:
+                                    next_check[q] = hold
+                            else:
                                 bad = True
                                 # The violation must last until the pair can have
                                 # opened to d_safe or one of them reached the zone.
