@@ -106,7 +106,10 @@ class Plan:
         return np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0
 
 
-def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 20):
+TOT_TOLERANCE_S = 0.1  # arrivals within this count as together (issue: time on target)
+
+
+def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50):
     """Re-time the best few feasible individuals of the final population and
     keep the one that costs least after refinement: the optimiser's best may
     have paths whose lengths no speed schedule can make arrive together."""
@@ -119,9 +122,13 @@ def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 20
             continue
         seen.append(pop[i])
         r = time_on_target(problem, pop[i])
-        c = float(problem.cost(problem.terms(r.x[None]))[0])
-        if best is None or c < best[0]:
-            best = (c, r)
+        terms = problem.terms(r.x[None])
+        # Feasible first, then arriving together (the point of the
+        # refinement), then cost.
+        key = (not bool(problem.feasible(terms)[0]), r.spread_after_s > TOT_TOLERANCE_S,
+               float(problem.cost(terms)[0]))
+        if best is None or key < best[0]:
+            best = (key, r)
         if len(seen) >= n_try:
             break
     assert best is not None
