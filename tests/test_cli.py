@@ -27,7 +27,8 @@ from uavmission.cli.main import cli
 from uavmission.planner import build_terrain
 from uavmission.scenario import load_scenario, resolve
 
-PLAN_FILES = {"plan.json", "timeline.csv", "map.png", "convergence.png"}
+PLAN_FILES = {"plan.json", "timeline.csv", "map.png", "convergence.png", "mission.geojson",
+              *(f"uav{i}.{ext}" for i in (1, 2, 3) for ext in ("plan", "waypoints"))}
 TIMELINE_HEADER = "t_s,uav,east_m,north_m,lat_deg,lon_deg,alt_m,speed_m_s"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -95,10 +95,13 @@ def plan_document(plan: Plan) -> dict[str, Any]:
                 "speed_m_s": _f(plan.paths.speeds_m_s[j, k], 6),
                 "t_s": _f(plan.paths.t_s[j, k], 6),
             })
+        ground = float(plan.terrain.elevation_at(wp[j, 0, 0], wp[j, 0, 1]))
         uavs.append({
             "name": u.name,
             "sysid": u.sysid,
             "alt_m": _f(sc.alt_m[j], 3),
+            # Home of the mission: the ground (sea: 0) under the start point.
+            "home_alt_m": _f(max(0.0, ground) if math.isfinite(ground) else 0.0, 3),
             "speed_min_m_s": u.speed_min_m_s,
             "speed_max_m_s": u.speed_max_m_s,
             "arrival_s": _f(plan.paths.arrival_s[j], 6),
@@ -150,19 +153,37 @@ def timeline_csv(plan: Plan) -> str:
     return buf.getvalue()
 
 
-def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True) -> list[Path]:
-    """Write ``plan.json``, ``timeline.csv`` and (``images``) the PNGs into ``out_dir``."""
+def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, missions: bool = True) -> list[Path]:
+    """Write ``plan.json``, ``timeline.csv``, (``images``) the PNGs and
+    (``missions``) the mission files of the scenario's ``[mission]`` section
+    into ``out_dir``.  If the missions cannot be built (a speed outside the
+    vehicle's limits) the rest is written and :class:`MissionError` raised."""
     from . import plots
 
-    writers: dict[str, Callable[[Path], None]] = {
-        "plan.json": lambda p: p.write_text(json.dumps(plan_document(plan), indent=2) + "\n", encoding="utf-8"),
-        "timeline.csv": lambda p: p.write_text(timeline_csv(plan), encoding="utf-8"),
-    }
+    from .export import mission_writers, options_from, formats_from
+    from .mission import MissionError
+
+    doc = plan_document(plan)
+    writers: dict[str, Callable[[Path], None]] = {}
+    mission_error = None
+    if missions:
+        try:
+            _, mission_files, doc["missions"] = mission_writers(doc, options_from(doc), formats_from(doc))
+            writers.update(mission_files)
+        except MissionError as exc:
+            mission_error = exc
+            doc["missions"] = None
+    writers["plan.json"] = lambda p: p.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    writers["timeline.csv"] = lambda p: p.write_text(timeline_csv(plan), encoding="utf-8")
     if images:
         writers["map.png"] = lambda p: plots.plot_map(plan, p)
         writers["convergence.png"] = lambda p: plots.plot_convergence(
             plan.result, p, title=f"{plan.scenario.name}: convergence (seed {plan.seed})")
-    return write_files_atomically(Path(out_dir), writers)
+    written = write_files_atomically(Path(out_dir), writers)
+    if mission_error is not None:
+        raise MissionError(f"the plan was written to {out_dir}, its missions were not: {mission_error}; "
+                           f"fix that and run `uavmission export {out_dir}`")
+    return written
 
 
 def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:

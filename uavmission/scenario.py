@@ -212,6 +212,23 @@ class UavSpec(_Strict):
         return self
 
 
+class MissionSpec(_Strict):
+    """How ``plan`` writes the missions (``export`` options override these)."""
+
+    profile: Literal["arduplane", "arducopter", "px4-fixedwing", "px4-multicopter"] = "arduplane"
+    alt_frame: Literal["rel", "amsl"] = "rel"
+    end_action: Literal["loiter", "rtl", "none"] = "loiter"
+    takeoff: bool = False
+    target_layer_m: float = Field(default=20.0, ge=0, le=500,
+                                  description="altitude step between UAVs at the target")
+    formats: list[Literal["plan", "waypoints", "geojson"]] = Field(
+        default_factory=lambda: ["plan", "waypoints", "geojson"], min_length=1)
+    speed_min_m_s: float | None = Field(default=None, gt=0)
+    speed_max_m_s: float | None = Field(default=None, gt=0)
+    acceptance_radius_m: float | None = Field(default=None, gt=0)
+    loiter_radius_m: float | None = Field(default=None, ge=0)
+
+
 class Scenario(_Strict):
     """A scenario document as written (points not yet resolved to ENU)."""
 
@@ -225,6 +242,7 @@ class Scenario(_Strict):
     coordination: CoordinationSpec
     cost: CostSpec = CostSpec()
     de: DESpec = DESpec()
+    mission: MissionSpec = MissionSpec()
     uav: list[UavSpec] = Field(min_length=1, max_length=64)
 
     @model_validator(mode="after")

@@ -72,6 +72,15 @@ class Terrain:
         row = np.floor((np.asarray(north_m) - self.north0_m) / self.cell_m).astype(np.int64)
         return row, col
 
+    def elevation_at(self, east_m, north_m) -> np.ndarray:
+        """Elevation (m AMSL) of the cells holding the points; points off the
+        terrain get NaN.  Shapes follow the inputs."""
+        row, col = self.cell_index(east_m, north_m)
+        inside = self.contains(east_m, north_m)
+        ny, nx = self.shape
+        z = self.elevation_m[np.clip(row, 0, ny - 1), np.clip(col, 0, nx - 1)]
+        return np.where(inside, z, np.nan)
+
     def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
         """ENU centres, each of shape ``(ny, nx)``: ``(east_m, north_m)``."""
         ny, nx = self.shape
