@@ -310,7 +310,7 @@ def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> None
             side, lim, par = (("below", prof.speed_min_m_s, prof.speed_min_param) if v32 < prof.speed_min_m_s
                               else ("above", prof.speed_max_m_s, prof.speed_max_param))
             raise MissionError(
-                f"{uav} leg {k}: speed {v:.2f} m/s is {side} the {prof.name} limit {par} = {lim:g} m/s "
+                f"{uav} leg {k + 1} of {len(speeds)}: speed {v:.2f} m/s is {side} the {prof.name} limit {par} = {lim:g} m/s "
                 f"(allowed {prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s; override with "
                 f"--speed-min/--speed-max or [mission] speed_min_m_s/speed_max_m_s if the vehicle is set up so)")
 

@@ -71,9 +71,11 @@ def cli() -> None:
 
 
 def _register() -> None:
+    from .export import export_cmd
     from .plan import plan_cmd
 
     cli.add_command(plan_cmd)
+    cli.add_command(export_cmd)
 
 
 _register()

@@ -24,10 +24,12 @@ from .main import EXIT_RUNTIME, handle_errors, setup_logging
 @handle_errors
 def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, quiet):
     """Plan coordinated paths for SCENARIO (a .toml file; default: the
-    built-in paper case 1) and write plan.json, timeline.csv, map.png and
-    convergence.png to the output directory."""
+    built-in paper case 1) and write plan.json, timeline.csv, map.png,
+    convergence.png and the missions of the scenario's [mission] section
+    (see `uavmission export`) to the output directory."""
     from tqdm import tqdm
 
+    from ..mission import MissionError
     from ..output import summary, write_plan_dir
     from ..cost import CoordinationProblem
     from ..planner import build_terrain, check_points, plan
@@ -51,20 +53,26 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
                       callback=progress)
     finally:
         bar.close()
-    write_plan_dir(result, out_dir)
+    mission_error = None
+    try:
+        write_plan_dir(result, out_dir)
+    except MissionError as exc:  # the plan is written; report it, then the error
+        mission_error = exc
     s = summary(result)
     if as_json:
         s["output"] = str(out_dir)
         click.echo(json.dumps(s, indent=2))
     elif not quiet:
-        click.echo(_table(s, out_dir))
+        click.echo(_table(s, out_dir, missions=mission_error is None))
+    if mission_error is not None:
+        raise mission_error
     if not result.feasible:
         click.echo(f"uavmission: error: {sc.name}: no feasible plan (an obstacle is crossed or d_safe is broken); "
                    f"outputs written to {out_dir} for inspection", err=True)
         sys.exit(EXIT_RUNTIME)
 
 
-def _table(s: dict, out_dir: Path) -> str:
+def _table(s: dict, out_dir: Path, missions: bool = True) -> str:
     t = s["terms"]
     lines = [
         f"scenario {s['scenario']}  seed {s['seed']}  {'FEASIBLE' if s['feasible'] else 'NOT FEASIBLE'}",
@@ -78,5 +86,6 @@ def _table(s: dict, out_dir: Path) -> str:
     ]
     for u in s["uavs"]:
         lines.append(f"{u['name']:<12}{u['sysid']:>6}{u['arrival_s']:>12.2f}{u['length_m']:>12.1f}{u['approach_deg']:>14.1f}")
-    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv, map.png, convergence.png)"]
+    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv, map.png, convergence.png"
+                  + (", missions" if missions else "") + ")"]
     return "\n".join(lines)

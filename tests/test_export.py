@@ -1,0 +1,349 @@
+"""Export: the mission files load unchanged in MAVSDK and pymavlink, keep the
+planned timing, follow each autopilot's conventions, and fail cleanly."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink import mavwp
+
+from uavmission.cli.main import cli
+from uavmission.export import export_plan_dir
+from uavmission.formats import read_plan, read_waypoints
+from uavmission.frame import EnuFrame, GeoPoint
+from uavmission.mission import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM,
+                                NAV_WAYPOINT, PROFILES, as_float32, deg_to_e7, e7_to_deg)
+from uavmission.output import write_plan_dir
+from uavmission.planner import plan
+from uavmission.scenario import load_scenario, resolve
+
+CASES = (1, 2, 3, 4)
+
+
+@pytest.fixture(scope="module")
+def paper_plans(tmp_path_factory):
+    """Each paper case planned at its own settings (seed 0), written with its
+    missions (arduplane, the scenario default)."""
+    out = {}
+    for c in CASES:
+        sc = resolve(load_scenario(f"missions/paper-case{c}.toml"))
+        p = plan(sc)
+        d = tmp_path_factory.mktemp(f"case{c}")
+        write_plan_dir(p, d, images=False)
+        out[c] = (p, d)
+    return out
+
+
+@pytest.fixture(scope="module")
+def mavsdk_system():
+    """A MAVSDK ground station connected to a MAVSDK autopilot on loopback:
+    MissionRaw needs a system to exist before it can import a plan."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    gcs = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    gcs.add_any_connection(f"udpin://127.0.0.1:{port}")
+    cfg = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+    cfg.system_id = 42
+    ap = Mavsdk(cfg)
+    ap.add_any_connection(f"udpout://127.0.0.1:{port}")
+    system = gcs.first_autopilot(10.0)
+    assert system is not None, "no MAVSDK autopilot seen on loopback"
+    yield system
+    gcs.destroy()
+    ap.destroy()
+
+
+def mission_of(plan_dir: Path, uav: str) -> list:
+    from uavmission.export import read_plan_json
+    from uavmission.mission import MissionOptions, build_missions, profile
+
+    doc = read_plan_json(plan_dir)
+    man = doc["missions"]
+    opts = MissionOptions(profile=profile(man["profile"]["name"]).with_overrides(
+        speed_min_m_s=man["profile"]["speed_min_m_s"], speed_max_m_s=man["profile"]["speed_max_m_s"]),
+        alt_frame=man["alt_frame"], end_action=man["end_action"], takeoff=man["takeoff"],
+        target_layer_m=man["target_layer_m"])
+    return {m.uav: m for m in build_missions(doc, opts)}[uav]
+
+
+def invoke(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+# ------------------------------------------------------------ independent parsers
+
+@pytest.mark.parametrize("case", CASES)
+def test_plan_files_import_in_mavsdk_with_the_same_items(paper_plans, mavsdk_system, case):
+    from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+
+    p, d = paper_plans[case]
+    mr = MissionRaw(mavsdk_system)
+    for u in p.scenario.doc.uav:
+        m = mission_of(d, u.name)
+        got = mr.import_qgroundcontrol_mission_from_string((d / f"{u.name}.plan").read_text()).mission_items
+        want = m.item_after_home()  # a .plan holds home in plannedHomePosition, not in its items
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            assert (g.command, g.frame, g.autocontinue) == (w.command, w.frame, w.autocontinue)
+            assert (g.x, g.y) == (w.x, w.y)  # positions to the 1e-7 degree
+            assert abs(e7_to_deg(g.x) - w.lat_deg) <= 1e-7 and abs(e7_to_deg(g.y) - w.lon_deg) <= 1e-7
+            assert g.z == as_float32(w.alt_m)
+            for gv, wv in zip((g.param1, g.param2, g.param3, g.param4), w.params):
+                assert gv == as_float32(wv)  # speeds (param2 of DO_CHANGE_SPEED) exact
+        speeds = [g.param2 for g in got if g.command == DO_CHANGE_SPEED]
+        assert speeds == [as_float32(v) for v in m.leg_speeds_m_s]
+        assert len(speeds) == p.scenario.doc.path.free_waypoints + 1
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_waypoints_files_load_in_pymavlink_with_the_same_items(paper_plans, case):
+    p, d = paper_plans[case]
+    for u in p.scenario.doc.uav:
+        m = mission_of(d, u.name)
+        loader = mavwp.MAVWPLoader()
+        n = loader.load(str(d / f"{u.name}.waypoints"))
+        assert n == len(m.items)  # ArduPilot: row 0 is home and part of the mission
+        for i, w in enumerate(m.items):
+            g = loader.wp(i)
+            assert (g.seq, g.command, g.frame, g.autocontinue) == (i, w.command, w.frame, w.autocontinue)
+            assert abs(g.x - w.lat_deg) < 0.5e-7 and abs(g.y - w.lon_deg) < 0.5e-7
+            assert deg_to_e7(g.x) == w.x and deg_to_e7(g.y) == w.y
+            assert as_float32(g.z) == as_float32(w.alt_m)
+            assert [as_float32(v) for v in (g.param1, g.param2, g.param3, g.param4)] == \
+                [as_float32(v) for v in w.params]
+
+
+# ------------------------------------------------------------------ timing
+
+def point_mass_times(path: Path, frame: EnuFrame) -> np.ndarray:
+    """Times a point mass holding each DO_CHANGE_SPEED value reaches the
+    NAV_WAYPOINTs after the start, flying the file as pymavlink reads it."""
+    loader = mavwp.MAVWPLoader()
+    loader.load(str(path))
+    items = [loader.wp(i) for i in range(1, loader.count())]  # row 0: home
+    nav = [it for it in items if it.command == NAV_WAYPOINT]
+    t, times, speed = 0.0, [0.0], None
+    pos = frame.horizontal_to_enu(nav[0].x, nav[0].y)
+    for it in items[items.index(nav[0]) + 1:]:
+        if it.command == DO_CHANGE_SPEED:
+            speed = it.param2
+        elif it.command == NAV_WAYPOINT:
+            nxt = frame.horizontal_to_enu(it.x, it.y)
+            t += math.hypot(nxt[0] - pos[0], nxt[1] - pos[1]) / speed
+            times.append(t)
+            pos = nxt
+    return np.array(times)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_point_mass_on_the_speed_schedule_keeps_the_simulated_times(paper_plans, case):
+    p, d = paper_plans[case]
+    arrivals = []
+    for j, u in enumerate(p.scenario.doc.uav):
+        t = point_mass_times(d / f"{u.name}.waypoints", p.scenario.frame)
+        sim = p.paths.t_s[j]
+        assert t.shape == sim.shape
+        assert np.max(np.abs(t - sim)) < 0.5
+        arrivals.append(t[-1])
+    arrivals = np.array(arrivals)
+    # Time on target: after refinement the UAVs arrive together.
+    assert 100.0 * (arrivals.max() - arrivals.min()) / arrivals.max() <= 0.1
+    assert p.arrival_spread_pct <= 0.1
+
+
+# ------------------------------------------------------------------ profiles
+
+def test_ardupilot_has_home_at_seq0_and_px4_has_none(paper_plans, tmp_path):
+    p, d = paper_plans[1]
+    for name in PROFILES:
+        out = tmp_path / name
+        missions, _ = export_plan_dir(d, out, vehicle=name, speed_max_m_s=25.0)
+        for m, u in zip(missions, p.scenario.doc.uav):
+            doc = json.loads((out / f"{u.name}.plan").read_text())
+            assert doc["mission"]["firmwareType"] == m.profile.mav_autopilot
+            home = doc["mission"]["plannedHomePosition"]
+            first = m.items[0]
+            start = p.scenario.frame.horizontal_to_geodetic(*p.paths.waypoints_m[m.sysid - 1, 0])
+            if m.profile.autopilot == "ardupilot":
+                assert (first.seq, first.command, first.frame, first.kind) == (0, NAV_WAYPOINT, FRAME_GLOBAL, "home")
+                assert [first.lat_deg, first.lon_deg, first.alt_m] == pytest.approx(home, abs=1e-7)
+                assert len(doc["mission"]["items"]) == len(m.items) - 1
+                assert read_plan(out / f"{u.name}.plan").items[0].kind == "home"  # re-inserted on reading
+            else:
+                assert all(it.kind != "home" for it in m.items)
+                assert first.kind == "start" and first.seq == 0
+                assert len(doc["mission"]["items"]) == len(m.items)
+                assert read_waypoints(out / f"{u.name}.waypoints", home_item=False).items[0].command == NAV_WAYPOINT
+            assert first.lat_deg == pytest.approx(start[0], abs=1e-7)
+
+
+def test_arduplane_speeds_stay_within_airspeed_limits(paper_plans):
+    lim = PROFILES["arduplane"]
+    for c in CASES:
+        p, d = paper_plans[c]
+        for u in p.scenario.doc.uav:
+            m = mission_of(d, u.name)
+            for it in m.items:
+                if it.command == DO_CHANGE_SPEED:
+                    assert it.param1 == 0.0  # airspeed: the only type ArduPlane takes as a target
+                    assert lim.speed_min_m_s <= it.param2 <= lim.speed_max_m_s
+
+
+def test_a_speed_outside_the_limits_is_an_error_naming_uav_leg_and_limit(paper_plans, tmp_path):
+    p, d = paper_plans[1]
+    work = tmp_path / "plan"
+    shutil.copytree(d, work)
+    before = {f.name: f.read_bytes() for f in work.iterdir()}
+    r = invoke("export", work, "--vehicle", "px4-multicopter")
+    assert r.exit_code == 2, r.output
+    assert "MPC_XY_VEL_MAX = 12 m/s" in r.stderr and "leg 1 of 4" in r.stderr and "uav1" in r.stderr
+    assert "Traceback" not in r.output
+    r = invoke("export", work, "--speed-max", "14")
+    assert r.exit_code == 2
+    assert "speed_max_m_s (override) = 14 m/s" in r.stderr
+    # Nothing was touched by the failed exports.
+    assert {f.name: f.read_bytes() for f in work.iterdir()} == before
+    # With the vehicle's real limit given, it exports.
+    r = invoke("export", work, "--vehicle", "px4-multicopter", "--speed-max", "20", "-q")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_alt_frames_and_layered_loiter(paper_plans, tmp_path):
+    p, d = paper_plans[2]
+    rel, _ = export_plan_dir(d, tmp_path / "rel", alt_frame="rel", target_layer_m=25.0)
+    amsl, _ = export_plan_dir(d, tmp_path / "amsl", alt_frame="amsl")
+    for j, (mr, ma) in enumerate(zip(rel, amsl)):
+        nav_r = [it for it in mr.items if it.kind in ("start", "waypoint")]
+        nav_a = [it for it in ma.items if it.kind in ("start", "waypoint")]
+        assert {it.frame for it in nav_r} == {FRAME_GLOBAL_RELATIVE_ALT}
+        assert {it.frame for it in nav_a} == {FRAME_GLOBAL}
+        for a, b in zip(nav_r, nav_a):
+            assert b.alt_m == pytest.approx(a.alt_m + mr.home_alt_m, abs=1e-3)
+        loiter = mr.items[-1]
+        assert loiter.command == NAV_LOITER_UNLIM
+        assert loiter.alt_m == pytest.approx(nav_r[0].alt_m + 25.0 * j, abs=1e-3)
+    alts = [m.items[-1].alt_m + m.home_alt_m for m in rel]
+    assert len(set(np.round(alts, 3))) == len(alts)  # every UAV on its own layer at the target
+
+
+# ------------------------------------------------------------------ files and errors
+
+def test_manifest_lists_files_sysids_profile_and_times(paper_plans):
+    p, d = paper_plans[3]
+    man = json.loads((d / "plan.json").read_text())["missions"]
+    assert man["profile"]["name"] == "arduplane"
+    for j, (u, mu) in enumerate(zip(p.scenario.doc.uav, man["uavs"])):
+        assert (mu["name"], mu["sysid"], mu["profile"]) == (u.name, u.sysid, "arduplane")
+        assert mu["files"] == {"plan": f"{u.name}.plan", "waypoints": f"{u.name}.waypoints"}
+        assert all((d / f).is_file() for f in mu["files"].values())
+        assert mu["planned_start_s"] == 0.0
+        assert mu["planned_arrival_s"] == pytest.approx(p.paths.arrival_s[j], abs=1e-5)
+        items = read_plan(d / mu["files"]["plan"]).items
+        assert items[mu["start_seq"]].command == DO_CHANGE_SPEED  # first coordinated item
+        assert items[mu["start_seq"] - 1].command == NAV_WAYPOINT
+    assert man["geojson"] == "mission.geojson"
+
+
+def test_geojson_is_rfc7946_lon_lat(paper_plans):
+    p, d = paper_plans[1]
+    doc = json.loads((d / "mission.geojson").read_text())
+    assert doc["type"] == "FeatureCollection" and "crs" not in doc
+    lines = [f for f in doc["features"] if f["geometry"]["type"] == "LineString"]
+    assert [f["properties"]["uav"] for f in lines] == [u.name for u in p.scenario.doc.uav]
+    for j, f in enumerate(lines):
+        lat, lon = p.scenario.frame.horizontal_to_geodetic(p.paths.waypoints_m[j, :, 0], p.paths.waypoints_m[j, :, 1])
+        np.testing.assert_allclose(np.array(f["geometry"]["coordinates"]), np.c_[lon, lat], atol=1e-7)
+    points = [f for f in doc["features"] if f["geometry"]["type"] == "Point" and "uav" in f["properties"]]
+    assert len(points) == sum(p.paths.waypoints_m.shape[1] for _ in p.scenario.doc.uav)
+    for f in points:
+        assert set(f["properties"]) >= {"uav", "sysid", "seq", "t_s", "speed_m_s"}
+        assert f["properties"]["speed_m_s"] > 0
+    target = [f for f in doc["features"] if f["properties"].get("kind") == "target" and "uav" not in f["properties"]]
+    assert len(target) == 1
+    t = json.loads((d / "plan.json").read_text())["target"]
+    assert target[0]["geometry"]["coordinates"] == pytest.approx([t["lon_deg"], t["lat_deg"]])
+
+
+def test_reexport_replaces_files_and_drops_formats_not_asked_for(paper_plans, tmp_path):
+    p, d = paper_plans[4]
+    work = tmp_path / "plan"
+    shutil.copytree(d, work)
+    r = invoke("export", work, "--vehicle", "px4-fixedwing", "--formats", "plan", "--alt-frame", "amsl", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads((work / "uav1.plan").read_text())["mission"]["firmwareType"] == 12
+    assert not (work / "uav1.waypoints").exists() and not (work / "mission.geojson").exists()
+    man = json.loads((work / "plan.json").read_text())["missions"]
+    assert man["profile"]["name"] == "px4-fixedwing" and man["formats"] == ["plan"]
+    assert list(tmp_path.glob(".*.tmp")) == []
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("missing", "no such plan directory"),
+    ("no-plan-json", "plan.json: missing"),
+    ("bad-json", "not valid JSON"),
+    ("schema", "expected 'uavmission.plan/1'"),
+    ("edited-time", "the plan was edited or damaged"),
+])
+def test_a_missing_or_damaged_plan_directory_exits_2(paper_plans, tmp_path, damage, message):
+    _, d = paper_plans[1]
+    work = tmp_path / "plan"
+    if damage != "missing":
+        shutil.copytree(d, work)
+    pj = work / "plan.json"
+    if damage == "no-plan-json":
+        pj.unlink()
+    elif damage == "bad-json":
+        pj.write_text(pj.read_text()[:-200])
+    elif damage == "schema":
+        doc = json.loads(pj.read_text())
+        doc["schema"] = "something/else"
+        pj.write_text(json.dumps(doc))
+    elif damage == "edited-time":
+        doc = json.loads(pj.read_text())
+        doc["uavs"][1]["waypoints"][2]["t_s"] += 30.0
+        pj.write_text(json.dumps(doc))
+    r = invoke("export", work)
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr
+    assert "Traceback" not in r.output
+
+
+def test_unknown_profile_and_format_exit_2(paper_plans):
+    _, d = paper_plans[1]
+    r = invoke("export", d, "--vehicle", "arducoptr")
+    assert r.exit_code == 2 and "arducoptr" in r.output
+    r = invoke("export", d, "--formats", "plan,kml")
+    assert r.exit_code == 2 and "unknown format 'kml'" in r.stderr
+
+
+# ------------------------------------------------------------------ coordinates
+
+_FRAME = EnuFrame(GeoPoint(37.20, 25.60, 0.0))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-5000.0, 5000.0), st.floats(-5000.0, 5000.0))
+def test_enu_to_mavlink_integer_degrees_and_back_within_1_cm(e, n):
+    lat, lon = _FRAME.horizontal_to_geodetic(e, n)
+    lat_q, lon_q = e7_to_deg(deg_to_e7(float(lat))), e7_to_deg(deg_to_e7(float(lon)))
+    e2, n2 = _FRAME.horizontal_to_enu(lat_q, lon_q)
+    assert math.hypot(float(e2) - e, float(n2) - n) < 0.01
+
+
+def test_degrees_are_rounded_not_truncated():
+    assert deg_to_e7(25.59999996) == 255999999 + 1
+    assert deg_to_e7(-25.59999996) == -256000000
+    assert deg_to_e7(37.20000004) == 372000000

@@ -1,0 +1,67 @@
+"""``uavmission export``: regenerate the missions of a plan directory."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from .main import handle_errors, setup_logging
+
+PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
+
+
+@click.command("export")
+@click.argument("plan_dir", type=click.Path(path_type=Path))
+@click.option("--vehicle", type=click.Choice(PROFILE_NAMES),
+              help="Vehicle profile [default: the scenario's [mission] profile].")
+@click.option("--formats", help="Comma-separated: plan,waypoints,geojson [default: the scenario's].")
+@click.option("--alt-frame", type=click.Choice(["rel", "amsl"]),
+              help="Altitudes relative to home (MAV_FRAME_GLOBAL_RELATIVE_ALT) or above mean sea level "
+                   "(MAV_FRAME_GLOBAL).")
+@click.option("--end-action", type=click.Choice(["loiter", "rtl", "none"]), help="What each UAV does at the target.")
+@click.option("--takeoff/--no-takeoff", default=None, help="Start each mission with a NAV_TAKEOFF.")
+@click.option("--target-layer", "target_layer_m", type=click.FloatRange(0, 500),
+              help="Altitude step (m) between UAVs at the target.")
+@click.option("--speed-min", "speed_min_m_s", type=click.FloatRange(min=0, min_open=True),
+              help="The vehicle's minimum speed (m/s) if not the firmware default.")
+@click.option("--speed-max", "speed_max_m_s", type=click.FloatRange(min=0, min_open=True),
+              help="The vehicle's maximum speed (m/s) if not the firmware default.")
+@click.option("--acceptance-radius", "acceptance_radius_m", type=click.FloatRange(min=0, min_open=True),
+              help="Waypoint acceptance radius (m).")
+@click.option("--loiter-radius", "loiter_radius_m", type=click.FloatRange(min=0), help="Loiter radius (m).")
+@click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path),
+              help="Output directory [default: PLAN_DIR].")
+@click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON.")
+@click.option("-v", "--verbose", count=True, help="More log output.")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+@handle_errors
+def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, target_layer_m, speed_min_m_s,
+               speed_max_m_s, acceptance_radius_m, loiter_radius_m, output, as_json, verbose, quiet):
+    """Write the per-UAV missions of PLAN_DIR (made by `uavmission plan`):
+    <uav>.plan, <uav>.waypoints, mission.geojson, and the manifest in
+    plan.json, without re-optimising."""
+    from ..export import export_plan_dir
+
+    setup_logging(verbose, quiet)
+    fmts = None if formats is None else [f for f in formats.split(",") if f.strip()]
+    missions, written = export_plan_dir(
+        plan_dir, output, formats=fmts, vehicle=vehicle, alt_frame=alt_frame, end_action=end_action,
+        takeoff=takeoff, target_layer_m=target_layer_m, speed_min_m_s=speed_min_m_s, speed_max_m_s=speed_max_m_s,
+        acceptance_radius_m=acceptance_radius_m, loiter_radius_m=loiter_radius_m)
+    out_dir = plan_dir if output is None else output
+    if as_json:
+        doc = json.loads((out_dir / "plan.json").read_text(encoding="utf-8"))
+        click.echo(json.dumps(doc["missions"], indent=2))
+        return
+    if quiet:
+        return
+    p = missions[0].profile
+    click.echo(f"{p.name} ({p.autopilot}), speeds {p.speed_min_m_s:g}..{p.speed_max_m_s:g} m/s, "
+               f"alt frame {missions[0].alt_frame}")
+    click.echo(f"{'uav':<12}{'sysid':>6}{'items':>7}{'start_seq':>11}{'arrival_s':>11}  legs (m/s)")
+    for m in missions:
+        legs = " ".join(f"{v:.2f}" for v in m.leg_speeds_m_s)
+        click.echo(f"{m.uav:<12}{m.sysid:>6}{len(m.items):>7}{m.start_seq:>11}{m.arrival_s:>11.2f}  {legs}")
+    click.echo(f"written to {out_dir}/: " + ", ".join(p.name for p in written))
