@@ -347,3 +347,16 @@ def test_degrees_are_rounded_not_truncated():
     assert deg_to_e7(25.59999996) == 255999999 + 1
     assert deg_to_e7(-25.59999996) == -256000000
     assert deg_to_e7(37.20000004) == 372000000
+
+
+def test_takeoff_comes_first_and_shifts_the_coordinated_start(paper_plans, tmp_path):
+    from uavmission.mission import NAV_TAKEOFF
+
+    _, d = paper_plans[1]
+    plain, _ = export_plan_dir(d, tmp_path / "a")
+    with_to, _ = export_plan_dir(d, tmp_path / "b", takeoff=True, vehicle="arduplane")
+    for a, b in zip(plain, with_to):
+        assert b.items[1].command == NAV_TAKEOFF and b.items[1].param1 == 15.0  # after home, pitch 15 deg
+        assert b.start_seq == a.start_seq + 1
+        assert b.items[b.start_seq].command == DO_CHANGE_SPEED
+        assert [it.wire() for it in b.items[2:]] == [it.wire() for it in a.items[1:]]
