@@ -85,11 +85,19 @@ def invoke(*args):
 
 # ------------------------------------------------------------ independent parsers
 
+def same_float32(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == as_float32(b)
+
+
+@pytest.mark.parametrize("vehicle", ["arduplane", "px4-fixedwing"])
 @pytest.mark.parametrize("case", CASES)
-def test_plan_files_import_in_mavsdk_with_the_same_items(paper_plans, mavsdk_system, case):
+def test_plan_files_import_in_mavsdk_with_the_same_items(paper_plans, mavsdk_system, case, vehicle, tmp_path):
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
 
     p, d = paper_plans[case]
+    if vehicle != "arduplane":  # the scenario's profile; others re-exported
+        export_plan_dir(d, tmp_path, vehicle=vehicle, alt_frame="amsl")
+        d = tmp_path
     mr = MissionRaw(mavsdk_system)
     for u in p.scenario.doc.uav:
         m = mission_of(d, u.name)
@@ -102,7 +110,7 @@ def test_plan_files_import_in_mavsdk_with_the_same_items(paper_plans, mavsdk_sys
             assert abs(e7_to_deg(g.x) - w.lat_deg) <= 1e-7 and abs(e7_to_deg(g.y) - w.lon_deg) <= 1e-7
             assert g.z == as_float32(w.alt_m)
             for gv, wv in zip((g.param1, g.param2, g.param3, g.param4), w.params):
-                assert gv == as_float32(wv)  # speeds (param2 of DO_CHANGE_SPEED) exact
+                assert same_float32(gv, wv)  # speeds (param2 of DO_CHANGE_SPEED) exact; PX4's yaw NaN
         speeds = [g.param2 for g in got if g.command == DO_CHANGE_SPEED]
         assert speeds == [as_float32(v) for v in m.leg_speeds_m_s]
         assert len(speeds) == p.scenario.doc.path.free_waypoints + 1
