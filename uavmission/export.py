@@ -135,6 +135,7 @@ def manifest(doc: dict[str, Any], missions: list[Mission], options: MissionOptio
             files["waypoints"] = f"{m.uav}.waypoints"
         uavs.append({
             "name": m.uav, "sysid": m.sysid, "profile": m.profile.name, "autopilot": m.profile.autopilot,
+            "alt_frame": m.alt_frame,
             "files": files, "items": len(m.items), "start_seq": m.start_seq,
             "planned_start_s": 0.0, "planned_arrival_s": round(m.arrival_s, 6),
             "home": {"lat_deg": m.home_lat_deg, "lon_deg": m.home_lon_deg, "alt_m": m.home_alt_m},

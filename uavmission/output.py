@@ -22,7 +22,7 @@ import numpy as np
 
 from . import __version__
 from .errors import OutputError
-from .planner import Plan
+from .planner import Plan, mission_separation_m
 
 PLAN_SCHEMA = "uavmission.plan/1"
 TIMELINE_COLUMNS = ("t_s", "uav", "east_m", "north_m", "lat_deg", "lon_deg", "alt_m", "speed_m_s")
@@ -46,6 +46,8 @@ def summary(plan: Plan) -> dict[str, Any]:
         "arrival_spread_pct": _f(plan.arrival_spread_pct, 4),
         "arrival_spread_optimizer_pct": _f(_spread_pct(plan.problem.decode(plan.result.x).arrival_s), 4),
         "min_separation_m": _f(sep, 2),
+        # As the missions fly it: each leg at its mean speed.
+        "min_separation_missions_m": _f(mission_separation_m(plan.problem, plan.x), 2),
         "d_safe_m": plan.scenario.doc.coordination.d_safe_m,
         "terminal_radius_m": _f(plan.scenario.terminal_radius_m, 2),
         "generations_to_feasible": ff,
@@ -114,7 +116,8 @@ def plan_document(plan: Plan) -> dict[str, Any]:
         "generator": f"uavmission {__version__}",
         "scenario": {
             "name": sc.name,
-            "file": None if sc.loaded.path is None else str(sc.loaded.path),
+            # Absolute: export and validate rebuild the terrain from anywhere.
+            "file": None if sc.loaded.path is None else str(Path(sc.loaded.path).resolve()),
             "resolved": sc.doc.model_dump(mode="json"),
         },
         "frame": {"type": "ENU", "origin": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "alt_m": o.alt_m},

@@ -109,6 +109,15 @@ class Plan:
 TOT_TOLERANCE_S = 0.1  # arrivals within this count as together (issue: time on target)
 
 
+def mission_separation_m(problem: CoordinationProblem, x: np.ndarray) -> float:
+    """Smallest separation outside the terminal zone, on the planner's time
+    grid, when each leg is flown at its mean speed (what the exported
+    missions command) instead of the planned linear speed ramp."""
+    tl = simulate(problem.decode(x), problem.dt_s, tuple(str(j) for j in range(problem.n_uav)),
+                  mission_speeds=True)
+    return min_separation_m(tl, problem.target, problem.terminal_radius_m)
+
+
 def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50):
     """Re-time the best few feasible individuals of the final population and
     keep the one that costs least after refinement: the optimiser's best may
@@ -123,10 +132,12 @@ def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50
         seen.append(pop[i])
         r = time_on_target(problem, pop[i])
         terms = problem.terms(r.x[None])
-        # Feasible first, then arriving together (the point of the
-        # refinement), then cost.
-        key = (not bool(problem.feasible(terms)[0]), r.spread_after_s > TOT_TOLERANCE_S,
-               float(problem.cost(terms)[0]))
+        feasible = bool(problem.feasible(terms)[0])
+        # Feasible first, then kept apart as the missions fly it (each leg
+        # at its mean speed, not the planned ramp), then arriving together
+        # (the point of the refinement), then cost.
+        flown_apart = feasible and mission_separation_m(problem, r.x) >= problem.d_safe_m
+        key = (not feasible, not flown_apart, r.spread_after_s > TOT_TOLERANCE_S, float(problem.cost(terms)[0]))
         if best is None or key < best[0]:
             best = (key, r)
         if len(seen) >= n_try:
@@ -161,5 +172,10 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
         log.info("%s: time-on-target refinement: %s", sc.name, refinement.message)
     paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
+    flown = mission_separation_m(problem, x)
+    if result.feasible and flown < problem.d_safe_m:
+        warnings.warn(f"{sc.name}: flown at the missions' constant leg speeds, two UAVs come within "
+                      f"{flown:.0f} m < d_safe = {problem.d_safe_m:g} m outside the terminal zone",
+                      InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s)

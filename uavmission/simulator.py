@@ -41,8 +41,14 @@ class Timeline:
         return {k: getattr(self, k)[sel] for k in ("t_s", "east_m", "north_m", "speed_m_s", "leg")}
 
 
-def simulate(paths: Paths, dt_s: float, names: tuple[str, ...]) -> Timeline:
-    """Fly ``paths`` with time step ``dt_s``; see the module docstring."""
+def simulate(paths: Paths, dt_s: float, names: tuple[str, ...], *, mission_speeds: bool = False) -> Timeline:
+    """Fly ``paths`` with time step ``dt_s``; see the module docstring.
+
+    ``mission_speeds``: fly each leg at one constant speed, its mean (leg
+    length / leg duration), as a vehicle does that holds the mission's
+    DO_CHANGE_SPEED values; it reaches every waypoint at the same time, but
+    lies up to ``|v_b - v_a| T / 8`` along the leg from the planned ramp.
+    """
     wp, v, t_wp = paths.waypoints_m, paths.speeds_m_s, paths.t_s
     n_uav, n_wp = v.shape
     n_leg = n_wp - 1
@@ -56,6 +62,8 @@ def simulate(paths: Paths, dt_s: float, names: tuple[str, ...]) -> Timeline:
         tau = t - t_wp[j, leg]
         dur = paths.leg_duration_s[j, leg]
         va, vb = v[j, leg], v[j, leg + 1]
+        if mission_speeds:
+            va = vb = np.where(dur > 0, paths.leg_length_m[j, leg] / np.where(dur > 0, dur, 1.0), va)
         acc = np.where(dur > 0, (vb - va) / np.where(dur > 0, dur, 1.0), 0.0)
         s = va * tau + 0.5 * acc * tau * tau
         length = paths.leg_length_m[j, leg]

@@ -73,9 +73,11 @@ def cli() -> None:
 def _register() -> None:
     from .export import export_cmd
     from .plan import plan_cmd
+    from .validate import validate_cmd
 
     cli.add_command(plan_cmd)
     cli.add_command(export_cmd)
+    cli.add_command(validate_cmd)
 
 
 _register()

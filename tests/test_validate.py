@@ -1,0 +1,572 @@
+"""``uavmission validate``: the mission files on disk, recorded timelines and
+flight logs checked against the plan (real plans, real files, real MAVLink).
+
+The four paper cases are planned once per session; a test that edits a plan
+directory works on a copy.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uavmission.cli.main import cli
+from uavmission.output import TIMELINE_COLUMNS, write_plan_dir
+from uavmission.planner import plan as run_plan
+from uavmission.scenario import load_scenario, resolve
+from uavmission.validate import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning,
+                                 MissionFilesDifferWarning, ReflyModel, Thresholds, TimelineFileError,
+                                 TrackGapWarning, load_plan, read_flight_log, refly_plan, validate_plan_dir)
+
+REPO = Path(__file__).resolve().parent.parent
+MISSIONS = REPO / "missions"
+LOGS = REPO.parent / "shared" / "data" / "logs"
+REAL_LOGS = ("flight.tlog", "flight_logs.tlog", "vtol.tlog", "test.BIN", "sample_px4_events.ulg")
+ISLAND = (-4000.0, -500.0)  # on the big western island of the paper's terrain (see test_cli.py)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+T_EPOCH_S = 1_700_000_000.0
+
+
+def invoke(*args) -> Result:
+    return CliRunner().invoke(cli, ["validate", *(str(a) for a in args)])
+
+
+def assert_input_error(r: Result, *fragments: str) -> str:
+    assert r.exit_code == 2, (r.exit_code, r.output)
+    assert isinstance(r.exception, SystemExit), repr(r.exception)
+    assert "Traceback" not in r.stderr
+    for f in fragments:
+        assert f in r.stderr, f"{f!r} not in stderr:\n{r.stderr}"
+    return r.stderr
+
+
+@pytest.fixture(scope="session")
+def paper_plans(tmp_path_factory) -> dict[int, Path]:
+    """Plan directories of the paper's four cases (their own seeds), with missions."""
+    root = tmp_path_factory.mktemp("paper")
+    out = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for case in (1, 2, 3, 4):
+            sc = resolve(load_scenario(MISSIONS / f"paper-case{case}.toml"))
+            write_plan_dir(run_plan(sc), root / f"case{case}", images=False)
+            out[case] = root / f"case{case}"
+    return out
+
+
+@pytest.fixture
+def case1(paper_plans, tmp_path) -> Path:
+    """A copy of paper case 1's plan directory, free to edit."""
+    dst = tmp_path / "case1"
+    shutil.copytree(paper_plans[1], dst)
+    return dst
+
+
+def edit_plan_file(path: Path, edit) -> None:
+    """Edit a .plan file as a person would: load the JSON, change items, save."""
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    edit(doc["mission"]["items"])
+    path.write_text(json.dumps(doc, indent=4) + "\n", encoding="utf-8")
+
+
+def nav_items(items: list[dict]) -> list[dict]:
+    return [it for it in items if it["command"] == 16]
+
+
+def speed_items(items: list[dict]) -> list[dict]:
+    return [it for it in items if it["command"] == 178]
+
+
+def json_report(r: Result) -> dict:
+    """stdout as strict JSON (no NaN or Infinity)."""
+    def bad(c):
+        raise AssertionError(f"{c} in the JSON report")
+    return json.loads(r.stdout, parse_constant=bad)
+
+
+def check(doc: dict, subject: str, name: str) -> dict:
+    if "/" in subject or subject == "all":
+        return next(c for c in doc["fleet"] if c["subject"] == subject and c["check"] == name)
+    u = next(u for u in doc["uavs"] if u["name"] == subject)
+    return next(c for c in u["checks"] if c["check"] == name)
+
+
+# --------------------------------------------------------------- a tlog writer
+
+def write_tlog(plan_dir: Path, path: Path, *, rate_hz: float = 2.0, lead_s: float = 20.0,
+               drop_s: tuple[float, float] | None = None, mission_current: bool = True,
+               boot_offsets_s=(100.0, 250.0, 50.0)) -> Path:
+    """A telemetry log of the re-flown missions as a ground station records it:
+    each MAVLink 2 packet (GLOBAL_POSITION_INT at ``rate_hz``, HEARTBEAT and
+    MISSION_CURRENT at 1 Hz, MISSION_ITEM_REACHED at each waypoint, a GCS
+    heartbeat) after its 8-byte big-endian microsecond timestamp.  The UAVs
+    approach their start points for ``lead_s`` before the coordinated start;
+    ``drop_s`` leaves out the messages of that time window."""
+    plan = load_plan(plan_dir)
+    tl, legs = refly_plan(plan, ReflyModel(dt_s=1.0 / rate_hz))
+    out: list[tuple[float, bytes]] = []
+    gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    for j, u in enumerate(plan.uavs):
+        tr, lg = tl.of(j), legs[j]
+        mav = mavlink.MAVLink(None, srcSystem=u.sysid, srcComponent=1)
+
+        def pack(msg, mav=mav) -> bytes:
+            b = msg.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            return b
+
+        d = (lg.points_m[1] - lg.points_m[0]) / np.hypot(*(lg.points_m[1] - lg.points_m[0]))
+        v0 = lg.speeds_m_s[0]
+        tb = -np.arange(int(lead_s * rate_hz), 0, -1) / rate_hz
+        t = np.concatenate([tb, tr["t_s"]])
+        e = np.concatenate([lg.points_m[0, 0] + d[0] * v0 * tb, tr["east_m"]])
+        n = np.concatenate([lg.points_m[0, 1] + d[1] * v0 * tb, tr["north_m"]])
+        alt = np.concatenate([np.full(tb.size, lg.alt_m[0]), tr["alt_m"]])
+        lat, lon = plan.frame.horizontal_to_geodetic(e, n)
+        vx, vy = np.gradient(e, t), np.gradient(n, t)
+        wp_t = [0.0] + [float(tr["t_s"][np.argmin(np.hypot(tr["east_m"] - p[0], tr["north_m"] - p[1]))])
+                        for p in lg.points_m[1:]]
+        last_hb = -np.inf
+        for i in range(t.size):
+            if t[i] - last_hb >= 1.0:
+                last_hb = t[i]
+                out.append((t[i], pack(mav.heartbeat_encode(1, 3, 0x81, 10, 4))))  # fixed wing, ArduPilot, AUTO
+                if mission_current:
+                    done = sum(1 for w in wp_t[1:] if w <= t[i])
+                    seq = u.start_seq - 1 if t[i] < 0 else u.start_seq + 1 + 2 * min(done, lg.n_leg - 1)
+                    out.append((t[i] + 0.001, pack(mav.mission_current_encode(int(seq)))))
+            boot_ms = int(round((boot_offsets_s[j] + lead_s + t[i]) * 1000))
+            out.append((t[i] + 0.002, pack(mav.global_position_int_encode(
+                boot_ms, int(round(lat[i] * 1e7)), int(round(lon[i] * 1e7)), int(round(alt[i] * 1000)),
+                int(round((alt[i] - u.home_alt_m) * 1000)), int(vx[i] * 100), int(vy[i] * 100), 0, 0))))
+        for k, w in enumerate(wp_t):
+            out.append((w + 0.003, pack(mav.mission_item_reached_encode(int(lg.nav_seq[k])))))
+    for s in range(-int(lead_s), int(tl.t_s.max()) + 2):
+        out.append((s + 0.5, gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs)))
+    out.sort(key=lambda x: x[0])
+    with open(path, "wb") as f:
+        for t_s, buf in out:
+            if drop_s is not None and drop_s[0] <= t_s < drop_s[1]:
+                continue
+            f.write(struct.pack(">Q", int(round((T_EPOCH_S + t_s) * 1e6))) + buf)
+    return path
+
+
+@pytest.fixture
+def case1_tlog(case1, tmp_path) -> Path:
+    return write_tlog(case1, tmp_path / "flight.tlog")
+
+
+# ------------------------------------------------------- the paper's missions
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_unmodified_paper_missions_pass(paper_plans, case):
+    r = invoke(paper_plans[case], "--json", "--no-plot")
+    doc = json_report(r)
+    assert [c for c in doc["failed"]] == []
+    assert r.exit_code == 0, r.output
+    for u in doc["uavs"]:
+        # The files reproduce the planned waypoint times and the planned path.
+        assert check(doc, u["name"], "timing")["value"] < 0.01
+        assert check(doc, u["name"], "cross_track")["value"] < 0.1
+        assert all(w["t_flown_s"] is not None for w in u["waypoints"])
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_plans_pass_against_their_own_timeline(paper_plans, case):
+    """timeline.csv checked as a recorded timeline: the plan against itself."""
+    plan_dir = paper_plans[case]
+    report = validate_plan_dir(plan_dir, timeline=plan_dir / "timeline.csv")
+    assert report.passed, [c.message for c in report.failures]
+    doc = json.loads((plan_dir / "plan.json").read_text())
+    sep = min(c.value for c in report.fleet if c.check == "separation")
+    # The same sampling as the planner: its own minimum separation.
+    assert sep == pytest.approx(doc["summary"]["min_separation_m"], abs=0.01)
+
+
+def test_validation_png_is_written(case1):
+    r = invoke(case1)
+    assert r.exit_code == 0, r.output
+    assert (case1 / "validation.png").read_bytes()[:8] == PNG_SIGNATURE
+    assert list(case1.parent.glob(".*.tmp")) == []
+    assert "all 19 checks pass" in r.stdout
+
+
+# ------------------------------------------------------- hand-edited missions
+
+def test_leg_speed_20_percent_off_fails_timing_and_names_uav_and_leg(case1):
+    def faster(items):
+        sp = speed_items(items)[2]  # leg 2's DO_CHANGE_SPEED
+        sp["params"][1] *= 1.2
+
+    edit_plan_file(case1 / "uav2.plan", faster)
+    r = invoke(case1, "--json", "--no-plot")
+    assert r.exit_code == 3, r.output
+    doc = json_report(r)
+    timing = check(doc, "uav2", "timing")
+    assert not timing["passed"]
+    assert timing["where"]["leg"] == 2
+    assert "uav2" in timing["message"] and "leg 2" in timing["message"]
+    # 20 % faster on leg 2: it takes 1/6 less than planned, and uav2 is that early from there on.
+    plan = load_plan(case1)
+    t = plan.uavs[1].t_s
+    assert timing["value"] == pytest.approx((t[3] - t[2]) / 6.0, abs=0.05)
+    for other in ("uav1", "uav3"):
+        assert check(doc, other, "timing")["passed"]
+    assert check(doc, "uav2", "speed")["passed"]  # 20 % more is still within the profile: timing catches it
+    assert not check(doc, "all", "arrival_spread")["passed"]
+    # The table names the UAV and the leg too.
+    table = invoke(case1, "--no-plot").stdout
+    line = next(ln for ln in table.splitlines() if ln.startswith("uav2") and "timing" in ln)
+    assert "FAIL" in line and "leg 2" in line
+
+
+def test_edited_plan_file_differs_from_its_waypoints_file(case1):
+    edit_plan_file(case1 / "uav2.plan", lambda items: speed_items(items)[2]["params"].__setitem__(1, 15.0))
+    with pytest.warns(MissionFilesDifferWarning, match="uav2.plan and uav2.waypoints"):
+        validate_plan_dir(case1)
+    # The other rendering, which was not edited, still keeps the plan.
+    with pytest.warns(MissionFilesDifferWarning):
+        assert validate_plan_dir(case1, mission_format="waypoints").passed
+
+
+def test_waypoint_moved_onto_an_island_fails_terrain(case1):
+    plan = load_plan(case1)
+    lat, lon = plan.frame.horizontal_to_geodetic(*ISLAND)
+
+    def onto_island(items):
+        wp2 = nav_items(items)[2]  # start, waypoint 1, waypoint 2
+        wp2["params"][4], wp2["params"][5] = float(lat), float(lon)
+
+    edit_plan_file(case1 / "uav1.plan", onto_island)
+    with pytest.warns(MissionFilesDifferWarning):
+        report = validate_plan_dir(case1)
+    ter = report.uav("uav1").check("terrain")
+    assert not ter.passed
+    assert ter.value == 0.0  # inside land at or above alt_m - vertical clearance
+    terrain = report.terrain
+    assert terrain.elevation_at(ter.where.east_m, ter.where.north_m) >= 60.0 - 50.0
+    assert ter.where.leg in (1, 2)  # on the way to or from the moved waypoint 2
+    for other in ("uav2", "uav3"):
+        assert report.uav(other).check("terrain").passed
+    r = invoke(case1, "--no-plot")
+    assert r.exit_code == 3
+    assert any(ln.startswith("uav1") and "terrain" in ln and "FAIL" in ln for ln in r.stdout.splitlines())
+
+
+def test_missions_moved_closer_than_d_safe_fail_separation(case1):
+    plan = load_plan(case1)
+    u1 = plan.uavs[0]
+    # uav2 flies 600 m north of uav1's start and free waypoints, then to the target.
+    shadow = u1.waypoints_m[:-1] + [0.0, 600.0]
+    lat, lon = plan.frame.horizontal_to_geodetic(shadow[:, 0], shadow[:, 1])
+
+    def move(items):
+        for it, la, lo in zip(nav_items(items), lat, lon):
+            it["params"][4], it["params"][5] = float(la), float(lo)
+
+    edit_plan_file(case1 / "uav2.plan", move)
+    r = invoke(case1, "--json", "--no-plot")
+    assert r.exit_code == 3
+    sep = check(json_report(r), "uav1/uav2", "separation")
+    assert not sep["passed"]
+    assert sep["value"] < 1250.0
+    assert sep["threshold"] == 1250.0
+    assert "uav1/uav2" in sep["message"]
+    assert sep["where"]["t_s"] is not None
+    # A lower limit passes it: the threshold is settable.
+    r2 = invoke(case1, "--json", "--no-plot", "--min-separation", f"{sep['value'] - 1:.1f}")
+    assert check(json_report(r2), "uav1/uav2", "separation")["passed"]
+
+
+# --------------------------------------------------------------- re-fly model
+
+def test_turn_radius_and_acceleration_limit_shape_the_reflight(case1):
+    plan = load_plan(case1)
+    sharp, _ = refly_plan(plan)
+    model = ReflyModel(accel_limit_m_s2=0.5, turn_radius_m=60.0, dt_s=0.5)
+    turning, legs = refly_plan(plan, model)
+    for j in range(3):
+        tr = turning.of(j)
+        dv = np.abs(np.diff(tr["speed_m_s"])) / np.diff(tr["t_s"])
+        assert dv.max() <= 0.5 + 1e-6  # the speed never changes faster than the limit
+        assert tr["speed_m_s"].min() >= legs[j].speeds_m_s.min() - 1e-6
+    report = validate_plan_dir(case1, model=model)
+    xt = [report.uav(n).check("cross_track").value for n in plan.names]
+    assert all(5.0 < v < 50.0 for v in xt)  # corners are cut, by less than the limit
+    assert all(np.isfinite(report.uav(n).t_flown_s).all() for n in plan.names)
+    sharp_report = validate_plan_dir(case1)
+    assert all(sharp_report.uav(n).check("cross_track").value < 0.1 for n in plan.names)
+    # A large radius shows as cross-track error beyond a tight limit.
+    tight = validate_plan_dir(case1, model=ReflyModel(turn_radius_m=300.0), thresholds=Thresholds(max_cross_track_m=10))
+    assert not tight.uav("uav1").check("cross_track").passed
+
+
+def test_reflown_timeline_written_and_read_back(case1, tmp_path):
+    out = tmp_path / "reflown.csv"
+    r = invoke(case1, "--write-timeline", out, "--no-plot")
+    assert r.exit_code == 0, r.output
+    assert out.read_text().splitlines()[0] == ",".join(TIMELINE_COLUMNS)
+    a = validate_plan_dir(case1)
+    b = validate_plan_dir(case1, timeline=out)
+    assert b.passed
+    for n in a.plan.names:
+        np.testing.assert_allclose(b.uav(n).t_flown_s, a.uav(n).t_flown_s, atol=0.01)
+
+
+def test_recorded_csv_late_uav_fails_timing_and_arrival(case1, tmp_path):
+    """A recorded timeline in which uav3 flies 10 s behind."""
+    lines = (case1 / "timeline.csv").read_text().splitlines()
+    out = [lines[0]]
+    for ln in lines[1:]:
+        cols = ln.split(",")
+        if cols[1] == "uav3":
+            cols[0] = f"{float(cols[0]) + 10.0:.3f}"
+        out.append(",".join(cols))
+    rec = tmp_path / "late.csv"
+    rec.write_text("\n".join(out) + "\n")
+    report = validate_plan_dir(case1, timeline=rec)
+    t = report.uav("uav3").check("timing")
+    assert not t.passed and t.value == pytest.approx(10.0, abs=0.05)
+    assert report.uav("uav1").check("timing").passed
+    spread = next(c for c in report.fleet if c.check == "arrival_spread")
+    assert not spread.passed and spread.value == pytest.approx(10.0, abs=0.05)
+
+
+# ------------------------------------------------------------------- tlogs
+
+def test_tlog_of_reflown_missions_validates(case1, case1_tlog):
+    r = invoke(case1, "--log", case1_tlog, "--json", "--no-plot")
+    assert r.exit_code == 0, r.output
+    doc = json_report(r)
+    assert doc["passed"] and doc["source"]["kind"] == "tlog"
+    assert [e["rule"] for e in doc["alignment"]["events"]] == ["MISSION_CURRENT"] * 3
+    for u in doc["uavs"]:
+        assert check(doc, u["name"], "timing")["value"] < 0.1
+        assert check(doc, u["name"], "cross_track")["value"] < 1.0
+    # pymavlink's own reader sees the same positions.
+    conn = mavutil.mavlink_connection(str(case1_tlog))
+    n = 0
+    while conn.recv_match(type="GLOBAL_POSITION_INT") is not None:
+        n += 1
+    conn.close()
+    assert n == sum(s.t_log_s.size for s in read_flight_log(case1_tlog).systems.values())
+
+
+def test_tlog_without_mission_current_aligns_at_the_start_point(case1, tmp_path):
+    path = write_tlog(case1, tmp_path / "no-mc.tlog", mission_current=False)
+    report = validate_plan_dir(case1, log_file=path)
+    assert [r for _, r, _ in report.alignment.events] == ["start point"] * 3
+    assert report.passed, [c.message for c in report.failures]
+
+
+def test_tlog_boot_clock_aligns_each_vehicle(case1, case1_tlog):
+    report = validate_plan_dir(case1, log_file=case1_tlog, clock="boot")
+    assert report.alignment.clock == "boot" and report.alignment.t0_s is None
+    assert report.passed, [c.message for c in report.failures]
+
+
+def test_tlog_with_a_30_s_gap_warns_and_gives_a_partial_result(case1, tmp_path):
+    path = write_tlog(case1, tmp_path / "gap.tlog", drop_s=(100.0, 130.0))
+    with pytest.warns(TrackGapWarning, match=r"no position for 30\.\d s"):
+        report = validate_plan_dir(case1, log_file=path)
+    assert not report.passed
+    for n in report.plan.names:
+        cov = report.uav(n).check("coverage")
+        assert not cov.passed and 30.0 <= cov.value < 31.0
+        assert 99.0 <= cov.where.t_s <= 100.0
+        # The rest is still measured: the track after the gap reaches the target.
+        assert report.uav(n).check("cross_track").passed
+        assert np.isfinite(report.uav(n).t_flown_s[-1])
+    r = invoke(case1, "--log", path, "--no-plot")
+    assert r.exit_code == 3
+    assert "TrackGapWarning" in r.stderr
+
+
+def test_tlog_cut_in_half_warns_where_it_stopped(case1, case1_tlog, tmp_path):
+    data = case1_tlog.read_bytes()
+    half = tmp_path / "half.tlog"
+    half.write_bytes(data[: len(data) // 2])
+    with pytest.warns(LogDamagedWarning, match=rf"cut off at byte {len(data) // 2}"):
+        report = validate_plan_dir(case1, log_file=half)
+    assert report.source["stopped"] is not None
+    for n in report.plan.names:
+        u = report.uav(n)
+        cov = u.check("coverage")
+        assert not cov.passed and "ends at t =" in cov.message
+        assert np.isfinite(u.t_flown_s[:2]).all()  # start and waypoint 1 were flown before the cut
+        assert np.isnan(u.t_flown_s[-1])  # the target was not
+        assert not u.check("timing").passed
+    assert not next(c for c in report.fleet if c.check == "arrival_spread").passed
+    assert invoke(case1, "--log", half, "--no-plot").exit_code == 3
+
+
+@pytest.mark.filterwarnings("ignore::uavmission.validate.TrackGapWarning")
+def test_tlog_with_damaged_bytes_is_read_past_the_damage(case1, case1_tlog, tmp_path):
+    data = bytearray(case1_tlog.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 12_000] = b"\x55" * 12_000  # about 30 s of three UAVs' telemetry
+    bad = tmp_path / "damaged.tlog"
+    bad.write_bytes(bytes(data))
+    with pytest.warns(LogDamagedWarning, match=r"bytes \d+\.\.\d+ \(\d+ bytes\) are not MAVLink packets"):
+        report = validate_plan_dir(case1, log_file=bad)
+    assert 12_000 <= report.source["damaged_bytes"] < 12_200
+    for n in report.plan.names:
+        u = report.uav(n)
+        assert not u.check("coverage").passed
+        assert np.isfinite(u.t_flown_s[-1])  # read on after the damage, to the target
+
+
+def test_log_without_position_messages_is_bad_input(case1, tmp_path):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    path = tmp_path / "heartbeats.tlog"
+    with open(path, "wb") as f:
+        for i in range(20):
+            f.write(struct.pack(">Q", int((T_EPOCH_S + i) * 1e6)) + mav.heartbeat_encode(1, 3, 0, 0, 4).pack(mav))
+    with pytest.raises(FlightLogError, match="no position messages"):
+        read_flight_log(path)
+    assert_input_error(invoke(case1, "--log", path), str(path), "no position messages", "GLOBAL_POSITION_INT")
+
+
+# ------------------------------------------------------------ the real logs
+
+@pytest.mark.parametrize("name", REAL_LOGS)
+def test_real_logs_are_read_without_crashing(case1, name):
+    path = LOGS / name
+    if not path.is_file():
+        pytest.skip(f"{path} is not there")
+    r = invoke(case1, "--log", path, "--no-plot")
+    if name.endswith(".ulg"):
+        assert_input_error(r, str(path), "ULog", "not supported")
+    else:
+        # They are not of our missions: uav1 has their system id but flies on another continent.
+        err = assert_input_error(r, str(path), "no UAV of this plan in the log", "system id 1", "km")
+        assert "uav2 (sysid 2) not in the log" in err
+
+
+def test_real_tlog_positions_agree_with_pymavlink():
+    path = LOGS / "flight_logs.tlog"
+    if not path.is_file():
+        pytest.skip(f"{path} is not there")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogDamagedWarning)  # it holds non-MAVLink bytes too
+        flog = read_flight_log(path)
+    conn = mavutil.mavlink_connection(str(path))
+    lat = []
+    while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        if m.get_srcSystem() == 1 and (m.lat or m.lon):
+            lat.append(m.lat * 1e-7)
+    conn.close()
+    np.testing.assert_allclose(np.sort(flog.systems[1].lat_deg), np.sort(lat))
+    assert set(flog.systems[1].current_seq) >= set(range(0, 9))
+
+
+def test_real_dataflash_log_is_read():
+    path = LOGS / "test.BIN"
+    if not path.is_file():
+        pytest.skip(f"{path} is not there")
+    flog = read_flight_log(path)
+    assert flog.kind == "dataflash" and list(flog.systems) == [1]  # SYSID_THISMAV = 1
+    s = flog.systems[1]
+    assert s.t_log_s.size == 23  # its POS records
+    assert np.all(np.abs(s.lat_deg + 35.3626) < 0.001) and np.all(np.diff(s.t_boot_s) > 0)
+
+
+@pytest.mark.filterwarnings("ignore::uavmission.validate.LogDamagedWarning")  # it holds non-MAVLink bytes
+@pytest.mark.filterwarnings("ignore::uavmission.validate.LogClockWarning")  # asserted below
+def test_real_tlog_partial_match(tmp_path):
+    """A plan placed where the rover of flight_logs.tlog drove: its system 1
+    is uav1 of the plan, uav2 and uav3 are not in the log."""
+    path = LOGS / "flight_logs.tlog"
+    if not path.is_file():
+        pytest.skip(f"{path} is not there")
+    from uavmission.frame import EnuFrame, GeoPoint
+
+    rover = EnuFrame(GeoPoint(40.0717074, -105.2298786))  # where MISSION_CURRENT reaches item 2
+    lat, lon = rover.horizontal_to_geodetic(4583.0, -2917.0)  # so that uav1's start (-4583, 2917) is there
+    text = (MISSIONS / "paper-case1.toml").read_text()
+    old = "origin = { lat_deg = 37.20, lon_deg = 25.60, alt_m = 0.0 }"
+    assert old in text
+    scenario = tmp_path / "rover.toml"
+    scenario.write_text(text.replace(old, f"origin = {{ lat_deg = {float(lat):.9f}, lon_deg = {float(lon):.9f}, "
+                                          f"alt_m = 0.0 }}"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        write_plan_dir(run_plan(resolve(load_scenario(scenario)), generations=20), tmp_path / "rover", images=False)
+    with pytest.warns(LogMatchWarning, match=r"uav[23] \(system id [23]\) is not in the log") as caught:
+        report = validate_plan_dir(tmp_path / "rover", log_file=path)
+    assert sum(issubclass(w.category, LogMatchWarning) for w in caught) == 2
+    assert [(n, r) for n, r, _ in report.alignment.events] == [("uav1", "MISSION_CURRENT")]
+    assert report.uav("uav1").check("timing").where is not None
+    assert not report.uav("uav1").check("coverage").passed  # a rover does not fly the plan
+    assert report.uav("uav2").check("coverage").value is None
+    assert not report.passed
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        validate_plan_dir(tmp_path / "rover", log_file=path)
+    assert any(issubclass(w.category, LogClockWarning) for w in caught)  # SITL ran faster than real time
+    r = invoke(tmp_path / "rover", "--log", path, "--json")
+    assert r.exit_code == 3
+    doc = json_report(r)
+    assert check(doc, "uav2", "coverage")["message"] == "uav2: no positions in the log flight_logs.tlog"
+    assert (tmp_path / "rover" / "validation.png").read_bytes()[:8] == PNG_SIGNATURE
+
+
+# --------------------------------------------------------------- bad input
+
+def test_missing_plan_dir(tmp_path):
+    assert_input_error(invoke(tmp_path / "nope"), str(tmp_path / "nope"), "no such plan directory")
+
+
+def test_missing_mission_file(case1):
+    (case1 / "uav2.plan").unlink()
+    assert_input_error(invoke(case1), str(case1 / "uav2.plan"), "no such mission file")
+
+
+def test_damaged_mission_file(case1):
+    (case1 / "uav3.plan").write_text("{ not json")
+    assert_input_error(invoke(case1), str(case1 / "uav3.plan"), "not valid JSON")
+
+
+def test_missing_log_and_timeline_files(case1, tmp_path):
+    assert_input_error(invoke(case1, "--log", tmp_path / "none.tlog"), "no such log file")
+    assert_input_error(invoke(case1, "--timeline", tmp_path / "none.csv"), "no such timeline file")
+
+
+def test_csv_with_wrong_columns(case1, tmp_path):
+    bad = tmp_path / "wrong.csv"
+    bad.write_text("time,uav,x,y\n0,uav1,1,2\n")
+    with pytest.raises(TimelineFileError):
+        validate_plan_dir(case1, timeline=bad)
+    err = assert_input_error(invoke(case1, "--timeline", bad), str(bad), "t_s", "east_m", "missing")
+    assert ",".join(TIMELINE_COLUMNS) in err  # what is allowed
+
+
+def test_csv_with_a_bad_value_names_the_line(case1, tmp_path):
+    lines = (case1 / "timeline.csv").read_text().splitlines()
+    cols = lines[5].split(",")
+    cols[2] = "abc"
+    lines[5] = ",".join(cols)
+    bad = tmp_path / "value.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    assert_input_error(invoke(case1, "--timeline", bad), str(bad), "line 6", "east_m", "'abc'")
+
+
+def test_timeline_and_log_together(case1, case1_tlog):
+    assert_input_error(invoke(case1, "--timeline", case1 / "timeline.csv", "--log", case1_tlog), "not both")
+
+
+def test_plan_dir_without_missions_manifest(case1):
+    doc = json.loads((case1 / "plan.json").read_text())
+    doc.pop("missions")
+    (case1 / "plan.json").write_text(json.dumps(doc))
+    assert_input_error(invoke(case1), "no 'missions' manifest", "uavmission export")

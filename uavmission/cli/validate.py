@@ -1,0 +1,123 @@
+"""``uavmission validate``: the exported missions, or a recorded flight, against the plan."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from .main import handle_errors, setup_logging
+
+EXIT_CHECK_FAILED = 3
+
+
+def _plain_warnings() -> None:
+    """Warnings as one log line each ("LogDamagedWarning: …"), without the
+    source line that the default formatting adds."""
+    import logging
+    import warnings
+
+    pw = logging.getLogger("py.warnings")
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        pw.warning("%s: %s", category.__name__, message)
+
+    warnings.showwarning = show
+
+
+@click.command("validate")
+@click.argument("plan_dir", type=click.Path(path_type=Path))
+@click.option("--timeline", "timeline", type=click.Path(path_type=Path),
+              help="A recorded timeline CSV (the columns of timeline.csv) to check instead of re-flying the missions.")
+@click.option("--log", "log_file", type=click.Path(path_type=Path),
+              help="A flight log to check: MAVLink telemetry (.tlog) or ArduPilot DataFlash (.bin).")
+@click.option("--clock", type=click.Choice(["log", "boot"]), default="log", show_default=True,
+              help="Log time base: the log's (one clock for all UAVs) or each vehicle's own (SITL speed-up).")
+@click.option("--format", "mission_format", type=click.Choice(["plan", "waypoints"]),
+              help="Mission files to re-fly [default: .plan when the manifest lists it, else .waypoints].")
+@click.option("--accel", "accel_limit_m_s2", type=click.FloatRange(min=0, min_open=True), metavar="M/S2",
+              help="Re-fly: acceleration limit [default: speed changes at once].")
+@click.option("--turn-radius", "turn_radius_m", type=click.FloatRange(min=0, min_open=True), metavar="M",
+              help="Re-fly: turn radius of fixed-wing profiles [default: sharp corners].")
+@click.option("--max-time-error", "max_time_error_s", type=click.FloatRange(min=0), default=2.0, show_default=True,
+              metavar="S", help="Per-waypoint time error limit.")
+@click.option("--max-cross-track", "max_cross_track_m", type=click.FloatRange(min=0), default=50.0,
+              show_default=True, metavar="M", help="Cross-track error limit.")
+@click.option("--max-arrival-spread", "max_arrival_spread_s", type=click.FloatRange(min=0), metavar="S",
+              help="Arrival spread limit [default: the plan's spread + --max-time-error].")
+@click.option("--min-separation", "min_separation_m", type=click.FloatRange(min=0), metavar="M",
+              help="Pair separation limit outside the terminal zone [default: the plan's d_safe_m].")
+@click.option("--terminal-radius", "terminal_radius_m", type=click.FloatRange(min=0), metavar="M",
+              help="Terminal zone radius [default: the plan's terminal_radius_m].")
+@click.option("--min-obstacle-distance", "min_obstacle_distance_m", type=click.FloatRange(min=0), metavar="M",
+              help="Horizontal distance the track must keep from terrain at or above flight altitude - vertical "
+                   "clearance [default: the scenario's margin_m, i.e. outside the grown obstacles].")
+@click.option("--speed-tolerance", "speed_tolerance_m_s", type=click.FloatRange(min=0), default=0.5,
+              show_default=True, metavar="M/S", help="Allowed excursion beyond the vehicle profile's speed limits.")
+@click.option("--max-gap", "max_gap_s", type=click.FloatRange(min=0, min_open=True), default=5.0, show_default=True,
+              metavar="S", help="Longest time without a position in a recorded track.")
+@click.option("--step", "step_s", type=click.FloatRange(min=0, min_open=True), metavar="S",
+              help="Time step of the separation check [default: the plan's dt_s].")
+@click.option("--match-radius", "match_radius_m", type=click.FloatRange(min=0, min_open=True), default=1000.0,
+              show_default=True, metavar="M",
+              help="A log's system is the plan's UAV only if it comes this close to the UAV's planned path.")
+@click.option("--scenario", "scenario_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="The scenario file, to find a GeoTIFF terrain given by a relative path [default: plan.json's].")
+@click.option("--write-timeline", "write_timeline", type=click.Path(dir_okay=False, path_type=Path),
+              help="Also write the flown (re-flown or aligned recorded) timeline to this CSV.")
+@click.option("--no-plot", is_flag=True, help="Do not write PLAN_DIR/validation.png.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout instead of the table.")
+@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors; no table.")
+@handle_errors
+def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limit_m_s2, turn_radius_m,
+                 max_time_error_s, max_cross_track_m, max_arrival_spread_s, min_separation_m, terminal_radius_m,
+                 min_obstacle_distance_m, speed_tolerance_m_s, max_gap_s, step_s, match_radius_m, scenario_file,
+                 write_timeline, no_plot, as_json, verbose, quiet):
+    """Validate PLAN_DIR (written by `uavmission plan` / `export`).
+
+    Without --timeline or --log, the mission files of the manifest are read
+    from disk and flown by a point-mass model, then checked against the plan:
+    per-waypoint time error, cross-track error, arrival spread, separation of
+    every pair outside the terminal zone, terrain clearance, speeds within the
+    vehicle profile, coverage.  Writes PLAN_DIR/validation.png.
+
+    Exit codes: 0 every check passes, 3 a check fails, 1 runtime error, 2 bad
+    input.
+    """
+    from ..output import write_files_atomically
+    from ..validate import ReflyModel, Thresholds, ValidationInputError, format_table, validate_plan_dir
+
+    setup_logging(verbose, quiet)
+    _plain_warnings()
+    if timeline is not None and log_file is not None:
+        raise ValidationInputError("give --timeline or --log, not both")
+    thresholds = Thresholds(
+        max_time_error_s=max_time_error_s, max_cross_track_m=max_cross_track_m,
+        max_arrival_spread_s=max_arrival_spread_s, min_separation_m=min_separation_m,
+        terminal_radius_m=terminal_radius_m, min_obstacle_distance_m=min_obstacle_distance_m,
+        speed_tolerance_m_s=speed_tolerance_m_s, max_gap_s=max_gap_s, step_s=step_s, match_radius_m=match_radius_m)
+    model = ReflyModel(accel_limit_m_s2=accel_limit_m_s2, turn_radius_m=turn_radius_m)
+    report = validate_plan_dir(plan_dir, timeline=timeline, log_file=log_file, thresholds=thresholds, model=model,
+                               clock=clock, mission_format=mission_format, scenario_file=scenario_file)
+    written = []
+    if write_timeline is not None:
+        text = report.flown.csv_text()
+        written += write_files_atomically(write_timeline.parent if str(write_timeline.parent) else Path("."),
+                                          {write_timeline.name: lambda p: p.write_text(text, encoding="utf-8")})
+    if not no_plot:
+        from ..plots_validate import write_validation_png
+
+        written.append(write_validation_png(report))
+    if as_json:
+        doc = report.to_dict()
+        doc["written"] = [str(p) for p in written]
+        click.echo(json.dumps(doc, indent=2))
+    elif not quiet:
+        click.echo(format_table(report))
+        if written:
+            click.echo("written: " + ", ".join(str(p) for p in written))
+    if not report.passed:
+        sys.exit(EXIT_CHECK_FAILED)

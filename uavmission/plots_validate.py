@@ -1,0 +1,179 @@
+"""``validation.png``: what ``uavmission validate`` found, as a picture.
+
+Left, the planned paths (dashed) and the flown tracks (solid) over the
+terrain with the grown obstacles and the terminal zone, and a cross at the
+worst point of every failed check; right, the distance of each pair over
+time (solid outside the terminal zone, faint inside it), the planned
+distance (dashed) and ``d_safe``.
+
+Same style as :mod:`uavmission.plots`: matplotlib's object API with the Agg
+canvas, no ``pyplot`` state.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch
+
+from .output import write_files_atomically
+from .plots import SEA_RGB, _terrain_rgb, _uav_color
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .validate import ValidationReport
+
+__all__ = ["plot_validation", "write_validation_png"]
+
+_PAIR_COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666")
+
+
+def _map(ax, report: "ValidationReport") -> list:
+    plan = report.plan
+    terrain = report.terrain
+    handles: list = []
+    lo = np.array([np.inf, np.inf])
+    hi = -lo
+    if terrain is not None:
+        w, s, e, n = terrain.extent_m
+        rgb, _ = _terrain_rgb(terrain.elevation_m, terrain.cell_m)
+        ax.imshow(rgb, origin="lower", extent=(w, e, s, n), interpolation="bilinear", zorder=0)
+        lo, hi = np.array([w, s]), np.array([e, n])
+        ny, nx = terrain.shape
+        ce = terrain.east0_m + (np.arange(nx) + 0.5) * terrain.cell_m
+        cn = terrain.north0_m + (np.arange(ny) + 0.5) * terrain.cell_m
+        done: set[float] = set()
+        styles = ("-", "--", ":", "-.")
+        for u in plan.uavs:
+            if u.alt_m in done:
+                continue
+            done.add(u.alt_m)
+            mask = terrain.obstacles(u.alt_m, plan.vertical_clearance_m, plan.margin_m)
+            if mask.any() and not mask.all():
+                ls = styles[(len(done) - 1) % len(styles)]
+                ax.contour(ce, cn, mask.astype(float), levels=[0.5], colors="#3a0000", linewidths=1.2,
+                           linestyles=ls, zorder=2)
+                handles.append(Line2D([], [], color="#3a0000", lw=1.2, ls=ls,
+                                      label=f"grown obstacles at {u.alt_m:.0f} m (margin {plan.margin_m:.0f} m)"))
+        handles.append(Patch(fc=SEA_RGB, ec="0.5", label="sea"))
+    r = report.thresholds.terminal_radius_m or 0.0
+    if r > 0:
+        ax.add_patch(Circle(tuple(plan.target_m), r, fill=False, ls=(0, (6, 4)), lw=1.4, ec="k", zorder=3))
+        handles.append(Line2D([], [], color="k", lw=1.4, ls=(0, (6, 4)), label=f"terminal zone (r = {r:.0f} m)"))
+    for j, u in enumerate(plan.uavs):
+        c = _uav_color(j)
+        wp = u.waypoints_m
+        ax.plot(wp[:, 0], wp[:, 1], "--", color=c, lw=1.4, zorder=4, dashes=(5, 3))
+        ax.plot(wp[1:-1, 0], wp[1:-1, 1], "o", ms=5, mfc="white", mec=c, mew=1.5, zorder=6)
+        ax.plot(wp[0, 0], wp[0, 1], "s", ms=9, mfc=c, mec="white", mew=1.2, zorder=7)
+        tr = report.flown.of(j)
+        sel = tr["t_s"] >= 0.0
+        rep = report.uav(u.name)
+        label = f"{u.name}: {'pass' if rep.passed else 'FAIL'}"
+        if sel.any():
+            ax.plot(tr["east_m"][sel], tr["north_m"][sel], "-", color="white", lw=3.6, zorder=4.5, alpha=0.8)
+            ax.plot(tr["east_m"][sel], tr["north_m"][sel], "-", color=c, lw=1.8, zorder=5)
+            lo = np.minimum(lo, [tr["east_m"][sel].min(), tr["north_m"][sel].min()])
+            hi = np.maximum(hi, [tr["east_m"][sel].max(), tr["north_m"][sel].max()])
+        else:
+            label += " (not flown)"
+        lo = np.minimum(lo, wp.min(axis=0))
+        hi = np.maximum(hi, wp.max(axis=0))
+        handles.append(Line2D([], [], color=c, lw=1.8, label=label))
+    ax.plot(*plan.target_m, marker="*", ms=20, mfc="gold", mec="k", mew=1.2, ls="none", zorder=9)
+    # The worst point of each failed check.
+    shown = 0
+    for c in report.failures:
+        wh = c.where
+        if wh is None or wh.east_m is None or wh.north_m is None or c.check == "arrival_spread":
+            continue
+        ax.plot(wh.east_m, wh.north_m, marker="X", ms=13, mfc="#ff1a1a", mec="k", mew=1.0, ls="none", zorder=10)
+        if shown < 8:
+            ax.annotate(f"{c.subject} {c.check}", xy=(wh.east_m, wh.north_m), xytext=(8, 8),
+                        textcoords="offset points", fontsize=8.5, zorder=11,
+                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#ff1a1a", lw=0.8, alpha=0.9))
+        shown += 1
+    handles[:0] = [
+        Line2D([], [], color="0.3", lw=1.4, ls="--", dashes=(5, 3), label="planned path"),
+        Line2D([], [], color="0.3", lw=1.8, label="flown track"),
+        Line2D([], [], marker="*", ms=14, mfc="gold", mec="k", ls="none", label="target"),
+    ]
+    if shown:
+        handles.append(Line2D([], [], marker="X", ms=10, mfc="#ff1a1a", mec="k", ls="none",
+                              label="worst point of a failed check"))
+    if np.all(np.isfinite(lo)):
+        pad = 0.03 * float(max(hi - lo))
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.ticklabel_format(style="plain", useOffset=False)
+    ax.grid(True, color="k", alpha=0.12, lw=0.6)
+    ax.set_title("planned (dashed) and flown (solid) over the terrain")
+    return handles
+
+
+def _separation(ax, report: "ValidationReport") -> None:
+    plan = report.plan
+    d_safe = report.thresholds.min_separation_m
+    top = d_safe or 0.0
+    for k, (s, ps) in enumerate(zip(report.separations, report.planned_separations)):
+        c = _PAIR_COLORS[k % len(_PAIR_COLORS)]
+        name = f"{plan.uavs[s.a].name}/{plan.uavs[s.b].name}"
+        if ps.t_s.size:
+            ax.plot(ps.t_s, ps.distance_m, "--", color=c, lw=1.0, alpha=0.8)
+        if s.t_s.size:
+            ax.plot(s.t_s, s.distance_m, "-", color=c, lw=1.0, alpha=0.3)
+            outside = np.where(s.exempt, np.nan, s.distance_m)
+            ax.plot(s.t_s, outside, "-", color=c, lw=2.0, label=name)
+            top = max(top, float(np.nanmax(s.distance_m)))
+            m = s.min_outside()
+            if m is not None:
+                dmin, i = m
+                ok = d_safe is None or dmin >= d_safe
+                ax.plot(s.t_s[i], dmin, marker="o" if ok else "X", ms=7 if ok else 11, color=c,
+                        mec="k" if ok else "#ff1a1a", zorder=5)
+                ax.annotate(f"{dmin:.0f} m", xy=(s.t_s[i], dmin), xytext=(4, -12), textcoords="offset points",
+                            fontsize=8.5, color=c)
+        else:
+            ax.plot([], [], "-", color=c, lw=2.0, label=f"{name} (no common flight)")
+    if d_safe is not None:
+        ax.axhline(d_safe, color="#d62728", ls="--", lw=1.6, label=f"d_safe = {d_safe:g} m")
+    ax.plot([], [], "--", color="0.4", lw=1.0, label="planned")
+    ax.plot([], [], "-", color="0.4", lw=1.0, alpha=0.3, label="inside the terminal zone (exempt)")
+    ax.set_ylim(0, 1.08 * top if top > 0 else 1.0)
+    ax.set_xlabel("time after the coordinated start (s)")
+    ax.set_ylabel("distance between the two UAVs (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=9)
+    ax.set_title(f"separation of each pair (sampled every {report.thresholds.step_s:g} s)")
+
+
+def plot_validation(report: "ValidationReport", path) -> None:
+    """Write ``validation.png`` of ``report`` to ``path`` (PNG, about
+    1600 x 850 px)."""
+    fig = Figure(figsize=(16.0, 8.5), dpi=100, layout="constrained")
+    gs = fig.add_gridspec(1, 2, width_ratios=[1.05, 1.0])
+    handles = _map(fig.add_subplot(gs[0, 0]), report)
+    _separation(fig.add_subplot(gs[0, 1]), report)
+    fig.legend(handles=handles, loc="outside lower left", ncols=3, fontsize=9, frameon=False)
+    fails = report.failures
+    status = "all checks pass" if not fails else f"{len(fails)} of {len(report.checks)} checks FAIL"
+    src = report.source.get("label", report.source.get("kind", ""))
+    names = ", ".join(f"{c.subject} {c.check}" for c in fails[:6]) + (" …" if len(fails) > 6 else "")
+    fig.suptitle(f"{report.plan.name}: validation of the {src}: {status}" + (f"\n{names}" if fails else ""),
+                 fontsize=13, color="k" if not fails else "#b00000")
+    FigureCanvasAgg(fig)
+    fig.savefig(str(Path(path)), dpi=100, format="png")
+
+
+def write_validation_png(report: "ValidationReport", out_dir=None) -> Path:
+    """Write ``validation.png`` into ``out_dir`` (default: the plan
+    directory) atomically; returns its path."""
+    out_dir = Path(out_dir) if out_dir is not None else report.plan.plan_dir
+    return write_files_atomically(out_dir, {"validation.png": lambda p: plot_validation(report, p)})[0]
