@@ -1,0 +1,449 @@
+"""Flight logs: positions and mission progress per system id, aligned to the plan.
+
+:func:`read_flight_log` reads a MAVLink telemetry log (``.tlog``, framed
+here so that damaged parts are skipped and a cut-off end is dropped, each
+with a :class:`LogDamagedWarning`) or an ArduPilot DataFlash log (``.bin``,
+with pymavlink's reader); a PX4 ULog is recognised and refused.  The
+result is a :class:`FlightLog` with one :class:`LogSystem` per system id
+(position arrays ``(n,)`` on the log and the vehicle clock,
+MISSION_CURRENT ``(m,)``, MISSION_ITEM_REACHED ``(r,)``).
+:func:`log_timeline` matches the systems to the plan's UAVs (system id and
+distance to the planned path) and aligns them at the coordinated start
+(:class:`Alignment`), giving a
+:class:`~uavmission.validate.timeline.FlightTimeline`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyproj
+
+from ._util import _polyline_distance, _utc
+from .errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, ValidationInputError
+from .plan import PlannedUav, ValidationPlan
+from .timeline import FlightTimeline
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LogSystem", "FlightLog", "read_flight_log", "Alignment", "log_timeline"]
+
+
+@dataclass(frozen=True, eq=False)
+class LogSystem:
+    """Positions and mission progress of one system id in a log.
+
+    Position arrays have shape ``(n,)``: ``t_log_s`` on the log's clock
+    (tlog: the ground station's receive time, Unix seconds; DataFlash: the
+    vehicle's GPS time), ``t_boot_s`` on the vehicle's clock (time since
+    boot), WGS 84 ``lat_deg``/``lon_deg``, ``alt_m`` above sea level,
+    ``speed_m_s`` ground speed.  ``current_*`` ``(m,)``: MISSION_CURRENT
+    (log clock, item number); ``reached_*`` ``(r,)``: MISSION_ITEM_REACHED.
+    """
+
+    sysid: int
+    t_log_s: np.ndarray
+    t_boot_s: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+    speed_m_s: np.ndarray
+    current_t_log_s: np.ndarray
+    current_seq: np.ndarray
+    reached_t_log_s: np.ndarray
+    reached_seq: np.ndarray
+
+    def boot_time(self, t_log_s) -> np.ndarray:
+        """Vehicle clock at log times (interpolated between position messages)."""
+        return np.interp(np.asarray(t_log_s, dtype=float), self.t_log_s, self.t_boot_s)
+
+
+@dataclass(frozen=True, eq=False)
+class FlightLog:
+    """What a log holds for validation.  ``systems``: the system ids with
+    positions; ``seen``: every system id with any message (count);
+    ``stopped``: where reading stopped early, or None."""
+
+    path: Path
+    kind: str  # "tlog" or "dataflash"
+    systems: dict[int, LogSystem]
+    seen: dict[int, int]
+    n_messages: int
+    damaged_bytes: int = 0
+    stopped: str | None = None
+
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+_GEOD = pyproj.Geod(ellps="WGS84")
+_DF_MAGIC = b"\xa3\x95"
+
+
+def read_flight_log(path: str | Path) -> FlightLog:
+    """Read a MAVLink telemetry log (``.tlog``: 8-byte big-endian
+    microsecond timestamp before each MAVLink 1 or 2 packet) or an ArduPilot
+    DataFlash log (``.bin``).  Damaged parts are skipped and a cut-off end is
+    dropped, each with a :class:`LogDamagedWarning` naming the bytes and the
+    log time; a log without positions is a :class:`FlightLogError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise FlightLogError(f"{path}: no such log file" if not path.exists() else f"{path}: not a file")
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if head.startswith(ULOG_MAGIC) or path.suffix.lower() == ".ulg":
+        raise FlightLogError(f"{path}: a PX4 ULog (.ulg) is not supported; validate reads MAVLink telemetry logs "
+                             f"(.tlog, as QGroundControl or MAVProxy record them) and ArduPilot DataFlash logs (.bin)")
+    if path.suffix.lower() in (".bin", ".px4log") or head.startswith(_DF_MAGIC):
+        flog = _read_dataflash(path)
+    else:
+        flog = _read_tlog(path)
+    if not flog.systems:
+        seen = ", ".join(f"{s} ({c} messages)" for s, c in sorted(flog.seen.items())) or "none"
+        what = "GLOBAL_POSITION_INT" if flog.kind == "tlog" else "POS or GPS"
+        raise FlightLogError(f"{path}: no position messages ({what} with a position) in the log; "
+                             f"{flog.n_messages} messages read, from system ids {seen}")
+    return flog
+
+
+class _SystemRows:
+    def __init__(self):
+        self.pos: dict[int, list[tuple[float, float, float, float, float, float]]] = {}
+        self.cur: list[tuple[float, int]] = []
+        self.reached: list[tuple[float, int]] = []
+
+    def build(self, sysid: int) -> LogSystem | None:
+        if not self.pos:
+            return None
+        # The autopilot's positions (component 1), else the component with the most.
+        comp = 1 if 1 in self.pos else max(self.pos, key=lambda c: len(self.pos[c]))
+        a = np.array(self.pos[comp], dtype=float)
+        order = np.argsort(a[:, 0], kind="stable")
+        a = a[order]
+        c = np.array(self.cur, dtype=float).reshape(-1, 2)
+        r = np.array(self.reached, dtype=float).reshape(-1, 2)
+        return LogSystem(sysid, a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], c[:, 0],
+                         c[:, 1].astype(np.int64), r[:, 0], r[:, 1].astype(np.int64))
+
+
+def _read_tlog(path: Path) -> FlightLog:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    data = path.read_bytes()
+    size = len(data)
+    mav = mavlink.MAVLink(None)
+    mav.robust_parsing = True
+    mmap = mavlink.mavlink_map
+    crc = mavlink.x25crc
+    GPI, MC, MIR = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+                    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED)
+    wanted = {GPI, MC, MIR}
+    rows: dict[int, _SystemRows] = {}
+    seen: dict[int, int] = {}
+    n_msg = 0
+    last_t: float | None = None
+    first_t: float | None = None
+    damaged: list[tuple[int, int, float | None]] = []
+    stopped = None
+
+    def frame_at(ofs: int, check_crc: bool):
+        """(total length, sysid, compid, msgid, packet start, header len, payload len) or None."""
+        if ofs + 8 + 8 > size:
+            return None
+        marker = data[ofs + 8]
+        if marker == 0xFE:
+            plen = data[ofs + 9]
+            hdr = 6
+            sysid, compid, msgid = data[ofs + 11], data[ofs + 12], data[ofs + 13]
+            total = hdr + plen + 2
+        elif marker == 0xFD:
+            if ofs + 8 + 12 > size:
+                return None
+            plen = data[ofs + 9]
+            flags = data[ofs + 10]
+            hdr = 10
+            sysid, compid = data[ofs + 13], data[ofs + 14]
+            msgid = data[ofs + 15] | (data[ofs + 16] << 8) | (data[ofs + 17] << 16)
+            total = hdr + plen + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if flags & 0x01 else 0)
+            if flags & ~0x01:
+                return None  # unknown incompatibility flags: not a packet
+        else:
+            return None
+        if ofs + 8 + total > size:
+            return "short"
+        if check_crc or msgid in wanted:
+            m = mmap.get(msgid)
+            if m is None:
+                if check_crc:
+                    return None
+            else:
+                p0 = ofs + 8
+                c = crc(data[p0 + 1:p0 + hdr + plen])
+                c.accumulate(bytes((m.crc_extra,)))
+                if c.crc != (data[p0 + hdr + plen] | (data[p0 + hdr + plen + 1] << 8)):
+                    return None
+        return total, sysid, compid, msgid, hdr, plen
+
+    def plausible(t: float) -> bool:
+        return last_t is None or abs(t - last_t) <= 86400.0
+
+    ofs = 0
+    while ofs < size:
+        fr = frame_at(ofs, check_crc=False)
+        t = struct.unpack_from(">Q", data, ofs)[0] * 1e-6 if ofs + 8 <= size else None
+        if fr == "short" or (fr is None and ofs + 8 + 8 > size):
+            stopped = (f"the log is cut off at byte {size}: the message at byte {ofs} is incomplete "
+                       f"({size - ofs} of its bytes are there); read up to log time "
+                       f"{_utc(last_t) if last_t is not None else 'start'}")
+            break
+        if fr is None or t is None or not plausible(t):
+            # Damaged: find the next offset that frames a packet with a good CRC.
+            start = ofs
+            ofs += 1
+            found = False
+            while ofs + 16 <= size:
+                nxt = [x for x in (data.find(b"\xfe", ofs + 8), data.find(b"\xfd", ofs + 8)) if x >= 0]
+                if not nxt:
+                    break
+                ofs = min(nxt) - 8
+                fr2 = frame_at(ofs, check_crc=True)
+                if isinstance(fr2, tuple) and plausible(struct.unpack_from(">Q", data, ofs)[0] * 1e-6):
+                    found = True
+                    break
+                ofs += 1
+            end = ofs if found else size
+            damaged.append((start, end, last_t))
+            if not found:
+                break
+            continue
+        total, sysid, compid, msgid, hdr, plen = fr
+        n_msg += 1
+        seen[sysid] = seen.get(sysid, 0) + 1
+        if first_t is None:
+            first_t = t
+        last_t = t
+        if msgid in wanted:
+            try:
+                msg = mav.decode(bytearray(data[ofs + 8:ofs + 8 + total]))
+            except Exception as exc:  # pymavlink raises MAVError, struct.error …
+                damaged.append((ofs, ofs + 8 + total, last_t))
+                log.debug("%s: byte %d: %s", path, ofs, exc)
+            else:
+                r = rows.setdefault(sysid, _SystemRows())
+                if msgid == GPI:
+                    if msg.lat != 0 or msg.lon != 0:  # 0, 0: no position yet
+                        r.pos.setdefault(compid, []).append(
+                            (t, msg.time_boot_ms * 1e-3, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                             math.hypot(msg.vx, msg.vy) * 1e-2))
+                elif msgid == MC:
+                    r.cur.append((t, int(msg.seq)))
+                else:
+                    r.reached.append((t, int(msg.seq)))
+        ofs += 8 + total
+    bad = sum(b - a for a, b, _ in damaged)
+    for a, b, t in damaged[:5]:
+        when = "before the first message" if t is None else f"after log time {_utc(t)}" + (
+            f" ({t - first_t:.1f} s into the log)" if first_t is not None else "")
+        warnings.warn(f"{path}: bytes {a}..{b} ({b - a} bytes) are not MAVLink packets (damaged?), skipped, {when}",
+                      LogDamagedWarning, stacklevel=3)
+    if len(damaged) > 5:
+        warnings.warn(f"{path}: {len(damaged) - 5} more damaged parts skipped ({bad} damaged bytes in all)",
+                      LogDamagedWarning, stacklevel=3)
+    if stopped is not None:
+        if first_t is not None and last_t is not None:
+            stopped += f" ({last_t - first_t:.1f} s into the log)"
+        warnings.warn(f"{path}: {stopped}", LogDamagedWarning, stacklevel=3)
+    systems = {s: ls for s, r in rows.items() if (ls := r.build(s)) is not None}
+    log.info("%s: %d MAVLink messages, systems %s, positions of %s", path, n_msg, sorted(seen), sorted(systems))
+    return FlightLog(path, "tlog", systems, seen, n_msg, bad, stopped)
+
+
+def _read_dataflash(path: Path) -> FlightLog:
+    from pymavlink import mavutil
+
+    try:
+        df = mavutil.mavlink_connection(str(path))
+    except Exception as exc:  # DFReader raises plain exceptions on a bad header
+        raise FlightLogError(f"{path}: not a readable DataFlash log: {exc}") from None
+    sysid = 1
+    pos: list[tuple] = []
+    gps: list[tuple] = []
+    n_msg = 0
+    stopped = None
+    try:
+        while True:
+            m = df.recv_match(type=["POS", "GPS", "PARM"])
+            if m is None:
+                break
+            n_msg += 1
+            typ = m.get_type()
+            if typ == "PARM":
+                if m.Name in ("SYSID_THISMAV", "MAV_SYSID"):
+                    sysid = int(m.Value)
+                continue
+            lat, lon = float(m.Lat), float(m.Lng)
+            if lat == 0 and lon == 0:
+                continue
+            row = (float(m._timestamp), float(m.TimeUS) * 1e-6, lat, lon, float(m.Alt))
+            if typ == "POS":
+                pos.append(row)
+            elif getattr(m, "Status", 3) >= 3:
+                gps.append(row + (float(m.Spd),))
+    except Exception as exc:  # a damaged record: keep what was read
+        stopped = f"reading stopped at a damaged record after {n_msg} records ({exc})"
+        warnings.warn(f"{path}: {stopped}", LogDamagedWarning, stacklevel=3)
+    finally:
+        try:
+            df.close()
+        except Exception:  # pragma: no cover - DFReader without a map
+            pass
+    systems = {}
+    rows = pos or [g[:5] for g in gps]
+    if rows:
+        a = np.array(rows, dtype=float)
+        a = a[np.argsort(a[:, 1], kind="stable")]
+        if gps:
+            g = np.array(gps, dtype=float)
+            g = g[np.argsort(g[:, 1], kind="stable")]
+            speed = np.interp(a[:, 1], g[:, 1], g[:, 5])
+        else:
+            speed = np.zeros(a.shape[0])
+        empty = np.zeros(0)
+        systems[sysid] = LogSystem(sysid, a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], speed, empty,
+                                   empty.astype(np.int64), empty, empty.astype(np.int64))
+    return FlightLog(path, "dataflash", systems, {sysid: n_msg}, n_msg, 0, stopped)
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """How a log's clock was mapped to time since the coordinated start.
+
+    ``clock``: "log" (one clock for all UAVs: the coordinated start is the
+    earliest start event of any UAV) or "boot" (each vehicle's own clock,
+    each UAV aligned at its own start event).  ``events``: per matched UAV
+    ``(name, rule, event time on its clock)``, rule "MISSION_CURRENT" or
+    "start point".  ``t0_s``: the log-clock time of the coordinated start
+    (None with the boot clock).
+    """
+
+    clock: str
+    t0_s: float | None
+    events: tuple[tuple[str, str, float], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"clock": self.clock, "t0_s": self.t0_s, "t0_utc": None if self.t0_s is None else _utc(self.t0_s),
+                "events": [{"uav": n, "rule": r, "t_s": t} for n, r, t in self.events]}
+
+
+def _start_event(u: PlannedUav, ls: LogSystem, e: np.ndarray, n: np.ndarray, radius: float):
+    """(rule, log time) of the UAV's coordinated start, or None."""
+    last_nav = u.start_seq + 2 * u.n_leg - 1  # the target's item number
+    sel = (ls.current_seq >= u.start_seq) & (ls.current_seq <= last_nav)
+    if sel.any():
+        return "MISSION_CURRENT", float(ls.current_t_log_s[np.argmax(sel)])
+    # Geometric: the last closest pass of the start point before the first
+    # closest pass of waypoint 1.
+    d1 = np.hypot(e - u.waypoints_m[1, 0], n - u.waypoints_m[1, 1])
+    i1 = int(np.argmin(d1))
+    d0 = np.hypot(e[:i1 + 1] - u.waypoints_m[0, 0], n[:i1 + 1] - u.waypoints_m[0, 1])
+    if d0.size == 0 or d0.min() > radius:
+        return None
+    i0 = int(d0.size - 1 - np.argmin(d0[::-1]))
+    return "start point", float(ls.t_log_s[i0])
+
+
+def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
+                 match_radius_m: float = 1000.0, reach_radius_m: float = 100.0) -> tuple[FlightTimeline, Alignment]:
+    """Match a log's systems to the plan's UAVs and align them in time.
+
+    A system is UAV ``j`` when it has ``j``'s system id and its track comes
+    within ``match_radius_m`` of ``j``'s planned path; otherwise it is left
+    out with a :class:`LogMatchWarning`.  No UAV of the plan in the log is a
+    :class:`FlightLogError`.
+
+    Alignment, per UAV: the first MISSION_CURRENT whose item is a
+    coordinated one (from ``start_seq``, the first leg's DO_CHANGE_SPEED, to
+    the target), i.e. the moment the vehicle begins its first leg; without
+    one, the last time it passes closest to its start point (within
+    ``reach_radius_m``) before it first comes closest to waypoint 1.  With
+    ``clock="log"`` time 0 is the earliest of these events over the UAVs
+    (one coordinated start for all); with ``clock="boot"`` every UAV's own
+    event on its own vehicle clock.
+    """
+    if clock not in ("log", "boot"):
+        raise ValidationInputError(f"clock {clock!r}: allowed are log, boot")
+    matched: dict[int, tuple[LogSystem, np.ndarray, np.ndarray]] = {}
+    notes = []
+    for j, u in enumerate(plan.uavs):
+        ls = flog.systems.get(u.sysid)
+        if ls is None:
+            warnings.warn(f"{flog.path}: {u.name} (system id {u.sysid}) is not in the log"
+                          + ("" if u.sysid not in flog.seen else " with a position"), LogMatchWarning, stacklevel=2)
+            notes.append(f"{u.name} (sysid {u.sysid}) not in the log")
+            continue
+        # Far away (another continent): the great-circle distance, not ENU.
+        o = plan.frame.origin
+        _, _, dist_o = _GEOD.inv(np.full(ls.lat_deg.size, o.lon_deg), np.full(ls.lat_deg.size, o.lat_deg),
+                                 ls.lon_deg, ls.lat_deg)
+        reach = float(np.hypot(u.waypoints_m[:, 0], u.waypoints_m[:, 1]).max())  # the path's farthest point
+        if dist_o.min() > reach + match_radius_m + 10_000.0:
+            i = int(np.argmin(dist_o))
+            dmin = float(dist_o[i]) - reach  # a lower bound of the distance to the path
+            e = n = None
+        else:
+            e, n = plan.frame.horizontal_to_enu(ls.lat_deg, ls.lon_deg)
+            d, _ = _polyline_distance(e, n, u.waypoints_m)
+            i = int(np.argmin(d))
+            dmin = float(d[i])
+        if dmin > match_radius_m:
+            far = f"{dmin / 1000:.0f} km" if dmin >= 10_000 else f"{dmin:.0f} m"
+            msg = (f"system id {u.sysid} of the log is not {u.name} of this plan: its track comes no closer than "
+                   f"{far} to {u.name}'s planned path (nearest at lat {ls.lat_deg[i]:.5f}, lon {ls.lon_deg[i]:.5f}; "
+                   f"a match needs {match_radius_m:g} m)")
+            warnings.warn(f"{flog.path}: {msg}; left out", LogMatchWarning, stacklevel=2)
+            notes.append(msg)
+            continue
+        matched[j] = (ls, e, n)
+    if not matched:
+        plan_ids = ", ".join(f"{u.name} (sysid {u.sysid})" for u in plan.uavs)
+        raise FlightLogError(f"{flog.path}: no UAV of this plan in the log; the plan's UAVs are {plan_ids}; "
+                             + "; ".join(notes))
+    for j, (ls, _, _) in matched.items():
+        span_log = ls.t_log_s[-1] - ls.t_log_s[0]
+        span_boot = ls.t_boot_s[-1] - ls.t_boot_s[0]
+        if clock == "log" and span_log > 10.0 and abs(span_boot / span_log - 1.0) > 0.1:
+            warnings.warn(f"{flog.path}: {plan.uavs[j].name}: the vehicle clock runs {span_boot / span_log:.2f}x the "
+                          f"log clock (SITL speed-up?); times are on the log clock, use clock 'boot' "
+                          f"(--clock boot) to validate on the vehicle's", LogClockWarning, stacklevel=2)
+    events = {}
+    for j, (ls, e, n) in matched.items():
+        ev = _start_event(plan.uavs[j], ls, e, n, reach_radius_m)
+        if ev is not None:
+            rule, t_ev = ev
+            events[j] = (rule, t_ev if clock == "log" else float(ls.boot_time(t_ev)))
+    if not events:
+        names = ", ".join(plan.uavs[j].name for j in matched)
+        raise FlightLogError(f"{flog.path}: cannot find the coordinated start of {names}: no MISSION_CURRENT of a "
+                             f"coordinated item (from the manifest's start_seq to the target) and no pass within "
+                             f"{reach_radius_m:g} m of the start point before waypoint 1")
+    t0 = min(t for _, t in events.values()) if clock == "log" else None
+    tracks: list[dict[str, np.ndarray] | None] = [None] * len(plan.uavs)
+    for j, (ls, e, n) in matched.items():
+        if clock == "log":
+            t = ls.t_log_s - t0
+        else:
+            if j not in events:
+                warnings.warn(f"{flog.path}: {plan.uavs[j].name}: no start event on its own clock; left out",
+                              LogMatchWarning, stacklevel=2)
+                continue
+            t = ls.t_boot_s - events[j][1]
+        order = np.argsort(t, kind="stable")
+        tracks[j] = dict(t_s=t[order], east_m=e[order], north_m=n[order], lat_deg=ls.lat_deg[order],
+                         lon_deg=ls.lon_deg[order], alt_m=ls.alt_m[order], speed_m_s=ls.speed_m_s[order])
+    align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())))
+    return FlightTimeline.from_tracks(plan.names, tracks, plan.frame), align

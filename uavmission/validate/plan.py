@@ -1,0 +1,302 @@
+"""The plan under validation, and the parameters of validation.
+
+:func:`load_plan` reads ``plan_dir/plan.json`` and its ``missions``
+manifest into a :class:`ValidationPlan`: the ENU frame, the target
+``(2,)``, ``d_safe``, the terminal radius, and one :class:`PlannedUav` per
+UAV (system id, vehicle profile, mission file, planned ``waypoints_m``
+``(n_wp, 2)`` and times ``t_s`` ``(n_wp,)``).  :class:`Thresholds` are the
+limits of the checks (``None``: the plan's value); :class:`ReflyModel` is
+the point-mass model that re-flies the mission files.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..export import PlanDirError, read_plan_json
+from ..frame import EnuFrame, GeoPoint
+from ..mission import PROFILES, VehicleProfile
+from .errors import ValidationInputError, ValidationWarning
+
+__all__ = ["Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan"]
+
+
+def _check_number(owner: str, name: str, v: float | None, *, positive: bool = False, allow_none: bool = True):
+    if v is None:
+        if allow_none:
+            return
+        raise ValidationInputError(f"{owner}: {name} is required")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
+        allowed = "a number > 0" if positive else "a number >= 0"
+        raise ValidationInputError(f"{owner}: {name} = {v!r}; allowed is {allowed}")
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Limits of the checks.  ``None`` takes the value from the plan.
+
+    Attributes
+    ----------
+    max_time_error_s : per-waypoint |flown − planned| time, seconds.
+    max_cross_track_m : distance of the flown track from the planned path.
+    max_arrival_spread_s : latest − earliest arrival at the target; default
+        the plan's own spread plus ``max_time_error_s``.
+    min_separation_m : pair distance outside the terminal zone; default the
+        plan's ``d_safe_m``.
+    terminal_radius_m : pairs with a UAV this close to the target are
+        exempt; default the plan's ``terminal_radius_m``.
+    min_obstacle_distance_m : horizontal distance (cell centre to cell
+        centre) from the flown track to terrain at or above the flight
+        altitude − vertical clearance; must be greater.  Default the
+        scenario's ``margin_m``, so the check is "outside the grown
+        obstacles", the planner's definition.
+    speed_tolerance_m_s : allowed excursion beyond the profile's speed limits.
+    max_gap_s : longest time without a position in a recorded track.
+    step_s : time step of the separation check; default the plan's ``dt_s``
+        (the planner's own sampling of d_safe).
+    match_radius_m : a log's system counts as the plan's UAV of that system
+        id only when its track comes this close to the UAV's planned path.
+    """
+
+    max_time_error_s: float = 2.0
+    max_cross_track_m: float = 50.0
+    max_arrival_spread_s: float | None = None
+    min_separation_m: float | None = None
+    terminal_radius_m: float | None = None
+    min_obstacle_distance_m: float | None = None
+    speed_tolerance_m_s: float = 0.5
+    max_gap_s: float = 5.0
+    step_s: float | None = None
+    match_radius_m: float = 1000.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            _check_number("thresholds", f.name, getattr(self, f.name),
+                          positive=f.name in ("step_s", "max_gap_s", "match_radius_m"),
+                          allow_none=f.default is None)
+
+    def resolved(self, plan: "ValidationPlan") -> "Thresholds":
+        """A copy with every ``None`` replaced by the plan's value."""
+        planned = [u.t_s[-1] for u in plan.uavs]
+        spread = float(max(planned) - min(planned)) if planned else 0.0
+        return replace(
+            self,
+            max_arrival_spread_s=(spread + self.max_time_error_s if self.max_arrival_spread_s is None
+                                  else self.max_arrival_spread_s),
+            min_separation_m=plan.d_safe_m if self.min_separation_m is None else self.min_separation_m,
+            terminal_radius_m=plan.terminal_radius_m if self.terminal_radius_m is None else self.terminal_radius_m,
+            min_obstacle_distance_m=(plan.margin_m if self.min_obstacle_distance_m is None
+                                     else self.min_obstacle_distance_m),
+            step_s=plan.dt_s if self.step_s is None else self.step_s,
+        )
+
+
+@dataclass(frozen=True)
+class ReflyModel:
+    """The point-mass model that flies the mission files.
+
+    Each leg is flown at the speed of the DO_CHANGE_SPEED in force (set when
+    the leg begins).  ``accel_limit_m_s2``: the speed changes at most this
+    fast (default: at once).  ``turn_radius_m`` (fixed-wing profiles only):
+    the heading turns at most ``v / r``; the vehicle switches to the next leg
+    at the waypoint's acceptance radius (item param 2) or where a turn of
+    that radius joins the next leg, whichever is farther, and tracks the leg
+    line with a look-ahead of one radius.  Without it the track has sharp
+    corners at the waypoints.  ``dt_s``: time step of the timeline (default
+    the plan's ``dt_s``); the turn model integrates at ``substep_s``.
+    """
+
+    accel_limit_m_s2: float | None = None
+    turn_radius_m: float | None = None
+    dt_s: float | None = None
+    substep_s: float = 0.05
+
+    def __post_init__(self):
+        for name in ("accel_limit_m_s2", "turn_radius_m", "dt_s", "substep_s"):
+            _check_number("re-fly model", name, getattr(self, name), positive=True)
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedUav:
+    """One UAV of the plan, with its mission file.
+
+    ``waypoints_m`` ``(n_wp, 2)`` and ``t_s`` ``(n_wp,)`` are the planned
+    east/north and times of start, free waypoints and target (plan.json).
+    """
+
+    rank: int
+    name: str
+    sysid: int
+    profile: VehicleProfile
+    mission_path: Path | None
+    start_seq: int
+    alt_m: float
+    home_alt_m: float
+    waypoints_m: np.ndarray
+    t_s: np.ndarray
+
+    @property
+    def n_leg(self) -> int:
+        return int(self.t_s.size - 1)
+
+    @property
+    def arrival_s(self) -> float:
+        return float(self.t_s[-1])
+
+
+@dataclass(frozen=True, eq=False)
+class ValidationPlan:
+    """What validation needs of a plan directory (see :func:`load_plan`)."""
+
+    plan_dir: Path
+    doc: dict
+    name: str
+    frame: EnuFrame
+    uavs: tuple[PlannedUav, ...]
+    target_m: np.ndarray  # (2,)
+    d_safe_m: float
+    terminal_radius_m: float
+    dt_s: float
+    margin_m: float
+    vertical_clearance_m: float
+    scenario_file: Path | None = None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(u.name for u in self.uavs)
+
+    def scenario(self):
+        """The resolved scenario rebuilt from ``plan.json``'s ``scenario.resolved``."""
+        from pydantic import ValidationError
+
+        from ..scenario import LoadedScenario, Scenario, resolve
+
+        where = f"{self.plan_dir / 'plan.json'}: scenario.resolved"
+        try:
+            sdoc = Scenario.model_validate(self.doc["scenario"]["resolved"])
+        except (ValidationError, TypeError, KeyError) as exc:
+            raise PlanDirError(f"{where}: not a valid scenario ({exc})") from None
+        path = self.scenario_file
+        if path is None:
+            f = (self.doc.get("scenario") or {}).get("file")
+            path = Path(f) if isinstance(f, str) else None
+        return resolve(LoadedScenario(sdoc, path, where if path is None else f"{where} (from {path})"))
+
+    def terrain(self):
+        """The scenario's terrain, rebuilt (``planner.build_terrain``)."""
+        from ..errors import TerrainError
+        from ..planner import build_terrain
+
+        sc = self.scenario()
+        try:
+            terrain = build_terrain(sc)
+        except TerrainError as exc:
+            raise TerrainError(f"{exc}; a relative GeoTIFF path is read against the scenario file "
+                               f"(plan.json scenario.file); give it with --scenario FILE") from None
+        rec = self.doc.get("terrain") or {}
+        shape = rec.get("shape")
+        if isinstance(shape, list) and tuple(shape) != tuple(terrain.shape):
+            warnings.warn(f"{self.plan_dir / 'plan.json'}: the terrain was planned on a {shape[0]}x{shape[1]} grid, "
+                          f"rebuilt it is {terrain.shape[0]}x{terrain.shape[1]}: the DEM changed?",
+                          ValidationWarning, stacklevel=2)
+        return terrain
+
+
+def _doc_num(d: Any, key: str, where: str) -> float:
+    v = d.get(key) if isinstance(d, dict) else None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise PlanDirError(f"{where}: {key} = {v!r}; expected a finite number")
+    return float(v)
+
+
+def _profile(name: Any, manifest: dict, where: str) -> VehicleProfile:
+    if name not in PROFILES:
+        raise PlanDirError(f"{where}: profile = {name!r}; known profiles: {', '.join(PROFILES)}")
+    prof = PROFILES[name]
+    p = manifest.get("profile")
+    if isinstance(p, dict) and p.get("name") == name:
+        # The manifest records the limits the missions were built with (overrides included).
+        changed = {k: p[k] for k in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m", "loiter_radius_m")
+                   if isinstance(p.get(k), (int, float)) and p[k] != getattr(prof, k)}
+        if changed:
+            prof = prof.with_overrides(**changed)
+    return prof
+
+
+def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
+              scenario_file: str | Path | None = None) -> ValidationPlan:
+    """Read ``plan_dir/plan.json`` and its ``missions`` manifest.
+
+    ``mission_format`` ("plan" or "waypoints") picks the mission file of
+    each UAV; default its ``.plan`` when the manifest lists one, else its
+    ``.waypoints``.  ``scenario_file`` replaces ``scenario.file`` (where a
+    relative GeoTIFF path is read from).
+    """
+    plan_dir = Path(plan_dir)
+    doc = read_plan_json(plan_dir)
+    pj = plan_dir / "plan.json"
+    if mission_format not in (None, "plan", "waypoints"):
+        raise ValidationInputError(f"mission format {mission_format!r}: allowed are plan, waypoints")
+    man = doc.get("missions")
+    if not isinstance(man, dict) or not isinstance(man.get("uavs"), list):
+        raise PlanDirError(f"{pj}: no 'missions' manifest; the missions were not exported "
+                           f"(run `uavmission export {plan_dir}`)")
+    frame_o = (doc.get("frame") or {}).get("origin")
+    frame = EnuFrame(GeoPoint(_doc_num(frame_o, "lat_deg", f"{pj}: frame.origin"),
+                              _doc_num(frame_o, "lon_deg", f"{pj}: frame.origin"),
+                              _doc_num(frame_o, "alt_m", f"{pj}: frame.origin")))
+    by_name = {u.get("name"): u for u in doc["uavs"] if isinstance(u, dict)}
+    uavs = []
+    for rank, mu in enumerate(man["uavs"]):
+        where = f"{pj}: missions.uavs[{rank}]"
+        if not isinstance(mu, dict):
+            raise PlanDirError(f"{where}: must be an object")
+        name = mu.get("name")
+        pu = by_name.get(name)
+        if pu is None:
+            raise PlanDirError(f"{where}: UAV {name!r} is not in plan.json 'uavs' "
+                               f"({', '.join(map(str, by_name))})")
+        sysid, start_seq = mu.get("sysid"), mu.get("start_seq")
+        if not isinstance(sysid, int) or not 1 <= sysid <= 255:
+            raise PlanDirError(f"{where}: sysid = {sysid!r}; allowed is an integer 1..255")
+        if not isinstance(start_seq, int) or start_seq < 1:
+            raise PlanDirError(f"{where}: start_seq = {start_seq!r}; expected the item number (>= 1) of the "
+                               f"first leg's DO_CHANGE_SPEED")
+        files = mu.get("files") if isinstance(mu.get("files"), dict) else {}
+        fmt = mission_format or ("plan" if files.get("plan") else "waypoints")
+        fname = files.get(fmt)
+        if not isinstance(fname, str) or not fname:
+            raise PlanDirError(f"{where}: files.{fmt} is not listed (listed: {', '.join(files) or 'none'}); "
+                               f"export that format with `uavmission export {plan_dir}`")
+        pts = pu.get("waypoints")
+        if not isinstance(pts, list) or len(pts) < 2:
+            raise PlanDirError(f"{pj}: uavs ({name!r}): 'waypoints' must list at least the start and the target")
+        wpw = f"{pj}: uavs ({name!r}) waypoint"
+        wp = np.array([[_doc_num(p, "east_m", f"{wpw} {i}"), _doc_num(p, "north_m", f"{wpw} {i}")]
+                       for i, p in enumerate(pts)])
+        t = np.array([_doc_num(p, "t_s", f"{wpw} {i}") for i, p in enumerate(pts)])
+        if np.any(np.diff(t) <= 0):
+            raise PlanDirError(f"{pj}: uavs ({name!r}): waypoint times t_s must increase along the path")
+        home = mu.get("home") if isinstance(mu.get("home"), dict) else {}
+        home_alt = float(home.get("alt_m", pu.get("home_alt_m", 0.0)) or 0.0)
+        uavs.append(PlannedUav(rank, str(name), sysid, _profile(mu.get("profile"), man, where),
+                               plan_dir / fname, start_seq, _doc_num(pu, "alt_m", f"{pj}: uavs ({name!r})"),
+                               home_alt, wp, t))
+    if not uavs:
+        raise PlanDirError(f"{pj}: the missions manifest lists no UAV")
+    target = np.array([_doc_num(doc["target"], "east_m", f"{pj}: target"),
+                       _doc_num(doc["target"], "north_m", f"{pj}: target")])
+    flight = (((doc.get("scenario") or {}).get("resolved") or {}).get("flight") or {})
+    return ValidationPlan(
+        plan_dir=plan_dir, doc=doc, name=str((doc.get("scenario") or {}).get("name") or plan_dir.name),
+        frame=frame, uavs=tuple(uavs), target_m=target, d_safe_m=_doc_num(doc, "d_safe_m", str(pj)),
+        terminal_radius_m=_doc_num(doc, "terminal_radius_m", str(pj)),
+        dt_s=float(doc.get("dt_s") or 1.0), margin_m=float(flight.get("margin_m", 0.0) or 0.0),
+        vertical_clearance_m=float(flight.get("vertical_clearance_m", 0.0) or 0.0),
+        scenario_file=None if scenario_file is None else Path(scenario_file))

@@ -1,0 +1,299 @@
+"""Re-fly: the mission files on disk, flown by a point-mass model.
+
+:func:`mission_legs` reads the coordinated legs of a parsed mission file
+(:class:`MissionLegs`: the leg end points ``(n_leg + 1, 2)`` in ENU, their
+altitudes and acceptance radii, the commanded speed of each leg
+``(n_leg,)``).  :func:`refly_plan` flies every UAV's ``.plan`` (else
+``.waypoints``) file as :class:`~uavmission.validate.plan.ReflyModel`
+says: along the straight legs (exact, with an optional acceleration
+limit), or, for fixed-wing profiles with a turn radius, with the turn rate
+limited to ``v / r``.  A UAV's other rendering of the same mission is
+compared with the one flown (:class:`MissionFilesDifferWarning`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..formats import MissionFile, MissionFileError, read_mission_file
+from ..frame import EnuFrame
+from ..mission import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
+                       first_difference)
+from .errors import MissionFilesDifferWarning, ValidationWarning
+from .plan import PlannedUav, ReflyModel, ValidationPlan
+from .timeline import FlightTimeline
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MissionLegs", "mission_legs", "refly_plan"]
+
+
+@dataclass(frozen=True, eq=False)
+class MissionLegs:
+    """The coordinated legs of one mission file, as the re-fly reads them.
+
+    ``points_m`` ``(n_leg + 1, 2)``: ENU of the start waypoint and of the
+    NAV_WAYPOINT that ends each leg; ``alt_m`` ``(n_leg + 1,)`` above sea
+    level; ``accept_m`` ``(n_leg + 1,)`` acceptance radius (param 2);
+    ``nav_seq`` ``(n_leg + 1,)`` their item numbers; ``speeds_m_s``
+    ``(n_leg,)`` the DO_CHANGE_SPEED in force on each leg and ``speed_seq``
+    ``(n_leg,)`` its item number.
+    """
+
+    uav: str
+    path: Path
+    points_m: np.ndarray
+    alt_m: np.ndarray
+    accept_m: np.ndarray
+    nav_seq: np.ndarray
+    speeds_m_s: np.ndarray
+    speed_seq: np.ndarray
+
+    @property
+    def n_leg(self) -> int:
+        return int(self.speeds_m_s.size)
+
+
+_NAV_FRAMES_AMSL = (FRAME_GLOBAL, 5)  # MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT
+_NAV_FRAMES_REL = (FRAME_GLOBAL_RELATIVE_ALT, 6)  # ..._RELATIVE_ALT(_INT)
+
+
+def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLegs:
+    """Reconstruct the legs of a mission file: the start NAV_WAYPOINT is item
+    ``start_seq − 1`` (the manifest's ``start_seq`` is the first leg's
+    DO_CHANGE_SPEED); every NAV_WAYPOINT after it ends a leg, flown at the
+    last DO_CHANGE_SPEED before it.  The first other navigation command
+    (loiter, RTL, land …) ends the coordinated legs."""
+    where = f"{mf.path}"
+    items = mf.items
+    i0 = uav.start_seq - 1
+    if i0 >= len(items):
+        raise MissionFileError(f"{where}: {len(items)} items, but the manifest's start_seq = {uav.start_seq} "
+                               f"puts {uav.name}'s start waypoint at item {i0}")
+    start = items[i0]
+    if start.command != NAV_WAYPOINT:
+        raise MissionFileError(f"{where}: item {i0} is {start.command_name}; the manifest's start_seq = "
+                               f"{uav.start_seq} makes it {uav.name}'s start NAV_WAYPOINT")
+    home_alt = mf.home[2] if mf.home is not None else uav.home_alt_m
+
+    def amsl(it) -> float:
+        if it.frame in _NAV_FRAMES_AMSL:
+            return float(it.alt_m)
+        if it.frame in _NAV_FRAMES_REL:
+            return float(it.alt_m) + home_alt
+        raise MissionFileError(f"{where}: item {it.seq} ({it.command_name}): altitude frame {it.frame} is not "
+                               f"supported; allowed are {FRAME_GLOBAL} (AMSL) and {FRAME_GLOBAL_RELATIVE_ALT} "
+                               f"(relative to home)")
+
+    nav = [start]
+    speeds: list[float] = []
+    speed_seq: list[int] = []
+    speed, sseq = None, -1
+    for it in items[i0 + 1:]:
+        if it.command == DO_CHANGE_SPEED:
+            if it.param2 > 0:
+                speed, sseq = float(it.param2), it.seq
+            continue
+        if it.frame == FRAME_MISSION:
+            continue  # other DO_ commands do not move the vehicle
+        if it.command != NAV_WAYPOINT:
+            break  # loiter, RTL, land: the coordinated legs are over
+        if speed is None:
+            raise MissionFileError(f"{where}: item {it.seq} (NAV_WAYPOINT): no DO_CHANGE_SPEED before it after the "
+                                   f"start (item {i0}); every leg of a coordinated mission sets its speed")
+        nav.append(it)
+        speeds.append(speed)
+        speed_seq.append(sseq)
+    if len(nav) < 2:
+        raise MissionFileError(f"{where}: no NAV_WAYPOINT after the start waypoint (item {i0}): nothing to fly")
+    lat = np.array([it.lat_deg for it in nav])
+    lon = np.array([it.lon_deg for it in nav])
+    e, n = frame.horizontal_to_enu(lat, lon)
+    return MissionLegs(uav.name, mf.path, np.stack([e, n], axis=1), np.array([amsl(it) for it in nav]),
+                       np.array([max(0.0, float(it.param2)) for it in nav]), np.array([it.seq for it in nav]),
+                       np.array(speeds), np.array(speed_seq))
+
+
+def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
+    mf = read_mission_file(uav.mission_path, autopilot=uav.profile.autopilot)
+    # The other rendering of the same mission, if the manifest lists it.
+    man = next(m for m in plan.doc["missions"]["uavs"] if m.get("name") == uav.name)
+    for fmt, fname in (man.get("files") or {}).items():
+        other = plan.plan_dir / str(fname)
+        if other == uav.mission_path or not other.is_file():
+            continue
+        try:
+            of = read_mission_file(other, autopilot=uav.profile.autopilot)
+        except MissionFileError as exc:
+            warnings.warn(f"{exc} (validating {uav.mission_path.name})", MissionFilesDifferWarning, stacklevel=3)
+            continue
+        diff = first_difference(mf.items, of.items)
+        if diff is not None:
+            warnings.warn(f"{uav.name}: {uav.mission_path.name} and {other.name} hold different missions "
+                          f"({diff}); validating {uav.mission_path.name}", MissionFilesDifferWarning, stacklevel=3)
+    return mf
+
+
+def _refly_straight(legs: MissionLegs, accel: float | None, t_out: np.ndarray | None, dt_s: float):
+    """Exact point-mass flight along the polyline: per leg a speed ramp at
+    ``accel`` (instant if None) to the leg's speed, then constant."""
+    P = legs.points_m
+    L = np.hypot(*np.diff(P, axis=0).T)
+    v = float(legs.speeds_m_s[0])
+    t0 = 0.0
+    pieces = []  # per leg: (t_start, duration, v_in, v_cmd, ramp_time, sign, length)
+    for k in range(legs.n_leg):
+        vc = float(legs.speeds_m_s[k])
+        a = math.inf if accel is None else accel
+        s = 1.0 if vc > v else -1.0
+        tr = 0.0 if a == math.inf else abs(vc - v) / a
+        dr = 0.5 * (v + vc) * tr
+        if dr <= L[k]:
+            T = tr + (L[k] - dr) / vc
+            v_out = vc
+        else:  # the leg ends during the ramp
+            disc = max(v * v + 2.0 * s * a * L[k], 0.0)
+            T = (math.sqrt(disc) - v) / (s * a)
+            tr = T
+            v_out = v + s * a * T
+        pieces.append((t0, T, v, vc, tr, s, L[k], a))
+        t0 += T
+        v = v_out
+    arrival = t0
+    if t_out is None:
+        n_steps = int(math.floor(arrival / dt_s))
+        t_out = np.arange(n_steps + 1) * dt_s
+        # The grid, each waypoint's exact time and the arrival.
+        t_out = np.unique(np.concatenate([t_out[t_out < arrival], [p[0] for p in pieces], [arrival]]))
+    e = np.empty(t_out.size)
+    n = np.empty(t_out.size)
+    alt = np.empty(t_out.size)
+    spd = np.empty(t_out.size)
+    starts = np.array([p[0] for p in pieces])
+    leg = np.clip(np.searchsorted(starts, t_out, side="right") - 1, 0, legs.n_leg - 1)
+    for k, (ts, T, vin, vc, tr, s, Lk, a) in enumerate(pieces):
+        sel = leg == k
+        if not sel.any():
+            continue
+        tau = np.clip(t_out[sel] - ts, 0.0, T)
+        acc = 0.0 if a == math.inf else s * a
+        ramp = tau < tr
+        dist = np.where(ramp, vin * tau + 0.5 * acc * tau * tau,
+                        (vin * tr + 0.5 * acc * tr * tr) + vc * (tau - tr))
+        frac = np.clip(dist / Lk, 0.0, 1.0) if Lk > 0 else np.zeros_like(tau)
+        e[sel] = P[k, 0] + frac * (P[k + 1, 0] - P[k, 0])
+        n[sel] = P[k, 1] + frac * (P[k + 1, 1] - P[k, 1])
+        alt[sel] = legs.alt_m[k] + frac * (legs.alt_m[k + 1] - legs.alt_m[k])
+        spd[sel] = np.where(ramp, vin + acc * tau, vc)
+    return dict(t_s=t_out, east_m=e, north_m=n, alt_m=alt, speed_m_s=spd), arrival
+
+
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _refly_turning(legs: MissionLegs, accel: float | None, radius: float, dt_s: float, substep_s: float):
+    """Point mass with a turn-rate limit ``v / radius`` tracking the legs."""
+    P = legs.points_m
+    d = np.diff(P, axis=0)
+    L = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.where(L > 0, L, 1.0)[:, None]
+    heading_leg = np.arctan2(u[:, 1], u[:, 0])
+    switch = np.zeros(legs.n_leg)
+    for k in range(legs.n_leg - 1):
+        turn = abs(_wrap(heading_leg[k + 1] - heading_leg[k]))
+        switch[k] = max(float(legs.accept_m[k + 1]), radius * math.tan(min(turn, math.radians(170)) / 2.0))
+    h = dt_s / max(1, math.ceil(dt_s / substep_s))
+    per_out = int(round(dt_s / h))
+    p = P[0].astype(float).copy()
+    psi = float(heading_leg[0])
+    v = float(legs.speeds_m_s[0])
+    k = 0
+    t = 0.0
+    out = {c: [] for c in ("t_s", "east_m", "north_m", "alt_m", "speed_m_s")}
+
+    def along(k_, p_):
+        return float(np.dot(p_ - P[k_], u[k_]))
+
+    def alt_at(k_, p_):
+        f = min(max(along(k_, p_) / L[k_], 0.0), 1.0) if L[k_] > 0 else 1.0
+        return legs.alt_m[k_] + f * (legs.alt_m[k_ + 1] - legs.alt_m[k_])
+
+    def record(t_, p_, v_, k_):
+        out["t_s"].append(t_)
+        out["east_m"].append(p_[0])
+        out["north_m"].append(p_[1])
+        out["alt_m"].append(alt_at(k_, p_))
+        out["speed_m_s"].append(v_)
+
+    planned_len = float(L.sum())
+    max_steps = int(20.0 * planned_len / max(float(legs.speeds_m_s.min()), 0.1) / h) + 1000
+    arrival = None
+    step = 0
+    record(t, p, v, k)
+    while step < max_steps:
+        vc = float(legs.speeds_m_s[k])
+        if accel is None:
+            v = vc
+        else:
+            v += max(-accel * h, min(accel * h, vc - v))
+        s_along = along(k, p)
+        carrot = P[k] + u[k] * min(s_along + radius, L[k] + (radius if k < legs.n_leg - 1 else 0.0))
+        want = math.atan2(carrot[1] - p[1], carrot[0] - p[0])
+        dpsi = _wrap(want - psi)
+        lim = v * h / radius
+        psi += max(-lim, min(lim, dpsi))
+        p_new = p + v * h * np.array([math.cos(psi), math.sin(psi)])
+        last = k == legs.n_leg - 1
+        rem_new = L[k] - along(k, p_new)
+        if last and rem_new <= 0.0:
+            rem_old = L[k] - along(k, p)
+            f = rem_old / (rem_old - rem_new) if rem_old > rem_new else 1.0
+            p = p + f * (p_new - p)
+            arrival = t + f * h
+            break
+        p = p_new
+        t += h
+        step += 1
+        if not last and rem_new <= switch[k]:
+            k += 1
+        if step % per_out == 0:
+            record(step * h, p, v, k)
+    if arrival is None:
+        warnings.warn(f"{legs.path}: {legs.uav}: the re-fly with a turn radius of {radius:g} m did not reach the "
+                      f"target within {max_steps * h:.0f} s; the timeline ends there", ValidationWarning,
+                      stacklevel=3)
+    else:
+        record(arrival, p, v, k)
+    return {c: np.array(vals, dtype=float) for c, vals in out.items()}, arrival
+
+
+def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[FlightTimeline, list[MissionLegs]]:
+    """Fly every UAV's mission file (see :class:`ReflyModel`).
+
+    Returns the timeline (rows at ``k·dt_s`` while flying, as
+    ``timeline.csv``, plus one at each waypoint and at the exact arrival;
+    time 0 = the start waypoint) and the legs read from the files.
+    """
+    dt = plan.dt_s if model.dt_s is None else model.dt_s
+    tracks, all_legs = [], []
+    for u in plan.uavs:
+        mf = _read_mission(u, plan)
+        legs = mission_legs(mf, u, plan.frame)
+        all_legs.append(legs)
+        if model.turn_radius_m is not None and u.profile.fixed_wing:
+            tr, arrival = _refly_turning(legs, model.accel_limit_m_s2, model.turn_radius_m, dt, model.substep_s)
+        else:
+            if model.turn_radius_m is not None:
+                log.info("%s: %s is not a fixed-wing profile; the turn radius is not used", u.name, u.profile.name)
+            tr, arrival = _refly_straight(legs, model.accel_limit_m_s2, None, dt)
+        log.info("%s: re-flown %s: %d legs, arrival %s s", u.name, legs.path.name, legs.n_leg,
+                 "none" if arrival is None else f"{arrival:.2f}")
+        tracks.append(tr)
+    return FlightTimeline.from_tracks(plan.names, tracks, plan.frame), all_legs

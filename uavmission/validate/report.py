@@ -1,0 +1,85 @@
+"""Top level: validate a plan directory, and the report as a text table.
+
+:func:`validate_plan_dir` loads the plan, takes the flown timeline from the
+chosen source (re-fly, recorded timeline or flight log), runs the checks
+and keeps the warnings' texts in the report; :func:`format_table` is the
+table ``uavmission validate`` prints.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from ._util import _utc
+from .checks import ValidationReport, check_flight
+from .errors import ValidationInputError
+from .logs import log_timeline, read_flight_log
+from .plan import ReflyModel, Thresholds, load_plan
+from .refly import refly_plan
+from .timeline import read_timeline_csv
+
+__all__ = ["validate_plan_dir", "format_table"]
+
+
+def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = None, log_file: str | Path | None = None,
+                      thresholds: Thresholds = Thresholds(), model: ReflyModel = ReflyModel(), clock: str = "log",
+                      mission_format: str | None = None, scenario_file: str | Path | None = None) -> ValidationReport:
+    """Validate a plan directory: re-fly its mission files (default), or
+    check a recorded ``timeline`` CSV or a flight log ``log_file`` against
+    the plan.  Warnings are issued and also kept in the report."""
+    if timeline is not None and log_file is not None:
+        raise ValidationInputError("give a recorded timeline or a log, not both")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        plan = load_plan(plan_dir, mission_format=mission_format, scenario_file=scenario_file)
+        legs = None
+        alignment = None
+        if timeline is not None:
+            flown = read_timeline_csv(timeline, plan)
+            source = {"kind": "timeline", "path": str(timeline), "label": f"timeline {Path(timeline).name}"}
+        elif log_file is not None:
+            flog = read_flight_log(log_file)
+            th = thresholds.resolved(plan)
+            flown, alignment = log_timeline(plan, flog, clock=clock, match_radius_m=th.match_radius_m,
+                                            reach_radius_m=max(th.max_cross_track_m, 100.0))
+            source = {"kind": flog.kind, "path": str(log_file), "label": f"log {Path(log_file).name}",
+                      "messages": flog.n_messages, "damaged_bytes": flog.damaged_bytes, "stopped": flog.stopped}
+        else:
+            flown, legs = refly_plan(plan, model)
+            source = {"kind": "refly", "label": "re-flown mission files",
+                      "files": [str(u.mission_path) for u in plan.uavs],
+                      "model": {k: v for k, v in asdict(model).items()}}
+        report = check_flight(plan, flown, thresholds, legs=legs, source=source, alignment=alignment)
+    texts = []
+    for w in caught:
+        texts.append(str(w.message))
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return replace(report, warnings=tuple(texts))
+
+
+def format_table(report: ValidationReport) -> str:
+    """The report as a text table: one row per UAV and check, then the fleet."""
+    lines = []
+    src = report.source
+    what = src.get("label", src.get("kind"))
+    lines.append(f"validate {report.plan.plan_dir}  ({report.plan.name}; {what})")
+    if report.alignment is not None:
+        a = report.alignment
+        ev = ", ".join(f"{n} {r}" for n, r, _ in a.events)
+        lines.append(f"aligned on the {a.clock} clock"
+                     + (f" at {_utc(a.t0_s)}" if a.t0_s is not None else "") + f" ({ev})")
+    lines.append("")
+    lines.append(f"{'subject':<14}{'check':<16}{'result':<8}{'worst':>12}  {'limit':<26}{'where / when'}")
+    for c in report.checks:
+        val = "-" if c.value is None else f"{c.value:.2f} {c.unit}"
+        where = "" if c.where is None else c.where.text()
+        lines.append(f"{c.subject:<14}{c.check:<16}{'PASS' if c.passed else 'FAIL':<8}{val:>12}  {c.limit:<26}{where}")
+    lines.append("")
+    if report.passed:
+        lines.append(f"all {len(report.checks)} checks pass")
+    else:
+        lines.append(f"{len(report.failures)} of {len(report.checks)} checks fail:")
+        lines += [f"  {c.message}" for c in report.failures]
+    return "\n".join(lines)
