@@ -71,14 +71,15 @@ def cli() -> None:
 
 
 def _register() -> None:
+    from .download import download_cmd
     from .export import export_cmd
     from .plan import plan_cmd
+    from .start import start_cmd
+    from .upload import upload_cmd
     from .validate import validate_cmd
 
-    cli.add_command(plan_cmd)
-    cli.add_command(export_cmd)
-    cli.add_command(validate_cmd)
-
+    for cmd in (plan_cmd, export_cmd, upload_cmd, download_cmd, start_cmd, validate_cmd):
+        cli.add_command(cmd)
 
 _register()
 

@@ -1,0 +1,20 @@
+"""MAVLink link: upload, download and verify missions, and start the team together.
+
+* :mod:`~uavmission.link.transport` — the one adapter around pymavlink
+  (connections, discovery by HEARTBEAT, :class:`~uavmission.link.transport.Vehicle`).
+* :mod:`~uavmission.link.mission_protocol` — the mission protocol (upload,
+  download, clear) with the specification's timeouts and retries.
+* :mod:`~uavmission.link.signing` — MAVLink 2 signing keys and counters.
+* :mod:`~uavmission.link.fleet` — every vehicle at once: upload + verify,
+  coordinated start.
+* :mod:`~uavmission.link.mavsdk_backend` — the same upload through MAVSDK's
+  MissionRaw (``--backend mavsdk``).
+"""
+
+from .errors import (AckLost, CommandRejected, ConnectionStringError, FleetError, LinkError, LinkTimeout,  # noqa: F401
+                     MissionProtocolError, MissionTransferError, SelectionError, SerialDeviceError, SigningKeyError,
+                     TimingError, VehicleNotFound, VerificationError)
+from .fleet import FleetResult, StartResult, UavMission, load_plan_missions, start_fleet, upload_fleet  # noqa: F401
+from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission  # noqa: F401
+from .signing import SigningKey, parse_signing_key, passphrase_to_key  # noqa: F401
+from .transport import Endpoint, Link, LinkGroup, Match, Vehicle, parse_connection  # noqa: F401

@@ -1,0 +1,236 @@
+"""``--backend mavsdk``: the same upload and verification through MAVSDK's MissionRaw.
+
+For users who run MAVSDK already.  It uses the native ``mavsdk`` (4.x,
+ctypes ``cmavsdk``) binding: one ``Mavsdk`` instance configured as a ground
+station with the same system/component id as the pymavlink backend, one
+connection per ``--connect`` (connection strings are translated to MAVSDK
+URLs: ``udpin://``, ``udpout://``, ``tcpout://``, ``tcpin://``,
+``serial://DEVICE:BAUD``), vehicles found among MAVSDK's discovered systems
+by system id, and per vehicle ``MissionRaw.upload_mission_with_progress_async``
+followed by ``MissionRaw.download_mission_async`` and the same item-by-item
+comparison as the default backend.
+
+MAVSDK runs the mission protocol itself, with its own timeouts and retries;
+``timing`` only bounds how long each operation may take in all
+(``ProtocolTiming.worst_case_s`` × ``attempts``), after which the transfer is
+cancelled and reported as a timeout.  The MAVSDK Python binding exposes no
+MAVLink 2 signing, so ``--signing-key`` is refused with this backend.
+MAVSDK's own log lines are routed to the ``uavmission.link.mavsdk`` logger.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Sequence
+
+from ..errors import UavMissionError
+from ..mission import MissionItem, e7_to_deg, first_difference
+from .errors import LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
+from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult
+from .mission_protocol import ProtocolTiming
+from .transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, Endpoint
+
+log = logging.getLogger(__name__)
+mavsdk_log = logging.getLogger("uavmission.link.mavsdk")
+
+# MissionRawResult names → what they mean for the user.
+RESULT_MESSAGES = {
+    "ERROR": "refused the {op} with a generic error",
+    "TOO_MANY_MISSION_ITEMS": "has no room for the mission: it refused {n} items for lack of space",
+    "BUSY": "is busy with another mission transfer",
+    "TIMEOUT": "stopped answering during the {op}",
+    "INVALID_ARGUMENT": "refused an invalid mission item",
+    "UNSUPPORTED": "does not support the mission protocol",
+    "NO_MISSION_AVAILABLE": "has no mission",
+    "TRANSFER_CANCELLED": "cancelled the {op}",
+    "NO_SYSTEM": "is not connected",
+    "DENIED": "does not accept missions from this ground station",
+    "MISSION_TYPE_NOT_CONSISTENT": "received items of another mission type",
+    "INVALID_SEQUENCE": "received the items out of sequence",
+    "CURRENT_INVALID": "reported an invalid current item",
+    "PROTOCOL_ERROR": "broke the mission protocol",
+    "INT_MESSAGES_NOT_SUPPORTED": "does not support MISSION_ITEM_INT",
+}
+
+_log_lock = threading.Lock()
+_log_routed = False
+
+
+def _route_mavsdk_log() -> None:
+    """MAVSDK prints to stderr by default; send it to Python logging instead."""
+    global _log_routed
+    with _log_lock:
+        if _log_routed:
+            return
+        from mavsdk import log_subscribe
+
+        def handler(level, message, file, line):
+            mavsdk_log.debug("%s: %s", level.name, message)
+            return True
+
+        log_subscribe(handler)
+        _log_routed = True
+
+
+def to_mavsdk_item(it: MissionItem):
+    from mavsdk.plugins.mission_raw import MissionItem as RawItem
+
+    return RawItem(seq=it.seq, frame=it.frame, command=it.command, current=it.current, autocontinue=it.autocontinue,
+                   param1=float(it.param1), param2=float(it.param2), param3=float(it.param3),
+                   param4=float(it.param4), x=it.x, y=it.y, z=float(it.alt_m), mission_type=0)
+
+
+def from_mavsdk_item(it) -> MissionItem:
+    return MissionItem(seq=it.seq, command=it.command, frame=it.frame, param1=it.param1, param2=it.param2,
+                       param3=it.param3, param4=it.param4, lat_deg=e7_to_deg(it.x), lon_deg=e7_to_deg(it.y),
+                       alt_m=it.z, current=it.current, autocontinue=it.autocontinue)
+
+
+def _result_error(result_name: str, sysid: int, op: str, n: int) -> LinkError:
+    text = RESULT_MESSAGES.get(result_name, "answered {name}").format(op=op, n=n, name=result_name)
+    msg = f"vehicle {sysid} {text} (MAVSDK MissionRawResult.{result_name})"
+    if result_name == "TIMEOUT":
+        return LinkTimeout(msg, sysid=sysid, awaited=f"the {op}")
+    return MissionTransferError(msg, sysid=sysid, result=-1, result_name=result_name)
+
+
+class MavsdkGroundStation:
+    """A MAVSDK ``Mavsdk`` instance as a ground station on several connections."""
+
+    def __init__(self, endpoints: Sequence[Endpoint], *, source_system: int = GCS_SYSTEM_ID,
+                 source_component: int = GCS_COMPONENT_ID):
+        self.endpoints = list(endpoints)
+        self.source_system = source_system
+        self.source_component = source_component
+        self._mavsdk = None
+
+    def __enter__(self) -> "MavsdkGroundStation":
+        from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+
+        _route_mavsdk_log()
+        self._cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self._cfg.system_id = self.source_system
+        self._cfg.component_id = self.source_component
+        self._mavsdk = Mavsdk(self._cfg)
+        for ep in self.endpoints:
+            res = self._mavsdk.add_any_connection(ep.mavsdk_url)
+            if res != ConnectionResult.SUCCESS:
+                self.close()
+                raise LinkError(f"{ep.text}: MAVSDK cannot open {ep.mavsdk_url}: {res.name}")
+        return self
+
+    def close(self) -> None:
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def system(self, sysid: int, timeout_s: float):
+        """The discovered system with this id (raises VehicleNotFound)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for s in self._mavsdk.get_systems():
+                if s.get_system_id() == sysid and s.has_autopilot():
+                    return s
+            if time.monotonic() > deadline:
+                heard = sorted({s.get_system_id() for s in self._mavsdk.get_systems()})
+                raise VehicleNotFound(
+                    f"vehicle {sysid}: MAVSDK found no system {sysid} within {timeout_s:g} s on "
+                    f"{', '.join(e.text for e in self.endpoints)} "
+                    f"({'heard systems ' + ', '.join(map(str, heard)) if heard else 'no vehicle heard at all'})",
+                    sysid=sysid, awaited="HEARTBEAT", timeout_s=timeout_s)
+            time.sleep(0.05)
+
+
+def _wait(event: threading.Event, timeout_s: float, cancel, sysid: int, what: str) -> None:
+    if not event.wait(timeout_s):
+        try:
+            cancel()
+        except Exception:  # cancelling a transfer that just ended
+            pass
+        raise LinkTimeout(f"vehicle {sysid}: the {what} through MAVSDK did not finish within {timeout_s:.1f} s",
+                          sysid=sysid, awaited=f"the end of the {what}", timeout_s=timeout_s)
+
+
+def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: ProtocolTiming = ProtocolTiming(),
+                      clear: bool = False, discover_timeout_s: float = DISCOVER_TIMEOUT_S,
+                      progress: FleetProgress | None = None) -> VehicleResult:
+    from mavsdk.plugins.mission_raw import MissionPlan, MissionRaw, MissionRawResult
+
+    t0 = time.monotonic()
+    n = len(m.items)
+    budget_s = timing.worst_case_s(n) * timing.attempts
+    link = ", ".join(e.text for e in gs.endpoints)
+    try:
+        system = gs.system(m.sysid, discover_timeout_s)
+        mr = MissionRaw(system)
+        t0 = time.monotonic()
+        if clear:
+            done, box = threading.Event(), {}
+            mr.clear_mission_async(lambda r, _u: (box.update(r=r), done.set()))
+            _wait(done, timing.worst_case_s(0) * timing.attempts, lambda: None, m.sysid, "clear")
+            if box["r"] != MissionRawResult.SUCCESS:
+                raise _result_error(box["r"].name, m.sysid, "clear", n)
+
+        done, box = threading.Event(), {}
+
+        def on_upload(result, data, _ud):
+            if result == MissionRawResult.NEXT:
+                if progress:
+                    frac = data.progress if data.progress == data.progress else 0.0  # NaN
+                    progress(m.name, "upload", int(round(frac * n)), n)
+                return
+            box["r"] = result
+            done.set()
+
+        if progress:
+            progress(m.name, "upload", 0, n)
+        mr.upload_mission_with_progress_async(MissionPlan([to_mavsdk_item(it) for it in m.items]), on_upload)
+        _wait(done, budget_s, mr.cancel_mission_upload, m.sysid, "upload")
+        if box["r"] != MissionRawResult.SUCCESS:
+            raise _result_error(box["r"].name, m.sysid, "upload", n)
+        if progress:
+            progress(m.name, "upload", n, n)
+            progress(m.name, "verify", 0, n)
+
+        done, box = threading.Event(), {}
+
+        def on_download(result, items, _ud):
+            box["r"], box["items"] = result, items
+            done.set()
+
+        mr.download_mission_async(on_download)
+        _wait(done, budget_s, mr.cancel_mission_download, m.sysid, "download")
+        if box["r"] != MissionRawResult.SUCCESS:
+            raise _result_error(box["r"].name, m.sysid, "download", n)
+        got = [from_mavsdk_item(it) for it in box["items"]]
+        if progress:
+            progress(m.name, "verify", n, n)
+        skip0 = m.home_at_seq0 or system.autopilot_type().name == "ARDUPILOT"
+        diff = first_difference(m.items, got, skip_seq0=skip0)
+        if diff is not None:
+            raise VerificationError(f"vehicle {m.sysid} ({m.name}): the mission downloaded back differs from "
+                                    f"{m.file.name}: {diff}", sysid=m.sysid)
+        return VehicleResult(m.name, m.sysid, n, time.monotonic() - t0, True, link=link, note="MAVSDK")
+    except UavMissionError as exc:
+        log.debug("%s: %s", m.name, exc)
+        return VehicleResult(m.name, m.sysid, n, time.monotonic() - t0, False, error=str(exc), link=link)
+
+
+def upload_fleet_mavsdk(endpoints: Sequence[Endpoint], missions: Sequence[UavMission], *,
+                        timing: ProtocolTiming = ProtocolTiming(), clear: bool = False,
+                        discover_timeout_s: float = DISCOVER_TIMEOUT_S, progress: FleetProgress | None = None,
+                        source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> FleetResult:
+    """:func:`uavmission.link.fleet.upload_fleet` through MAVSDK."""
+    if not missions:
+        return FleetResult(())
+    with MavsdkGroundStation(endpoints, source_system=source_system, source_component=source_component) as gs:
+        with ThreadPoolExecutor(max_workers=len(missions), thread_name_prefix="uavmission-mavsdk") as pool:
+            futures = [pool.submit(upload_one_mavsdk, gs, m, timing=timing, clear=clear,
+                                   discover_timeout_s=discover_timeout_s, progress=progress) for m in missions]
+            return FleetResult(tuple(f.result() for f in futures))

@@ -1,0 +1,543 @@
+"""The MAVLink transport: one small adapter around pymavlink's ``mavlink_connection``.
+
+A :class:`Link` is one connection (``udpin:``, ``udpout:``, ``tcp:``,
+``tcpin:`` or a serial device) speaking MAVLink 2 as a ground station
+(system 255, component 190 = MAV_COMP_ID_MISSIONPLANNER by default).  It
+owns two threads: a reader that parses every message and hands it to the
+vehicles listening on the link, and a heartbeat sender (1 Hz), so that
+vehicles see a live GCS.  Vehicles are discovered by their HEARTBEAT and
+addressed by system id: :meth:`LinkGroup.vehicle` waits until a system id
+shows up on any of several links.
+
+A :class:`Vehicle` is the handle the protocols use: :meth:`Vehicle.send`
+and :meth:`Vehicle.recv`, which waits for a message matching a
+:class:`Match` and raises :class:`~uavmission.link.errors.LinkTimeout`
+(never returns None) saying what was awaited from which system id.
+
+No global state: pymavlink selects its dialect and MAVLink version through
+module globals and environment variables, so each link is given its own
+MAVLink 2 ``ardupilotmega`` (a superset of ``common``) parser/encoder
+instead; all clocks are ``time.monotonic()``.
+"""
+
+from __future__ import annotations
+
+import glob
+import logging
+import os
+import re
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+from .errors import ConnectionStringError, LinkError, LinkTimeout, SerialDeviceError, VehicleNotFound
+from .signing import LinkSigning, SigningKey, SigningStats
+
+log = logging.getLogger(__name__)
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+DEFAULT_BAUD = 57600  # SiK telemetry radios
+HEARTBEAT_PERIOD_S = 1.0
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+AUTOPILOT_NAMES = {0: "generic", 3: "ardupilot", 12: "px4"}
+
+CONNECTION_FORMS = ("udpin:HOST:PORT (listen)", "udpout:HOST:PORT (send to)", "tcp:HOST:PORT (connect)",
+                    "tcpin:HOST:PORT (listen)", "a serial device with an optional baud rate, "
+                    "/dev/ttyUSB0:57600 or COM3:57600")
+_SERIAL_RE = re.compile(r"(?P<dev>/dev/[^,:]+|COM\d+)(?:[:,](?P<baud>\S+))?$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed ``--connect`` string."""
+
+    text: str
+    kind: str  # "udpin", "udpout", "tcp", "tcpin", "serial"
+    host: str | None = None
+    port: int | None = None
+    device: str | None = None
+    baud: int | None = None
+
+    @property
+    def pymavlink_device(self) -> str:
+        """The device string for ``mavutil.mavlink_connection``."""
+        if self.kind == "serial":
+            return str(self.device)
+        return f"{self.kind}:{self.host}:{self.port}"
+
+    @property
+    def mavsdk_url(self) -> str:
+        """The same connection as a MAVSDK connection URL."""
+        if self.kind == "serial":
+            return f"serial://{self.device}:{self.baud}"
+        scheme = {"udpin": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpin": "tcpin"}[self.kind]
+        return f"{scheme}://{self.host}:{self.port}"
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def parse_connection(text: str) -> Endpoint:
+    """Parse a connection string the way pymavlink (and MAVProxy) write them.
+
+    ``udp:`` is accepted as pymavlink's old spelling of ``udpin:``.  A serial
+    device without a baud rate runs at 57600 baud.  A serial device that does
+    not exist raises :class:`SerialDeviceError`.
+    """
+    s = (text or "").strip()
+    allowed = "; ".join(CONNECTION_FORMS)
+    m = re.fullmatch(r"(?P<kind>udpin|udpout|udp|tcp|tcpin):(?P<host>[^:]*):(?P<port>[^:]*)", s)
+    if m:
+        kind = "udpin" if m["kind"] == "udp" else m["kind"]
+        host, port_s = m["host"], m["port"]
+        if not host:
+            raise ConnectionStringError(f"--connect {text!r}: the host is missing (e.g. {kind}:127.0.0.1:14550)")
+        if not port_s.isdigit() or not 1 <= int(port_s) <= 65535:
+            raise ConnectionStringError(f"--connect {text!r}: port {port_s!r} is not a number 1..65535")
+        return Endpoint(s, kind, host=host, port=int(port_s))
+    m = _SERIAL_RE.fullmatch(s)
+    if m:
+        baud_s = m["baud"]
+        if baud_s is not None and (not baud_s.isdigit() or int(baud_s) <= 0):
+            raise ConnectionStringError(f"--connect {text!r}: baud rate {baud_s!r} is not a positive integer")
+        dev = m["dev"]
+        if dev.startswith("/dev/") and not os.path.exists(dev):
+            present = sorted(glob.glob("/dev/ttyUSB*") + glob.glob("/dev/ttyACM*") + glob.glob("/dev/serial/by-id/*"))
+            raise SerialDeviceError(f"--connect {text!r}: no serial device {dev} "
+                                    f"({'present: ' + ', '.join(present) if present else 'no USB serial device is present'};"
+                                    f" is the radio or autopilot plugged in?)")
+        return Endpoint(s, "serial", device=dev, baud=int(baud_s) if baud_s else DEFAULT_BAUD)
+    hint = ""
+    if re.fullmatch(r"[\w.-]+:\d+", s):
+        hint = f" (say udpin:{s} to listen or udpout:{s} to send)"
+    raise ConnectionStringError(f"--connect {text!r}: unknown connection string{hint}; allowed are {allowed}")
+
+
+@dataclass(frozen=True)
+class Match:
+    """What :meth:`Vehicle.recv` waits for: a message of one of ``types``
+    for which ``where`` (if given) is true; ``what`` describes it in errors."""
+
+    types: tuple[str, ...]
+    where: Callable[[Any], bool] | None = None
+    what: str = ""
+
+    def __call__(self, msg) -> bool:
+        return msg.get_type() in self.types and (self.where is None or bool(self.where(msg)))
+
+    def describe(self) -> str:
+        return self.what or " or ".join(self.types)
+
+
+@dataclass(frozen=True)
+class VehicleInfo:
+    """A vehicle as its HEARTBEAT describes it."""
+
+    sysid: int
+    compid: int
+    autopilot: int  # MAV_AUTOPILOT
+    mav_type: int  # MAV_TYPE
+    link: str  # the connection string it was heard on
+
+    @property
+    def autopilot_name(self) -> str:
+        return AUTOPILOT_NAMES.get(self.autopilot, f"MAV_AUTOPILOT {self.autopilot}")
+
+
+class _Inbox:
+    """Messages from one vehicle, in arrival order, for one listener."""
+
+    def __init__(self, sysid: int, compid: int | None, maxlen: int = 2000):
+        self.sysid = sysid
+        self.compid = compid
+        self._q: deque = deque(maxlen=maxlen)
+        self._cv = threading.Condition()
+        self.error: LinkError | None = None
+
+    def offer(self, msg) -> None:
+        with self._cv:
+            self._q.append((time.monotonic(), msg))
+            self._cv.notify_all()
+
+    def fail(self, error: LinkError) -> None:
+        with self._cv:
+            self.error = error
+            self._cv.notify_all()
+
+    def drain(self) -> int:
+        with self._cv:
+            n = len(self._q)
+            self._q.clear()
+            return n
+
+    def get(self, match: Match, deadline: float):
+        """The first matching message before ``deadline`` (monotonic) with
+        its arrival time, or None; earlier messages that do not match are
+        dropped."""
+        with self._cv:
+            while True:
+                while self._q:
+                    t, msg = self._q.popleft()
+                    if match(msg):
+                        return t, msg
+                if self.error is not None:
+                    raise self.error
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(left)
+
+
+class Link:
+    """One MAVLink 2 connection as a ground station.
+
+    Use as a context manager, or call :meth:`open` and :meth:`close`.
+    ``signing``: a :class:`~uavmission.link.signing.SigningKey` to sign
+    outgoing and check incoming messages with; ``link_id`` goes into the
+    signature.
+    """
+
+    def __init__(self, endpoint: Endpoint | str, *, source_system: int = GCS_SYSTEM_ID,
+                 source_component: int = GCS_COMPONENT_ID, signing: SigningKey | None = None, link_id: int = 0,
+                 heartbeat_period_s: float = HEARTBEAT_PERIOD_S):
+        self.endpoint = parse_connection(endpoint) if isinstance(endpoint, str) else endpoint
+        self.name = self.endpoint.text
+        self.source_system = int(source_system)
+        self.source_component = int(source_component)
+        self.heartbeat_period_s = float(heartbeat_period_s)
+        self._signing = LinkSigning(signing, link_id) if signing is not None else None
+        self._conn = None
+        self.mav = None  # the MAVLink encoder: use its *_encode methods
+        self._send_lock = threading.Lock()
+        self._lock = threading.Lock()
+        self._seen = threading.Condition(self._lock)
+        self._vehicles: dict[int, VehicleInfo] = {}
+        self._inboxes: dict[int, list[_Inbox]] = {}
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._error: LinkError | None = None
+        self.messages_received = 0
+        self.bad_data = 0
+
+    # ------------------------------------------------------------ lifetime
+
+    def open(self) -> "Link":
+        from pymavlink import mavutil
+        from pymavlink.dialects.v20 import ardupilotmega
+
+        ep = self.endpoint
+        kwargs: dict[str, Any] = dict(source_system=self.source_system, source_component=self.source_component)
+        if ep.kind == "serial":
+            kwargs["baud"] = ep.baud
+        if ep.kind == "tcp":
+            kwargs["retries"] = 1  # one attempt, no sleeping and printing
+        try:
+            conn = mavutil.mavlink_connection(ep.pymavlink_device, **kwargs)
+        except ModuleNotFoundError as exc:
+            raise LinkError(f"{self.name}: cannot open the serial device: {exc} (install pyserial)") from None
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"{self.name}: cannot open the connection: {exc}") from None
+        except Exception as exc:  # serial.SerialException is not an OSError subclass everywhere
+            raise LinkError(f"{self.name}: cannot open the connection: {exc}") from None
+        # Our own MAVLink 2 parser/encoder instead of pymavlink's module-level dialect.
+        mav = ardupilotmega.MAVLink(conn, srcSystem=self.source_system, srcComponent=self.source_component)
+        mav.robust_parsing = True
+        conn.mav = mav
+        conn.WIRE_PROTOCOL_VERSION = "2.0"
+        conn.first_byte = False  # no switching of versions behind our back
+        if ep.kind in ("tcp", "tcpin"):
+            # pymavlink prints and reconnects on EOF/reset; a lost link is an error here.
+            conn.handle_eof = self._disconnected
+            conn.handle_disconnect = self._disconnected
+        if self._signing is not None:
+            self._signing.install(mav)
+        self._conn = conn
+        self.mav = mav
+        self._send_heartbeat()  # a udpout peer learns our address from it
+        for target, name in ((self._read_loop, "reader"), (self._heartbeat_loop, "heartbeat")):
+            t = threading.Thread(target=target, name=f"uavmission-link-{name} {self.name}", daemon=True)
+            t.start()
+            self._threads.append(t)
+        log.debug("%s: open as system %d component %d%s", self.name, self.source_system, self.source_component,
+                  " (signing)" if self._signing else "")
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+        self._threads.clear()
+        if self._conn is not None:
+            try:
+                self._conn.close()
+            except Exception:  # pragma: no cover - closing a dead socket
+                pass
+            self._conn = None
+
+    def __enter__(self) -> "Link":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ sending
+
+    def send(self, msg) -> None:
+        """Send one pymavlink message (made with ``link.mav.<name>_encode``)."""
+        if self._error is not None:
+            raise self._error
+        if self._conn is None:
+            raise LinkError(f"{self.name}: the link is not open")
+        with self._send_lock:
+            try:
+                self.mav.send(msg)
+            except _Disconnected:
+                self._fail(LinkError(f"{self.name}: connection closed by the other side"))
+                raise self._error from None
+            except OSError as exc:
+                raise LinkError(f"{self.name}: cannot send {msg.get_type()}: {exc}") from None
+
+    def _send_heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE))
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.wait(self.heartbeat_period_s):
+            try:
+                self._send_heartbeat()
+            except LinkError:
+                return
+
+    # ------------------------------------------------------------ receiving
+
+    def _disconnected(self, *args) -> None:
+        raise _Disconnected()
+
+    def _fail(self, error: LinkError) -> None:
+        with self._lock:
+            if self._error is None:
+                self._error = error
+            inboxes = [i for lst in self._inboxes.values() for i in lst]
+            self._seen.notify_all()
+        for i in inboxes:
+            i.fail(self._error)
+
+    def _read_loop(self) -> None:
+        conn = self._conn
+        while not self._stop.is_set():
+            try:
+                # Under the send lock: pymavlink's udpin adds new peers to the
+                # set that its write() iterates over (non-blocking, so brief).
+                with self._send_lock:
+                    msg = conn.recv_msg()
+            except _Disconnected:
+                self._fail(LinkError(f"{self.name}: connection closed by the other side"))
+                return
+            except Exception as exc:
+                if not self._stop.is_set():
+                    self._fail(LinkError(f"{self.name}: connection lost: {exc}"))
+                return
+            if msg is None:
+                conn.select(0.05)
+                continue
+            self._dispatch(msg)
+
+    def _dispatch(self, msg) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.bad_data += 1
+            return
+        self.messages_received += 1
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if sysid == self.source_system and compid == self.source_component:
+            return  # our own echo
+        if mtype == "HEARTBEAT":
+            self._note_heartbeat(msg, sysid, compid)
+        ts, tc = getattr(msg, "target_system", None), getattr(msg, "target_component", None)
+        if ts not in (None, 0, self.source_system):
+            return  # meant for another ground station
+        if mtype != "COMMAND_ACK" and tc not in (None, 0, self.source_component):
+            return
+        with self._lock:
+            inboxes = list(self._inboxes.get(sysid, ()))
+        for i in inboxes:
+            if i.compid is None or i.compid == compid:
+                i.offer(msg)
+
+    def _note_heartbeat(self, msg, sysid: int, compid: int) -> None:
+        if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type == MAV_TYPE_GCS:
+            return  # another ground station, a camera, a radio...
+        with self._lock:
+            old = self._vehicles.get(sysid)
+            # Keep the autopilot component (1) if the system has several.
+            if old is None or (old.compid != 1 and compid == 1):
+                self._vehicles[sysid] = VehicleInfo(sysid, compid, msg.autopilot, msg.type, self.name)
+                log.debug("%s: vehicle %d (component %d, %s) found", self.name, sysid, compid,
+                          self._vehicles[sysid].autopilot_name)
+                self._seen.notify_all()
+
+    # ------------------------------------------------------------ vehicles
+
+    def vehicles(self) -> dict[int, VehicleInfo]:
+        with self._lock:
+            return dict(self._vehicles)
+
+    def wait_vehicle(self, sysid: int, timeout_s: float) -> VehicleInfo | None:
+        deadline = time.monotonic() + timeout_s
+        with self._seen:
+            while sysid not in self._vehicles:
+                if self._error is not None:
+                    raise self._error
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._seen.wait(left)
+            return self._vehicles[sysid]
+
+    def vehicle(self, info: VehicleInfo | int) -> "Vehicle":
+        """A handle for the vehicle (listening starts now)."""
+        if isinstance(info, int):
+            info = self.vehicles().get(info) or VehicleInfo(info, 1, 0, 0, self.name)
+        inbox = _Inbox(info.sysid, info.compid)
+        with self._lock:
+            self._inboxes.setdefault(info.sysid, []).append(inbox)
+            if self._error is not None:
+                inbox.fail(self._error)
+        return Vehicle(self, info, inbox)
+
+    def _release(self, inbox: _Inbox) -> None:
+        with self._lock:
+            lst = self._inboxes.get(inbox.sysid, [])
+            if inbox in lst:
+                lst.remove(inbox)
+
+    def signing_stats(self) -> SigningStats | None:
+        return self._signing.stats() if self._signing is not None else None
+
+    def signing_hint(self) -> str:
+        """A note for timeout messages when signing kept messages out."""
+        st = self.signing_stats()
+        if st is not None and st.rejected:
+            return (f"; signing on {self.name} rejected {st.rejected_unsigned} unsigned and "
+                    f"{st.rejected_bad_signature} wrongly signed messages (is the vehicle set up with the same key?)")
+        return ""
+
+
+class _Disconnected(Exception):
+    pass
+
+
+class Vehicle:
+    """One vehicle on one link: send to it, wait for its messages."""
+
+    def __init__(self, link: Link, info: VehicleInfo, inbox: _Inbox):
+        self.link = link
+        self.info = info
+        self._inbox = inbox
+
+    @property
+    def sysid(self) -> int:
+        return self.info.sysid
+
+    @property
+    def compid(self) -> int:
+        return self.info.compid
+
+    @property
+    def mav(self):
+        """The encoder: ``vehicle.mav.mission_count_encode(...)``."""
+        return self.link.mav
+
+    def send(self, msg) -> None:
+        self.link.send(msg)
+
+    def recv(self, match: Match, timeout_s: float):
+        """The next message from this vehicle matching ``match``; raises
+        :class:`LinkTimeout` naming the vehicle and what was awaited."""
+        got = self._inbox.get(match, time.monotonic() + max(0.0, timeout_s))
+        if got is None:
+            raise LinkTimeout(f"vehicle {self.sysid}: no {match.describe()} within {timeout_s:g} s on "
+                              f"{self.link.name}{self.link.signing_hint()}",
+                              sysid=self.sysid, awaited=match.describe(), timeout_s=timeout_s)
+        return got[1]
+
+    def recv_timed(self, match: Match, timeout_s: float):
+        """Like :meth:`recv`, with the message's arrival time (monotonic)."""
+        got = self._inbox.get(match, time.monotonic() + max(0.0, timeout_s))
+        if got is None:
+            raise LinkTimeout(f"vehicle {self.sysid}: no {match.describe()} within {timeout_s:g} s on "
+                              f"{self.link.name}{self.link.signing_hint()}",
+                              sysid=self.sysid, awaited=match.describe(), timeout_s=timeout_s)
+        return got
+
+    def drain(self) -> int:
+        """Forget the messages received so far (before a new operation)."""
+        return self._inbox.drain()
+
+    def close(self) -> None:
+        self.link._release(self._inbox)
+
+    def __repr__(self) -> str:
+        return f"<Vehicle {self.sysid} component {self.compid} ({self.info.autopilot_name}) on {self.link.name}>"
+
+
+@dataclass
+class LinkGroup:
+    """Several links at once; vehicles are looked up by system id on all of them."""
+
+    links: list[Link] = field(default_factory=list)
+
+    @classmethod
+    def open(cls, endpoints: Iterable[Endpoint | str], *, signing: SigningKey | None = None,
+             source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+             heartbeat_period_s: float = HEARTBEAT_PERIOD_S) -> "LinkGroup":
+        group = cls()
+        try:
+            for k, ep in enumerate(endpoints):
+                group.links.append(Link(ep, source_system=source_system, source_component=source_component,
+                                        signing=signing, link_id=k,
+                                        heartbeat_period_s=heartbeat_period_s).open())
+        except BaseException:
+            group.close()
+            raise
+        if not group.links:
+            raise ConnectionStringError("no --connect given; say where the vehicles are, e.g. "
+                                        "--connect udpout:127.0.0.1:14550")
+        return group
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+    def __enter__(self) -> "LinkGroup":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def vehicle(self, sysid: int, timeout_s: float) -> Vehicle:
+        """The vehicle with this system id, on the first link it is heard on;
+        raises :class:`VehicleNotFound` if no HEARTBEAT comes in ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for link in self.links:
+                info = link.vehicles().get(sysid)
+                if info is not None:
+                    return link.vehicle(info)
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            # Wait on the first link; poll the others every 50 ms.
+            self.links[0].wait_vehicle(sysid, min(left, 0.05))
+        heard = sorted({s for link in self.links for s in link.vehicles()})
+        names = ", ".join(link.name for link in self.links)
+        hints = "".join(link.signing_hint() for link in self.links)
+        raise VehicleNotFound(
+            f"vehicle {sysid}: no HEARTBEAT from system {sysid} within {timeout_s:g} s on {names} "
+            f"({'heard systems ' + ', '.join(map(str, heard)) if heard else 'no vehicle heard at all'}){hints}",
+            sysid=sysid, awaited="HEARTBEAT", timeout_s=timeout_s)
