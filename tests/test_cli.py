@@ -394,3 +394,18 @@ def test_same_seed_gives_the_same_plan(tmp_path, write_scenario):
     for d in docs:
         d["summary"].pop("optimizer_s")
     assert a == b
+
+
+def test_missions_outside_the_profile_limits_keep_the_plan_and_exit_2(tmp_path, write_scenario, case1_text):
+    src = write_scenario("mc.toml", text=case1_text + '\n[mission]\nprofile = "px4-multicopter"\n')
+    out = tmp_path / "out"
+    r = invoke("plan", src, "-o", out, "--generations", "20", "-q")
+    assert r.exit_code == 2, r.output
+    assert "MPC_XY_VEL_MAX = 12 m/s" in r.stderr and f"uavmission export {out}" in r.stderr
+    assert "Traceback" not in r.output
+    # The optimisation is not lost: the plan is there, the missions are not.
+    assert {p.name for p in out.iterdir()} == {"plan.json", "timeline.csv", "map.png", "convergence.png"}
+    assert read_json(out / "plan.json")["missions"] is None
+    r = invoke("export", out, "--speed-max", "20", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert (out / "uav1.plan").is_file()
