@@ -321,6 +321,9 @@ def pair_separations(tracks: Sequence[dict[str, np.ndarray]], arrivals: Sequence
     return out
 
 
+_ALT_STEP_M = 5.0
+
+
 class _TerrainField:
     """Distance from every cell centre to the nearest solid cell (terrain at
     or above ``alt − clearance``), cached per altitude."""
@@ -456,16 +459,25 @@ def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, 
     else:
         ter = terrain_field.terrain
         td, te, tn = _densify(tw, ew, nw, 0.5 * ter.cell_m, th.max_gap_s)
-        dist = terrain_field.at(u.alt_m, te, tn)
+        # The altitude flown (the mission file's, or the log's), not the
+        # plan's: a file edited to fly lower must fail here.  Taken in 5 m
+        # steps downwards (conservative) so few distance fields are needed.
+        alt_w = tr["alt_m"][w] if "alt_m" in tr else np.full(tw.size, np.nan)
+        alt_d = np.interp(td, tw, np.where(np.isfinite(alt_w), alt_w, u.alt_m)) if tw.size else np.zeros(0)
+        alt_q = np.floor(alt_d / _ALT_STEP_M) * _ALT_STEP_M
+        dist = np.full(td.size, np.inf)
+        for a in np.unique(alt_q):
+            sel = alt_q == a
+            dist[sel] = terrain_field.at(float(a), te[sel], tn[sel])
         i = int(np.argmin(dist))
         legi = _leg_at(passes, td[i], u.n_leg)
         ok = bool(dist[i] > lim) if lim > 0 else bool(dist[i] > 0)
         off = not bool(ter.contains(te[i], tn[i]))
         elev = float(ter.elevation_at(te[i], tn[i])) if not off else math.nan
-        solid = u.alt_m - terrain_field.clearance_m
+        solid = alt_q[i] - terrain_field.clearance_m
         what = ("leaves the terrain" if off else
                 f"passes {dist[i]:.0f} m from terrain at or above {solid:.0f} m "
-                f"(alt {u.alt_m:.0f} m - clearance {terrain_field.clearance_m:.0f} m; ground here {elev:.0f} m)")
+                f"(alt {alt_d[i]:.0f} m - clearance {terrain_field.clearance_m:.0f} m; ground here {elev:.0f} m)")
         results.append(CheckResult("terrain", name, ok, float(dist[i]) if math.isfinite(dist[i]) else None, lim, "m",
                                    f"> {_num(lim)} m", _where(plan, td[i], te[i], tn[i], leg=legi),
                                    f"{name}: {what} at t = {td[i]:.1f} s (leg {legi})"))
