@@ -399,6 +399,9 @@ def test_same_seed_gives_the_same_plan(tmp_path, write_scenario):
 def test_missions_outside_the_profile_limits_keep_the_plan_and_exit_2(tmp_path, write_scenario, case1_text):
     src = write_scenario("mc.toml", text=case1_text + '\n[mission]\nprofile = "px4-multicopter"\n')
     out = tmp_path / "out"
+    # An earlier run's missions are there; they would be stale after this one.
+    r = invoke("plan", write_scenario("ok.toml"), "-o", out, "--generations", "20", "-q")
+    assert (out / "uav1.plan").is_file()
     r = invoke("plan", src, "-o", out, "--generations", "20", "-q")
     assert r.exit_code == 2, r.output
     assert "MPC_XY_VEL_MAX = 12 m/s" in r.stderr and f"uavmission export {out}" in r.stderr

@@ -304,6 +304,11 @@ def test_reexport_replaces_files_and_drops_formats_not_asked_for(paper_plans, tm
     ("bad-json", "not valid JSON"),
     ("schema", "expected 'uavmission.plan/1'"),
     ("edited-time", "the plan was edited or damaged"),
+    ("bad-home-alt", "home_alt_m = 'abc' is not a finite number"),
+    ("bad-target", "target needs numeric lat_deg and lon_deg"),
+    ("bad-mission-key", "scenario.resolved.mission.target_layer_m"),
+    ("path-in-name", "name = '../evil'"),
+    ("duplicate-name", "name 'uav1' repeats uavs[0]"),
 ])
 def test_a_missing_or_damaged_plan_directory_exits_2(paper_plans, tmp_path, damage, message):
     _, d = paper_plans[1]
@@ -319,14 +324,28 @@ def test_a_missing_or_damaged_plan_directory_exits_2(paper_plans, tmp_path, dama
         doc = json.loads(pj.read_text())
         doc["schema"] = "something/else"
         pj.write_text(json.dumps(doc))
-    elif damage == "edited-time":
+    elif damage != "missing":
         doc = json.loads(pj.read_text())
-        doc["uavs"][1]["waypoints"][2]["t_s"] += 30.0
+        if damage == "edited-time":
+            doc["uavs"][1]["waypoints"][2]["t_s"] += 30.0
+        elif damage == "bad-home-alt":
+            doc["uavs"][0]["home_alt_m"] = "abc"
+        elif damage == "bad-target":
+            doc["target"]["lat_deg"] = "x"
+        elif damage == "bad-mission-key":
+            doc["scenario"]["resolved"]["mission"]["target_layer_m"] = "x"
+        elif damage == "path-in-name":
+            doc["uavs"][1]["name"] = "../evil"
+        elif damage == "duplicate-name":
+            doc["uavs"][1]["name"] = "uav1"
         pj.write_text(json.dumps(doc))
+    before = {f.name: f.read_bytes() for f in work.iterdir()} if work.exists() else {}
     r = invoke("export", work)
     assert r.exit_code == 2, r.output
     assert message in r.stderr
     assert "Traceback" not in r.output
+    assert ({f.name: f.read_bytes() for f in work.iterdir()} if work.exists() else {}) == before
+    assert not (tmp_path / "evil.plan").exists()
 
 
 def test_unknown_profile_and_format_exit_2(paper_plans):
@@ -368,3 +387,62 @@ def test_takeoff_comes_first_and_shifts_the_coordinated_start(paper_plans, tmp_p
         assert b.start_seq == a.start_seq + 1
         assert b.items[b.start_seq].command == DO_CHANGE_SPEED
         assert [it.wire() for it in b.items[2:]] == [it.wire() for it in a.items[1:]]
+
+
+@pytest.mark.filterwarnings("ignore::uavmission.errors.InfeasiblePlanWarning")
+def test_layers_at_the_target_stay_apart_when_uavs_fly_at_different_altitudes(tmp_path):
+    text = Path("missions/paper-case1.toml").read_text()
+    text = text.replace('name = "uav1"', 'name = "uav1"\nalt_m = 100.0', 1).replace(
+        'name = "uav2"', 'name = "uav2"\nalt_m = 80.0', 1)
+    assert text.count("alt_m = 100.0") == 1 and text.count("alt_m = 80.0") == 1
+    from uavmission.scenario import parse_scenario
+    sc = resolve(parse_scenario(text, "alts.toml"))
+    write_plan_dir(plan(sc, generations=5), tmp_path / "p", images=False)
+    missions, _ = export_plan_dir(tmp_path / "p", alt_frame="amsl", target_layer_m=20.0)
+    loiter = [m.items[-1].alt_m for m in missions]
+    assert loiter == [100.0, 120.0, 140.0]  # from the highest flight altitude up, one layer each
+    for m, alt in zip(missions, (100.0, 80.0, 60.0)):
+        assert {it.alt_m for it in m.items if it.kind in ("start", "waypoint")} == {alt}
+
+
+@pytest.mark.filterwarnings("ignore::uavmission.errors.InfeasiblePlanWarning")
+def test_scenario_overrides_belong_to_the_scenario_vehicle(tmp_path, case1_text):
+    from uavmission.scenario import parse_scenario
+    sc = resolve(parse_scenario(case1_text + "\n[mission]\nacceptance_radius_m = 33.0\n", "r.toml"))
+    write_plan_dir(plan(sc, generations=5), tmp_path / "p", images=False)
+    radius = lambda ms: {it.param2 for m in ms for it in m.items if it.command == NAV_WAYPOINT and it.kind != "home"}
+    assert radius(export_plan_dir(tmp_path / "p", tmp_path / "a")[0]) == {33.0}
+    assert radius(export_plan_dir(tmp_path / "p", tmp_path / "b", vehicle="px4-fixedwing")[0]) == {10.0}
+    assert radius(export_plan_dir(tmp_path / "p", tmp_path / "c", vehicle="px4-fixedwing",
+                                  acceptance_radius_m=25.0)[0]) == {25.0}
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda items: items[0]["params"].__setitem__(4, None), "mission.items[0]: latitude nan is not valid"),
+    (lambda items: items[2]["params"].__setitem__(5, float("inf")), "is not a finite number"),
+    (lambda items: items[2]["params"].__setitem__(4, 95.0), "latitude 95.0 is not valid"),
+])
+def test_a_plan_file_with_a_bad_position_is_refused(paper_plans, tmp_path, edit, message):
+    from uavmission.formats import MissionFileError
+
+    _, d = paper_plans[1]
+    doc = json.loads((d / "uav1.plan").read_text())
+    edit(doc["mission"]["items"])
+    path = tmp_path / "uav1.plan"
+    path.write_text(json.dumps(doc))  # json writes inf as Infinity, which json.loads reads back
+    with pytest.raises(MissionFileError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        read_plan(path)
+
+
+def test_a_waypoints_file_with_nan_position_is_refused(paper_plans, tmp_path):
+    from uavmission.formats import MissionFileError
+
+    _, d = paper_plans[1]
+    lines = (d / "uav1.waypoints").read_text().splitlines()
+    cols = lines[2].split("\t")
+    cols[8] = "nan"
+    lines[2] = "\t".join(cols)
+    path = tmp_path / "uav1.waypoints"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(MissionFileError, match="line 3: latitude nan is not valid"):
+        read_waypoints(path)

@@ -19,12 +19,14 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import numpy as np
+from pydantic import ValidationError
 
 from .cost import paths_from_waypoints
 from .errors import InputError
 from .formats import geojson_text, plan_text, waypoints_text
 from .mission import Mission, MissionError, MissionOptions, build_missions, profile
 from .output import PLAN_SCHEMA, write_files_atomically
+from .scenario import MissionSpec
 
 log = logging.getLogger(__name__)
 
@@ -92,25 +94,45 @@ def options_from(doc: dict[str, Any], *, vehicle: str | None = None, alt_frame: 
                  acceptance_radius_m: float | None = None, loiter_radius_m: float | None = None) -> MissionOptions:
     """Mission options: the scenario's ``[mission]`` section (as resolved in
     ``plan.json``), with each given keyword replacing its value."""
-    m = (((doc.get("scenario") or {}).get("resolved") or {}).get("mission") or {})
+    m = _scenario_mission(doc)
+    # The scenario's limits and radii describe the scenario's vehicle; with
+    # another --vehicle its firmware defaults apply unless given again.
+    same_vehicle = vehicle is None or vehicle == m.profile
 
-    def pick(given, key, default=None):
-        return given if given is not None else m.get(key, default)
+    def pick(given, key):
+        if given is not None:
+            return given
+        if key in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m", "loiter_radius_m") and not same_vehicle:
+            if getattr(m, key) is not None:
+                log.info("[mission] %s = %s is for %s; %s uses its own default", key, getattr(m, key),
+                         m.profile, vehicle)
+            return None
+        return getattr(m, key)
 
-    prof = profile(pick(vehicle, "profile", "arduplane")).with_overrides(
+    prof = profile(vehicle or m.profile).with_overrides(
         speed_min_m_s=pick(speed_min_m_s, "speed_min_m_s"), speed_max_m_s=pick(speed_max_m_s, "speed_max_m_s"),
         acceptance_radius_m=pick(acceptance_radius_m, "acceptance_radius_m"),
         loiter_radius_m=pick(loiter_radius_m, "loiter_radius_m"))
-    return MissionOptions(profile=prof, alt_frame=pick(alt_frame, "alt_frame", "rel"),
-                          end_action=pick(end_action, "end_action", "loiter"),
-                          takeoff=bool(pick(takeoff, "takeoff", False)),
-                          target_layer_m=float(pick(target_layer_m, "target_layer_m", 20.0)))
+    return MissionOptions(profile=prof, alt_frame=pick(alt_frame, "alt_frame"),
+                          end_action=pick(end_action, "end_action"), takeoff=bool(pick(takeoff, "takeoff")),
+                          target_layer_m=float(pick(target_layer_m, "target_layer_m")))
+
+
+def _scenario_mission(doc: dict[str, Any]) -> MissionSpec:
+    """The ``[mission]`` section recorded in ``plan.json`` (defaults if absent), validated."""
+    raw = ((doc.get("scenario") or {}).get("resolved") or {}).get("mission")
+    try:
+        return MissionSpec.model_validate(raw or {})
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        key = ".".join(str(x) for x in e["loc"])
+        raise PlanDirError(f"plan.json: scenario.resolved.mission.{key}: {e['msg']} "
+                           f"(got {e.get('input')!r})") from None
 
 
 def formats_from(doc: dict[str, Any], formats: Iterable[str] | None = None) -> list[str]:
     if formats is None:
-        formats = (((doc.get("scenario") or {}).get("resolved") or {}).get("mission") or {}).get("formats") \
-            or list(FORMATS)
+        formats = _scenario_mission(doc).formats
     out = []
     for f in formats:
         f = f.strip()
@@ -137,7 +159,7 @@ def manifest(doc: dict[str, Any], missions: list[Mission], options: MissionOptio
             "name": m.uav, "sysid": m.sysid, "profile": m.profile.name, "autopilot": m.profile.autopilot,
             "alt_frame": m.alt_frame,
             "files": files, "items": len(m.items), "start_seq": m.start_seq,
-            "planned_start_s": 0.0, "planned_arrival_s": round(m.arrival_s, 6),
+            "planned_start_s": m.start_s, "planned_arrival_s": round(m.arrival_s, 6),
             "home": {"lat_deg": m.home_lat_deg, "lon_deg": m.home_lon_deg, "alt_m": m.home_alt_m},
             "leg_speeds_m_s": [round(v, 6) for v in m.leg_speeds_m_s],
         })
@@ -169,8 +191,11 @@ def mission_writers(doc: dict[str, Any], options: MissionOptions,
         if "waypoints" in formats:
             writers[f"{m.uav}.waypoints"] = text_writer(waypoints_text(m))
     if "geojson" in formats:
-        t = doc.get("target") or {}
-        target = (float(t["lat_deg"]), float(t["lon_deg"])) if "lat_deg" in t and "lon_deg" in t else None
+        t = doc.get("target")
+        try:
+            target = (float(t["lat_deg"]), float(t["lon_deg"]))
+        except (KeyError, TypeError, ValueError):
+            raise PlanDirError("plan.json: target needs numeric lat_deg and lon_deg") from None
         writers["mission.geojson"] = text_writer(geojson_text(missions, target))
     return missions, writers, manifest(doc, missions, options, formats)
 
@@ -190,14 +215,14 @@ def export_plan_dir(plan_dir: str | Path, out_dir: str | Path | None = None, *,
     doc["missions"] = man
     writers["plan.json"] = lambda p: p.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     written = write_files_atomically(out_dir, writers)
-    _remove_stale(out_dir, old, set(writers))
+    remove_stale(out_dir, old, set(writers))
     for m in missions:
         log.info("%s: %d items for %s (first coordinated item %d)", m.uav, len(m.items), m.profile.name,
                  m.start_seq)
     return missions, written
 
 
-def _remove_stale(out_dir: Path, old_manifest: Any, keep: set[str]) -> None:
+def remove_stale(out_dir: Path, old_manifest: Any, keep: set[str]) -> None:
     """Mission files of a previous export that this one did not rewrite."""
     if not isinstance(old_manifest, dict):
         return

@@ -95,7 +95,21 @@ def _fnum(v: Any, where: str, allow_null: bool = False) -> float:
         return math.nan
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise MissionFileError(f"{where}: {v!r} is not a number")
-    return float(v)
+    v = float(v)
+    if math.isinf(v) or (math.isnan(v) and not allow_null):
+        raise MissionFileError(f"{where}: {v!r} is not a finite number")
+    return v
+
+
+def _check_position(path: Path, where: str, frame: int, lat: float, lon: float, alt: float) -> None:
+    """Latitude, longitude and altitude must be finite numbers in range on
+    items with a position (NaN there would send a vehicle to 0°, 0°)."""
+    if frame == FRAME_MISSION:
+        return
+    for name, v, lim in (("latitude", lat, 90.0), ("longitude", lon, 180.0), ("altitude", alt, None)):
+        if not math.isfinite(v) or (lim is not None and abs(v) > lim):
+            allowed = f"a finite number within ±{lim:g}" if lim is not None else "a finite number"
+            raise MissionFileError(f"{path}: {where}: {name} {v!r} is not valid; allowed is {allowed}")
 
 
 def read_plan(path: str | Path) -> MissionFile:
@@ -141,9 +155,11 @@ def read_plan(path: str | Path) -> MissionFile:
         cmd, frame = raw.get("command"), raw.get("frame")
         if not isinstance(cmd, int) or isinstance(cmd, bool) or not isinstance(frame, int) or isinstance(frame, bool):
             raise MissionFileError(f"{where}: 'command' and 'frame' must be integers")
-        for k in (4, 5, 6):
-            if math.isnan(p[k]):
-                p[k] = 0.0
+        if frame == FRAME_MISSION:  # no position: QGroundControl may write nulls there
+            for k in (4, 5, 6):
+                if math.isnan(p[k]):
+                    p[k] = 0.0
+        _check_position(path, f"mission.items[{i}]", frame, p[4], p[5], p[6])
         items.append(MissionItem(seq=len(items), command=cmd, frame=frame, param1=p[0], param2=p[1],
                                  param3=p[2], param4=p[3], lat_deg=p[4], lon_deg=p[5], alt_m=p[6],
                                  autocontinue=1 if raw.get("autoContinue", True) else 0))
@@ -203,6 +219,9 @@ def read_waypoints(path: str | Path, *, home_item: bool = True) -> MissionFile:
             auto = int(cols[11])
         except ValueError:
             raise MissionFileError(f"{path}: line {ln_no}: not a number in {line!r}") from None
+        if any(math.isinf(v) for v in vals[:4]):
+            raise MissionFileError(f"{path}: line {ln_no}: a param is infinite")
+        _check_position(path, f"line {ln_no}", frame, vals[4], vals[5], vals[6])
         if seq != ln_no - 2:
             raise MissionFileError(f"{path}: line {ln_no}: sequence {seq}, expected {ln_no - 2}")
         it = MissionItem(seq=seq, command=cmd, frame=frame, param1=vals[0], param2=vals[1], param3=vals[2],

@@ -21,6 +21,7 @@ leg's DO_CHANGE_SPEED; ``uavmission start`` sets every vehicle there.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from typing import Any, Iterable, Literal
 
@@ -50,6 +51,7 @@ COMMAND_NAMES = {
     DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
 }
 ALT_FRAMES = {"rel": FRAME_GLOBAL_RELATIVE_ALT, "amsl": FRAME_GLOBAL}
+_NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 END_ACTIONS = ("loiter", "rtl", "none")
 
 
@@ -266,7 +268,8 @@ class Mission:
     home_alt_m: float  # AMSL
     items: tuple[MissionItem, ...]
     start_seq: int  # first coordinated item (the first leg's DO_CHANGE_SPEED)
-    arrival_s: float
+    arrival_s: float  # planned, seconds after the coordinated start
+    start_s: float = 0.0  # planned time at the start point (the simulator's launch: 0)
     leg_speeds_m_s: tuple[float, ...] = field(default=())
 
     @property
@@ -315,8 +318,14 @@ def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> None
                 f"--speed-min/--speed-max or [mission] speed_min_m_s/speed_max_m_s if the vehicle is set up so)")
 
 
-def build_mission(uav_doc: dict, rank: int, options: MissionOptions) -> Mission:
-    """The mission of one UAV of a plan document (``plan.json["uavs"][rank]``)."""
+def build_mission(uav_doc: dict, rank: int, options: MissionOptions, *, layer_base_m: float | None = None) -> Mission:
+    """The mission of one UAV of a plan document (``plan.json["uavs"][rank]``).
+
+    ``layer_base_m``: altitude (AMSL) of the lowest layer at the target (the
+    highest flight altitude of the team, so layers never coincide when UAVs
+    fly at different altitudes); UAV ``rank`` reaches the target at
+    ``layer_base_m + rank * target_layer_m``.  Default: its own altitude.
+    """
     prof = options.profile
     name = str(uav_doc.get("name", f"uav[{rank}]"))
     where = f"plan.json uavs[{rank}] ({name!r})"
@@ -333,7 +342,7 @@ def build_mission(uav_doc: dict, rank: int, options: MissionOptions) -> Mission:
     lon = [e7_to_deg(deg_to_e7(_num(p, "lon_deg", f"{where} waypoint {i}"))) for i, p in enumerate(points)]
     t = [_num(p, "t_s", f"{where} waypoint {i}") for i, p in enumerate(points)]
     alt_amsl = _num(uav_doc, "alt_m", where)
-    home_alt = float(uav_doc.get("home_alt_m", 0.0) or 0.0)
+    home_alt = _num(uav_doc, "home_alt_m", where) if uav_doc.get("home_alt_m") is not None else 0.0
     frame = ALT_FRAMES[options.alt_frame]
 
     def z(a_amsl: float) -> float:
@@ -352,7 +361,10 @@ def build_mission(uav_doc: dict, rank: int, options: MissionOptions) -> Mission:
                       lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="start", leg=None, t_s=t[0]))
     start_index = len(items)
     n_leg = len(points) - 1
-    target_alt = alt_amsl + rank * options.target_layer_m
+    if options.target_layer_m > 0:
+        target_alt = (alt_amsl if layer_base_m is None else max(alt_amsl, layer_base_m)) + rank * options.target_layer_m
+    else:
+        target_alt = alt_amsl
     for k in range(n_leg):
         items.append(dict(command=DO_CHANGE_SPEED, frame=FRAME_MISSION, param1=float(prof.speed_type),
                           param2=float(speeds[k]), param3=-1.0, param4=0.0, kind="speed", leg=k, t_s=t[k]))
@@ -375,12 +387,24 @@ def build_mission(uav_doc: dict, rank: int, options: MissionOptions) -> Mission:
     mitems = tuple(MissionItem(seq=i, **d) for i, d in enumerate(items))
     return Mission(uav=name, sysid=sysid, profile=prof, alt_frame=options.alt_frame, home_lat_deg=lat[0],
                    home_lon_deg=lon[0], home_alt_m=home_alt, items=mitems, start_seq=start_index,
-                   arrival_s=t[-1] - t[0], leg_speeds_m_s=tuple(float(v) for v in speeds))
+                   arrival_s=t[-1], start_s=t[0], leg_speeds_m_s=tuple(float(v) for v in speeds))
 
 
 def build_missions(doc: dict, options: MissionOptions) -> list[Mission]:
     """Every UAV's mission from a ``plan.json`` document."""
     uavs = doc.get("uavs") if isinstance(doc, dict) else None
-    if not isinstance(uavs, list) or not uavs:
+    if not isinstance(uavs, list) or not uavs or not all(isinstance(u, dict) for u in uavs):
         raise MissionError("plan.json: 'uavs' must list the UAVs of the plan")
-    return [build_mission(u, j, options) for j, u in enumerate(uavs)]
+    seen: dict[str, int] = {}
+    for j, u in enumerate(uavs):
+        # Names become file names: keep them to the scenario's pattern.
+        name = u.get("name")
+        if not isinstance(name, str) or not _NAME.fullmatch(name):
+            raise MissionError(f"plan.json uavs[{j}]: name = {name!r}; allowed are 1 to 64 letters, digits, "
+                               f"'_', '.' and '-' (it names the mission files)")
+        if name in seen:
+            raise MissionError(f"plan.json uavs[{j}]: name {name!r} repeats uavs[{seen[name]}]; each UAV "
+                               f"needs its own name")
+        seen[name] = j
+    base = max(_num(u, "alt_m", f"plan.json uavs[{j}] ({u.get('name')!r})") for j, u in enumerate(uavs))
+    return [build_mission(u, j, options, layer_base_m=base) for j, u in enumerate(uavs)]

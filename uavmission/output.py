@@ -182,11 +182,22 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
         writers["map.png"] = lambda p: plots.plot_map(plan, p)
         writers["convergence.png"] = lambda p: plots.plot_convergence(
             plan.result, p, title=f"{plan.scenario.name}: convergence (seed {plan.seed})")
+    old = _old_manifest(Path(out_dir))
     written = write_files_atomically(Path(out_dir), writers)
+    # Mission files of an earlier run that this one did not rewrite are stale.
+    from .export import remove_stale
+    remove_stale(Path(out_dir), old, set(writers))
     if mission_error is not None:
         raise MissionError(f"the plan was written to {out_dir}, its missions were not: {mission_error}; "
                            f"fix that and run `uavmission export {out_dir}`")
     return written
+
+
+def _old_manifest(out_dir: Path) -> Any:
+    try:
+        return json.loads((out_dir / "plan.json").read_text(encoding="utf-8")).get("missions")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
