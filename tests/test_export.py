@@ -203,11 +203,16 @@ def test_arduplane_speeds_stay_within_airspeed_limits(paper_plans):
     for c in CASES:
         p, d = paper_plans[c]
         for u in p.scenario.doc.uav:
-            m = mission_of(d, u.name)
-            for it in m.items:
-                if it.command == DO_CHANGE_SPEED:
-                    assert it.param1 == 0.0  # airspeed: the only type ArduPlane takes as a target
-                    assert lim.speed_min_m_s <= it.param2 <= lim.speed_max_m_s
+            # The files on disk, as pymavlink reads them.
+            loader = mavwp.MAVWPLoader()
+            loader.load(str(d / f"{u.name}.waypoints"))
+            speeds = [loader.wp(i) for i in range(loader.count()) if loader.wp(i).command == DO_CHANGE_SPEED]
+            assert len(speeds) == p.scenario.doc.path.free_waypoints + 1
+            for it in speeds:
+                assert it.param1 == 0.0  # airspeed: the only type ArduPlane takes as a target
+                assert lim.speed_min_m_s <= it.param2 <= lim.speed_max_m_s
+            plan_speeds = [it.param2 for it in read_plan(d / f"{u.name}.plan").items if it.command == DO_CHANGE_SPEED]
+            assert plan_speeds == [as_float32(it.param2) for it in speeds]  # the same float32 on the wire
 
 
 def test_a_speed_outside_the_limits_is_an_error_naming_uav_leg_and_limit(paper_plans, tmp_path):
