@@ -86,6 +86,20 @@ def speed_items(items: list[dict]) -> list[dict]:
     return [it for it in items if it["command"] == 178]
 
 
+def edit_waypoints_file(path: Path, edit) -> None:
+    """Edit a QGC WPL 110 file as a person would: change the columns of its rows."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    rows = [ln.split("\t") for ln in lines[1:]]
+    edit(rows)
+    path.write_text("\n".join([lines[0], *("\t".join(r) for r in rows)]) + "\n", encoding="utf-8")
+
+
+def new_speed_item(items: list[dict], *, speed_type: float, speed: float, relative: float = 0.0) -> dict:
+    """A DO_CHANGE_SPEED as QGroundControl adds it."""
+    return {"autoContinue": True, "command": 178, "doJumpId": max(it["doJumpId"] for it in items) + 1, "frame": 2,
+            "params": [speed_type, speed, -1.0, relative, 0.0, 0.0, 0.0], "type": "SimpleItem"}
+
+
 def json_report(r: Result) -> dict:
     """stdout as strict JSON (no NaN or Infinity)."""
     def bad(c):
@@ -104,13 +118,19 @@ def check(doc: dict, subject: str, name: str) -> dict:
 
 def write_tlog(plan_dir: Path, path: Path, *, rate_hz: float = 2.0, lead_s: float = 20.0,
                drop_s: tuple[float, float] | None = None, mission_current: bool = True,
+               item_reached: bool = True, accept_m: float = 0.0, set_current: bool = False,
                boot_offsets_s=(100.0, 250.0, 50.0)) -> Path:
     """A telemetry log of the re-flown missions as a ground station records it:
     each MAVLink 2 packet (GLOBAL_POSITION_INT at ``rate_hz``, HEARTBEAT and
     MISSION_CURRENT at 1 Hz, MISSION_ITEM_REACHED at each waypoint, a GCS
     heartbeat) after its 8-byte big-endian microsecond timestamp.  The UAVs
     approach their start points for ``lead_s`` before the coordinated start;
-    ``drop_s`` leaves out the messages of that time window."""
+    ``drop_s`` leaves out the messages of that time window.  ``accept_m``:
+    the autopilot accepts the start waypoint this far before it (ArduPlane's
+    WP_RADIUS), so MISSION_CURRENT and MISSION_ITEM_REACHED say so early;
+    ``item_reached=False`` leaves out MISSION_ITEM_REACHED; ``set_current``:
+    the current item is set to ``start_seq`` at the start (as ``uavmission
+    start`` does), the first MISSION_CURRENT after it says so."""
     plan = load_plan(plan_dir)
     tl, legs = refly_plan(plan, ReflyModel(dt_s=1.0 / rate_hz))
     out: list[tuple[float, bytes]] = []
@@ -133,7 +153,8 @@ def write_tlog(plan_dir: Path, path: Path, *, rate_hz: float = 2.0, lead_s: floa
         alt = np.concatenate([np.full(tb.size, lg.alt_m[0]), tr["alt_m"]])
         lat, lon = plan.frame.horizontal_to_geodetic(e, n)
         vx, vy = np.gradient(e, t), np.gradient(n, t)
-        wp_t = [0.0] + [float(tr["t_s"][np.argmin(np.hypot(tr["east_m"] - p[0], tr["north_m"] - p[1]))])
+        t_switch = -accept_m / v0
+        wp_t = [t_switch] + [float(tr["t_s"][np.argmin(np.hypot(tr["east_m"] - p[0], tr["north_m"] - p[1]))])
                         for p in lg.points_m[1:]]
         last_hb = -np.inf
         for i in range(t.size):
@@ -142,13 +163,15 @@ def write_tlog(plan_dir: Path, path: Path, *, rate_hz: float = 2.0, lead_s: floa
                 out.append((t[i], pack(mav.heartbeat_encode(1, 3, 0x81, 10, 4))))  # fixed wing, ArduPilot, AUTO
                 if mission_current:
                     done = sum(1 for w in wp_t[1:] if w <= t[i])
-                    seq = u.start_seq - 1 if t[i] < 0 else u.start_seq + 1 + 2 * min(done, lg.n_leg - 1)
+                    seq = u.start_seq - 1 if t[i] < t_switch else u.start_seq + 1 + 2 * min(done, lg.n_leg - 1)
+                    if set_current and 0.0 <= t[i] < 1.0:
+                        seq = u.start_seq
                     out.append((t[i] + 0.001, pack(mav.mission_current_encode(int(seq)))))
             boot_ms = int(round((boot_offsets_s[j] + lead_s + t[i]) * 1000))
             out.append((t[i] + 0.002, pack(mav.global_position_int_encode(
                 boot_ms, int(round(lat[i] * 1e7)), int(round(lon[i] * 1e7)), int(round(alt[i] * 1000)),
                 int(round((alt[i] - u.home_alt_m) * 1000)), int(vx[i] * 100), int(vy[i] * 100), 0, 0))))
-        for k, w in enumerate(wp_t):
+        for k, w in enumerate(wp_t if item_reached else []):
             out.append((w + 0.003, pack(mav.mission_item_reached_encode(int(lg.nav_seq[k])))))
     for s in range(-int(lead_s), int(tl.t_s.max()) + 2):
         out.append((s + 0.5, gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs)))
@@ -198,7 +221,7 @@ def test_validation_png_is_written(case1):
     assert r.exit_code == 0, r.output
     assert (case1 / "validation.png").read_bytes()[:8] == PNG_SIGNATURE
     assert list(case1.parent.glob(".*.tmp")) == []
-    assert "all 19 checks pass" in r.stdout
+    assert "all 22 checks pass" in r.stdout  # 3 UAVs x 6 checks, the arrival spread, 3 pairs
 
 
 # ------------------------------------------------------- hand-edited missions
@@ -288,7 +311,199 @@ def test_missions_moved_closer_than_d_safe_fail_separation(case1):
     assert check(json_report(r2), "uav1/uav2", "separation")["passed"]
 
 
+def test_mission_flown_at_1_m_fails_terrain_and_altitude(case1):
+    """Every NAV altitude of uav1's .plan and .waypoints set to 1 m (relative
+    frame): the same mission in both files, flown into the sea's islands."""
+    def plan_low(items):
+        for it in items:
+            if it["frame"] == 3:
+                it["params"][6] = 1.0
+
+    def waypoints_low(rows):
+        for r in rows:
+            if r[2] == "3":
+                r[10] = "1.000000"
+
+    edit_plan_file(case1 / "uav1.plan", plan_low)
+    edit_waypoints_file(case1 / "uav1.waypoints", waypoints_low)
+    r = invoke(case1, "--json", "--no-plot")
+    assert r.exit_code == 3, r.output
+    assert "MissionFilesDifferWarning" not in r.stderr  # both files were edited alike
+    doc = json_report(r)
+    ter = check(doc, "uav1", "terrain")
+    assert not ter["passed"] and ter["value"] == 0.0  # at 1 m every cell is at or above 1 m - clearance
+    alt = check(doc, "uav1", "altitude")
+    assert not alt["passed"]
+    assert alt["value"] == pytest.approx(59.0)  # home at 0 m AMSL: 1 m against the planned 60 m
+    assert alt["where"]["waypoint"] == 0
+    assert "uav1.plan" in alt["message"] and "59.0 m below the planned 60 m" in alt["message"]
+    for other in ("uav2", "uav3"):
+        assert check(doc, other, "terrain")["passed"] and check(doc, other, "altitude")["passed"]
+    assert sorted(doc["failed"]) == ["uav1: altitude", "uav1: terrain"]
+    # The other rendering is checked the same way.
+    assert not validate_plan_dir(case1, mission_format="waypoints").uav("uav1").check("terrain").passed
+
+
+def test_altitude_check_tolerance_and_target_layering(case1):
+    plan = load_plan(case1)
+    assert [plan.target_alt_m(u) for u in plan.uavs] == [60.0, 80.0, 100.0]  # target_layer_m = 20 by rank
+
+    def wp2_by(metres):
+        def edit(items):
+            nav_items(items)[2]["params"][6] += metres
+        return edit
+
+    edit_plan_file(case1 / "uav1.plan", wp2_by(8.0))  # an intermediate waypoint 8 m above the plan
+    with pytest.warns(MissionFilesDifferWarning):
+        report = validate_plan_dir(case1)
+    alt = report.uav("uav1").check("altitude")
+    assert not alt.passed and alt.value == pytest.approx(8.0)
+    assert alt.where.waypoint == 2 and alt.where.leg == 1
+    assert alt.limit == "60 m (+-5)"
+    assert "8.0 m above the planned 60 m" in alt.message
+    assert [c.check for c in report.failures] == ["altitude"]
+    # The tolerance is settable.
+    r = invoke(case1, "--max-alt-error", "10", "--no-plot")
+    assert r.exit_code == 0, r.output
+    assert any(ln.startswith("uav1") and "altitude" in ln and "PASS" in ln for ln in r.stdout.splitlines())
+    edit_plan_file(case1 / "uav1.plan", wp2_by(-12.0))  # 4 m below
+    with pytest.warns(MissionFilesDifferWarning):
+        report = validate_plan_dir(case1, thresholds=Thresholds(max_alt_error_m=3))
+    alt = report.uav("uav1").check("altitude")
+    assert not alt.passed and alt.value == pytest.approx(4.0) and "4.0 m below the planned 60 m" in alt.message
+    edit_plan_file(case1 / "uav1.plan", wp2_by(4.0))  # back to 60 m
+
+    # Above the plan: allowed at the target up to its layered altitude, not beyond it.
+    def target_up(metres):
+        def edit(items):
+            nav_items(items)[-1]["params"][6] += metres
+        return edit
+
+    edit_plan_file(case1 / "uav3.plan", target_up(4.0))  # 104 m: within 100 m + 5
+    edit_plan_file(case1 / "uav2.plan", target_up(10.0))  # 90 m: 10 m above its 80 m
+    with pytest.warns(MissionFilesDifferWarning):
+        report = validate_plan_dir(case1, thresholds=Thresholds(max_alt_error_m=10))
+    assert report.uav("uav3").check("altitude").passed
+    assert report.uav("uav2").check("altitude").passed  # 10 m: at the limit
+    with pytest.warns(MissionFilesDifferWarning):
+        report = validate_plan_dir(case1)
+    a2 = report.uav("uav2").check("altitude")
+    assert not a2.passed and a2.value == pytest.approx(10.0)
+    assert "above the planned 80 m (the target's layered altitude)" in a2.message
+    assert a2.where.waypoint == plan.uavs[1].n_leg
+    assert report.uav("uav3").check("altitude").passed
+
+
+def test_recorded_timeline_flown_too_low_fails_altitude(case1, tmp_path):
+    lines = (case1 / "timeline.csv").read_text().splitlines()
+    col = lines[0].split(",").index("alt_m")
+    out = [lines[0]]
+    for ln in lines[1:]:
+        cols = ln.split(",")
+        if cols[1] == "uav2":
+            cols[col] = "45.00"
+        out.append(",".join(cols))
+    rec = tmp_path / "low.csv"
+    rec.write_text("\n".join(out) + "\n")
+    report = validate_plan_dir(case1, timeline=rec)
+    alt = report.uav("uav2").check("altitude")
+    assert not alt.passed and alt.value == pytest.approx(15.0)
+    assert "flown at t = 0.0 s" in alt.message
+    assert report.uav("uav1").check("altitude").passed
+
+
+def add_legs_after_target(items: list[dict], speeds=(14.0, 50.0)) -> None:
+    """Two more legs after the target, each a DO_CHANGE_SPEED and a NAV_WAYPOINT 500 m further east."""
+    target = nav_items(items)[-1]
+    i = items.index(target) + 1
+    for k, v in enumerate(speeds, start=1):
+        sp = new_speed_item(items, speed_type=0.0, speed=v)
+        items.insert(i, sp)
+        wp = json.loads(json.dumps(target))
+        wp["doJumpId"] = sp["doJumpId"] + 1
+        wp["params"][5] += 0.0056 * k
+        items.insert(i + 1, wp)
+        i += 2
+
+
+def test_mission_file_with_more_legs_than_the_plan_fails(case1):
+    edit_plan_file(case1 / "uav1.plan", add_legs_after_target)
+    r = invoke(case1, "--json", "--no-plot")
+    assert r.exit_code == 3, r.output
+    assert "Traceback" not in r.output
+    doc = json_report(r)
+    timing = check(doc, "uav1", "timing")
+    assert not timing["passed"]
+    assert "uav1.plan has 6 coordinated legs, 2 more than the plan's 4" in timing["message"]
+    assert timing["where"]["leg"] == 4 and timing["where"]["t_s"] is None
+    speed = check(doc, "uav1", "speed")
+    assert not speed["passed"] and speed["value"] == pytest.approx(50.0)
+    assert speed["where"]["leg"] == 5 and "leg 5 commands 50.00 m/s" in speed["message"]
+    assert sorted(doc["failed"]) == ["uav1: speed", "uav1: timing"]
+    table = invoke(case1, "--no-plot")
+    assert table.exit_code == 3 and "uav1.plan has 6 coordinated legs" in table.stdout
+
+
+def test_mission_file_with_fewer_legs_than_the_plan_fails(case1):
+    def drop_leg_2(items):
+        sp = speed_items(items)[2]
+        i = items.index(sp)
+        del items[i:i + 2]  # leg 2's DO_CHANGE_SPEED and the waypoint it flies to
+
+    edit_plan_file(case1 / "uav2.plan", drop_leg_2)
+    with pytest.warns(MissionFilesDifferWarning):
+        report = validate_plan_dir(case1)
+    timing = report.uav("uav2").check("timing")
+    assert not timing.passed
+    assert "uav2.plan has 3 coordinated legs, 1 fewer than the plan's 4" in timing.message
+
+
 # --------------------------------------------------------------- re-fly model
+
+def test_do_change_speed_types_and_no_change_values_as_the_autopilot_reads_them(case1):
+    """Speed changes added in QGroundControl: a climb speed (type 2), a
+    descent speed (type 3), "no change" (-1), ArduPlane's "default airspeed"
+    (-2, warned about) and a relative change (param4 = 1, which ArduPilot and
+    PX4 ignore, warned about) leave the legs' horizontal speeds."""
+    plan = load_plan(case1)
+    _, legs0 = refly_plan(plan)
+
+    def add_speed_items(items):
+        sp = speed_items(items)
+        sp[3]["params"][3] = 1.0  # leg 3: "relative"
+        for leg, (st, v) in ((3, (0.0, -2.0)), (2, (0.0, -1.0)), (1, (3.0, 2.5)), (0, (2.0, 3.0))):
+            i = items.index(sp[leg]) + 1
+            items.insert(i, new_speed_item(items, speed_type=st, speed=v))
+
+    edit_plan_file(case1 / "uav2.plan", add_speed_items)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _, legs = refly_plan(load_plan(case1))
+    texts = [str(w.message) for w in caught if not issubclass(w.category, MissionFilesDifferWarning)]
+    assert len(texts) == 2
+    assert "param4 = 1 (relative speed change) is ignored by ArduPilot and PX4" in texts[0]
+    assert "param2 = -2 returns ArduPlane to its default airspeed" in texts[1]
+    np.testing.assert_array_equal(legs[1].speeds_m_s, legs0[1].speeds_m_s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the two above
+        report = validate_plan_dir(case1)
+    assert report.passed, [c.message for c in report.failures]
+    assert report.uav("uav2").check("timing").value < 0.01
+
+
+def test_reflown_speed_at_a_waypoint_is_the_arriving_legs(case1):
+    plan = load_plan(case1)
+    tl, legs = refly_plan(plan)
+    for j, lg in enumerate(legs):
+        tr = tl.of(j)
+        L = np.hypot(*np.diff(lg.points_m, axis=0).T)
+        t_wp = np.concatenate([[0.0], np.cumsum(L / lg.speeds_m_s)])
+        for k in range(1, lg.n_leg + 1):
+            i = int(np.argmin(np.abs(tr["t_s"] - t_wp[k])))
+            assert tr["t_s"][i] == pytest.approx(t_wp[k], abs=1e-6)  # a row on the waypoint
+            assert tr["speed_m_s"][i] == lg.speeds_m_s[k - 1]  # the leg arriving there
+        assert tr["speed_m_s"][0] == lg.speeds_m_s[0]
+
 
 def test_turn_radius_and_acceleration_limit_shape_the_reflight(case1):
     plan = load_plan(case1)
@@ -349,7 +564,8 @@ def test_tlog_of_reflown_missions_validates(case1, case1_tlog):
     assert r.exit_code == 0, r.output
     doc = json_report(r)
     assert doc["passed"] and doc["source"]["kind"] == "tlog"
-    assert [e["rule"] for e in doc["alignment"]["events"]] == ["MISSION_CURRENT"] * 3
+    assert [e["rule"] for e in doc["alignment"]["events"]] == ["MISSION_ITEM_REACHED, start pass"] * 3
+    assert doc["alignment"]["t0_s"] == pytest.approx(T_EPOCH_S, abs=0.01)
     for u in doc["uavs"]:
         assert check(doc, u["name"], "timing")["value"] < 0.1
         assert check(doc, u["name"], "cross_track")["value"] < 1.0
@@ -363,9 +579,34 @@ def test_tlog_of_reflown_missions_validates(case1, case1_tlog):
 
 
 def test_tlog_without_mission_current_aligns_at_the_start_point(case1, tmp_path):
-    path = write_tlog(case1, tmp_path / "no-mc.tlog", mission_current=False)
+    path = write_tlog(case1, tmp_path / "no-mc.tlog", mission_current=False, item_reached=False)
     report = validate_plan_dir(case1, log_file=path)
     assert [r for _, r, _ in report.alignment.events] == ["start point"] * 3
+    assert report.passed, [c.message for c in report.failures]
+
+
+@pytest.mark.parametrize("item_reached", [True, False])
+def test_tlog_start_accepted_at_wp_radius_aligns_at_the_start_pass(case1, tmp_path, item_reached):
+    """ArduPlane accepts the start waypoint 90 m (WP_RADIUS) before it, ~6 s
+    at 14 m/s, and reports MISSION_CURRENT = start_seq + 1 at ~1 Hz: the
+    start is still the pass of the start point."""
+    path = write_tlog(case1, tmp_path / "wp-radius.tlog", accept_m=90.0, item_reached=item_reached)
+    report = validate_plan_dir(case1, log_file=path)
+    rule = "MISSION_ITEM_REACHED" if item_reached else "MISSION_CURRENT"
+    assert [r for _, r, _ in report.alignment.events] == [f"{rule}, start pass"] * 3
+    assert report.alignment.t0_s == pytest.approx(T_EPOCH_S, abs=0.01)
+    assert report.passed, [c.message for c in report.failures]
+    for n in report.plan.names:
+        assert report.uav(n).check("timing").value < 0.1
+
+
+def test_tlog_start_set_by_mission_current_is_not_moved(case1, tmp_path):
+    """MISSION_CURRENT = start_seq: the current item was set to the first
+    leg's DO_CHANGE_SPEED (``uavmission start``); that moment is the start."""
+    path = write_tlog(case1, tmp_path / "set-current.tlog", item_reached=False, set_current=True)
+    report = validate_plan_dir(case1, log_file=path)
+    assert [r for _, r, _ in report.alignment.events] == ["MISSION_CURRENT"] * 3
+    assert report.alignment.t0_s == pytest.approx(T_EPOCH_S + 0.001, abs=1e-4)  # the message, not a pass
     assert report.passed, [c.message for c in report.failures]
 
 
@@ -435,6 +676,20 @@ def test_log_without_position_messages_is_bad_input(case1, tmp_path):
     with pytest.raises(FlightLogError, match="no position messages"):
         read_flight_log(path)
     assert_input_error(invoke(case1, "--log", path), str(path), "no position messages", "GLOBAL_POSITION_INT")
+
+
+def test_cut_off_log_without_positions_keeps_the_cut_off_warning(case1, tmp_path):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    data = b"".join(struct.pack(">Q", int((T_EPOCH_S + i) * 1e6)) + mav.heartbeat_encode(1, 3, 0, 0, 4).pack(mav)
+                    for i in range(20))
+    path = tmp_path / "cut-heartbeats.tlog"
+    cut = len(data) - 7
+    path.write_bytes(data[:cut])
+    with pytest.warns(LogDamagedWarning, match=rf"cut off at byte {cut}"):
+        with pytest.raises(FlightLogError, match="no position messages"):
+            validate_plan_dir(case1, log_file=path)
+    err = assert_input_error(invoke(case1, "--log", path), "no position messages")
+    assert f"LogDamagedWarning: {path}: the log is cut off at byte {cut}" in err
 
 
 # ------------------------------------------------------------ the real logs
@@ -561,6 +816,35 @@ def test_csv_with_a_bad_value_names_the_line(case1, tmp_path):
     assert_input_error(invoke(case1, "--timeline", bad), str(bad), "line 6", "east_m", "'abc'")
 
 
+def test_csv_with_a_byte_order_mark_is_read(case1, tmp_path):
+    """Excel's "CSV UTF-8" starts with a byte-order mark."""
+    bom = tmp_path / "excel.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + (case1 / "timeline.csv").read_bytes())
+    assert validate_plan_dir(case1, timeline=bom).passed
+
+
+@pytest.mark.parametrize("where, value, fragments", [
+    (("missions", "uavs", 0, "home", "alt_m"), "abc", ("missions.uavs[0]: home: alt_m = 'abc'",)),
+    (("uavs", 1, "home_alt_m"), "abc", None),  # only read when the manifest has no home altitude
+    (("dt_s",), "abc", ("dt_s = 'abc'",)),
+    (("dt_s",), 0, ("dt_s = 0", "> 0")),
+    (("scenario", "resolved", "flight", "margin_m"), "abc", ("scenario.resolved.flight: margin_m = 'abc'",)),
+    (("scenario", "resolved", "flight", "vertical_clearance_m"), [1], ("vertical_clearance_m = [1]",)),
+    (("missions", "target_layer_m"), "20", ("missions: target_layer_m = '20'",)),
+])
+def test_damaged_plan_json_value_names_the_key(case1, where, value, fragments):
+    doc = json.loads((case1 / "plan.json").read_text())
+    d = doc
+    for k in where[:-1]:
+        d = d[k]
+    d[where[-1]] = value
+    if where == ("uavs", 1, "home_alt_m"):
+        doc["missions"]["uavs"][1]["home"].pop("alt_m")
+        fragments = ("uavs ('uav2'): home_alt_m = 'abc'",)
+    (case1 / "plan.json").write_text(json.dumps(doc))
+    assert_input_error(invoke(case1, "--no-plot"), str(case1 / "plan.json"), *fragments, "expected")
+
+
 def test_timeline_and_log_together(case1, case1_tlog):
     assert_input_error(invoke(case1, "--timeline", case1 / "timeline.csv", "--log", case1_tlog), "not both")
 
@@ -570,3 +854,19 @@ def test_plan_dir_without_missions_manifest(case1):
     doc.pop("missions")
     (case1 / "plan.json").write_text(json.dumps(doc))
     assert_input_error(invoke(case1), "no 'missions' manifest", "uavmission export")
+
+
+@pytest.mark.filterwarnings("ignore::uavmission.errors.InfeasiblePlanWarning")
+def test_altitude_check_follows_the_exporters_layers_with_per_uav_altitudes(tmp_path):
+    """UAVs flying at 100, 80 and 60 m reach the target on layers from the
+    highest altitude up (export); the altitude check expects exactly that."""
+    from uavmission.scenario import parse_scenario
+
+    text = Path("missions/paper-case1.toml").read_text()
+    text = text.replace('name = "uav1"', 'name = "uav1"\nalt_m = 100.0', 1).replace(
+        'name = "uav2"', 'name = "uav2"\nalt_m = 80.0', 1)
+    sc = resolve(parse_scenario(text, "alts.toml"))
+    write_plan_dir(run_plan(sc, generations=5), tmp_path / "p", images=False)
+    report = validate_plan_dir(tmp_path / "p")
+    alt = {u.name: next(c for c in u.checks if c.check == "altitude") for u in report.uavs}
+    assert all(c.passed for c in alt.values()), [c.message for c in alt.values()]

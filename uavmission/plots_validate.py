@@ -87,13 +87,18 @@ def _map(ax, report: "ValidationReport") -> list:
     ax.plot(*plan.target_m, marker="*", ms=20, mfc="gold", mec="k", mew=1.2, ls="none", zorder=9)
     # The worst point of each failed check.
     shown = 0
+    labelled: list[tuple[float, float]] = []
+    span = float(max(hi - lo)) if np.all(np.isfinite(lo)) else 1000.0
     for c in report.failures:
         wh = c.where
         if wh is None or wh.east_m is None or wh.north_m is None or c.check == "arrival_spread":
             continue
         ax.plot(wh.east_m, wh.north_m, marker="X", ms=13, mfc="#ff1a1a", mec="k", mew=1.0, ls="none", zorder=10)
         if shown < 8:
-            ax.annotate(f"{c.subject} {c.check}", xy=(wh.east_m, wh.north_m), xytext=(8, 8),
+            # Labels of points close together (two checks failing at one waypoint) are stacked.
+            near = sum(1 for e, n in labelled if np.hypot(e - wh.east_m, n - wh.north_m) < 0.04 * span)
+            labelled.append((wh.east_m, wh.north_m))
+            ax.annotate(f"{c.subject} {c.check}", xy=(wh.east_m, wh.north_m), xytext=(8, 8 + 14 * near),
                         textcoords="offset points", fontsize=8.5, zorder=11,
                         bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#ff1a1a", lw=0.8, alpha=0.9))
         shown += 1

@@ -17,9 +17,11 @@ coordinated start:
   start (:func:`log_timeline`).
 
 The checks (:func:`check_flight`), each against a threshold of
-:class:`Thresholds`: per-waypoint time error, cross-track error, arrival
-spread, separation of every pair outside the terminal zone, terrain
-clearance against the scenario's grown obstacles, speeds within the vehicle
+:class:`Thresholds`: per-waypoint time error (and, for a re-fly, the mission
+file's legs are the plan's), cross-track error, the waypoints' altitudes
+against the plan's (the target's layered), arrival spread, separation of
+every pair outside the terminal zone, terrain clearance against the
+scenario's grown obstacles at the altitude flown, speeds within the vehicle
 profile's limits and coverage (the flown track reaches the target without
 gaps).  The result is a :class:`ValidationReport`: one
 :class:`CheckResult` per UAV and check (and per pair for the separation),

@@ -1,8 +1,11 @@
 """The checks of a flown timeline against the plan, and their results.
 
 :func:`check_flight` runs, per UAV, ``timing`` (per-waypoint time error;
-the waypoint times ``(n_wp,)`` are kept in the :class:`UavReport`),
-``cross_track``, ``terrain`` (distance to the scenario's grown obstacles),
+the waypoint times ``(n_wp,)`` are kept in the :class:`UavReport`; a
+mission file whose coordinated legs are not the plan's fails it),
+``cross_track``, ``altitude`` (every coordinated waypoint's altitude, of
+the mission file or flown, against the plan's ``alt_m`` and the target's
+layering), ``terrain`` (distance to the scenario's grown obstacles),
 ``speed`` (within the vehicle profile's limits) and ``coverage`` (start to
 target without gaps), then for the fleet ``arrival_spread`` and
 ``separation`` of every pair outside the terminal zone
@@ -28,7 +31,7 @@ import numpy as np
 from ._util import _polyline_distance
 from .errors import TrackGapWarning
 from .logs import Alignment
-from .plan import Thresholds, ValidationPlan
+from .plan import PlannedUav, Thresholds, ValidationPlan, _doc_num
 from .refly import MissionLegs
 from .timeline import FlightTimeline, read_timeline_csv
 
@@ -40,8 +43,8 @@ __all__ = [
 ]
 
 
-CHECKS = ("timing", "cross_track", "terrain", "speed", "coverage", "arrival_spread", "separation")
-"""Check names, in report order (the first five per UAV, then the fleet's)."""
+CHECKS = ("timing", "cross_track", "altitude", "terrain", "speed", "coverage", "arrival_spread", "separation")
+"""Check names, in report order (the first six per UAV, then the fleet's)."""
 
 
 def _num(x: float) -> str:
@@ -378,6 +381,63 @@ def _leg_at(passes: list[_Pass | None], t: float, n_leg: int) -> int:
     return int(min(passed, n_leg - 1))
 
 
+def _alt_limit(plan: ValidationPlan, u: PlannedUav, th: Thresholds) -> str:
+    top = max(plan.target_alt_m(u), u.alt_m)
+    band = _num(u.alt_m) + (f"..{_num(top)}" if top > u.alt_m else "")
+    return f"{band} m (+-{_num(th.max_alt_error_m)})"
+
+
+def _altitude_check(plan: ValidationPlan, u: PlannedUav, tr: dict[str, np.ndarray], passes: list[_Pass | None],
+                    legs: MissionLegs | None, th: Thresholds) -> CheckResult:
+    """Every coordinated waypoint's altitude (AMSL) against the plan: not
+    more than ``max_alt_error_m`` below ``alt_m``, nor above it (at the
+    target: above its layered altitude ``alt_m + target_layer_m × rank``).
+    Of a re-fly: the NAV_WAYPOINT items of the mission file (frame resolved
+    to AMSL); otherwise the flown altitude at each waypoint's pass."""
+    name, tol = u.name, th.max_alt_error_m
+    lim = _alt_limit(plan, u, th)
+    layered = max(plan.target_alt_m(u), u.alt_m)
+    rows = []  # (waypoint, alt, east, north, t or None, what, is the target)
+    if legs is not None:
+        last = legs.alt_m.size - 1
+        for k in range(legs.alt_m.size):
+            rows.append((k, float(legs.alt_m[k]), float(legs.points_m[k, 0]), float(legs.points_m[k, 1]), None,
+                         f"NAV_WAYPOINT item {legs.nav_seq[k]} of {legs.path.name}", k >= u.n_leg or k == last))
+    else:
+        for k, p in enumerate(passes):
+            if p is None:
+                continue
+            tq = np.array([p.t_s])
+            e, n = (float(np.interp(tq, tr["t_s"], tr[c])[0]) for c in ("east_m", "north_m"))
+            a = float(np.interp(tq, tr["t_s"], tr["alt_m"])[0])
+            rows.append((k, a, e, n, p.t_s, f"flown at t = {p.t_s:.1f} s", k == u.n_leg))
+    if not rows:
+        return CheckResult("altitude", name, False, None, tol, "m", lim, None,
+                           f"{name}: no waypoint passed, no altitude to check")
+    errs = []
+    for k, a, e, n, t, what, target in rows:
+        top = layered if target else u.alt_m
+        errs.append(a - u.alt_m if a < u.alt_m else max(0.0, a - top))
+    errs = np.array(errs)
+    i = int(np.flatnonzero(np.abs(errs) >= np.abs(errs).max() - 1e-9)[0])
+    k, a, e, n, t, what, target = rows[i]
+    err = float(errs[i])
+    n_wp = u.t_s.size
+    wh = _where(plan, t, e, n, waypoint=k if k < n_wp else None, leg=k - 1 if k > 0 else None)
+    if err < 0:
+        msg = f"{name}: waypoint {k} ({what}) at {a:.1f} m AMSL, {-err:.1f} m below the planned {_num(u.alt_m)} m"
+    elif err > 0:
+        top = layered if target else u.alt_m
+        msg = (f"{name}: waypoint {k} ({what}) at {a:.1f} m AMSL, {err:.1f} m above the planned {_num(top)} m"
+               + (" (the target's layered altitude)" if target and layered > u.alt_m else ""))
+    else:
+        alts = [r[1] for r in rows]
+        src = "in the mission file" if legs is not None else "flown"
+        msg = (f"{name}: waypoint altitudes {src} {min(alts):.1f}..{max(alts):.1f} m AMSL, within the plan's "
+               f"{_num(u.alt_m)} m" + (f" (target layered to {_num(layered)} m)" if layered > u.alt_m else ""))
+    return CheckResult("altitude", name, bool(np.all(np.abs(errs) <= tol)), abs(err), tol, "m", lim, wh, msg)
+
+
 def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, th: Thresholds,
                 terrain_field: _TerrainField | None, legs: MissionLegs | None, source: str):
     u = plan.uavs[j]
@@ -389,6 +449,7 @@ def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, 
         msg = f"{name}: no positions in the {source}"
         for c, unit, limit, thr in (("timing", "s", f"<= {_num(th.max_time_error_s)} s", th.max_time_error_s),
                                     ("cross_track", "m", f"<= {_num(th.max_cross_track_m)} m", th.max_cross_track_m),
+                                    ("altitude", "m", _alt_limit(plan, u, th), th.max_alt_error_m),
                                     ("terrain", "m", f"> {_num(th.min_obstacle_distance_m)} m",
                                      th.min_obstacle_distance_m),
                                     ("speed", "m/s", f"{_num(u.profile.speed_min_m_s)}..{_num(u.profile.speed_max_m_s)} m/s",
@@ -432,6 +493,22 @@ def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, 
     else:
         results.append(CheckResult("timing", name, False, None, th.max_time_error_s, "s", lim_t, None,
                                    f"{name}: no waypoint reached within {radius:g} m"))
+    if legs is not None and legs.n_leg != u.n_leg:
+        # The file is not the plan's mission: it fails, whatever the times of the waypoints it shares.
+        if legs.n_leg > u.n_leg:
+            k = u.n_leg + 1
+            what = (f"{legs.n_leg - u.n_leg} more than the plan's {u.n_leg}: NAV_WAYPOINT item "
+                    f"{legs.nav_seq[k]} ends a leg {u.n_leg} the plan does not have")
+            wh = _where(plan, None, legs.points_m[k, 0], legs.points_m[k, 1], leg=u.n_leg)
+        else:
+            k = legs.n_leg
+            what = (f"{u.n_leg - legs.n_leg} fewer than the plan's {u.n_leg}: its last, NAV_WAYPOINT item "
+                    f"{legs.nav_seq[k]}, ends leg {k - 1}")
+            wh = _where(plan, None, legs.points_m[k, 0], legs.points_m[k, 1], leg=k - 1)
+        res = results[-1]
+        results[-1] = replace(res, passed=False, where=wh, message=(
+            f"{name}: {legs.path.name} has {legs.n_leg} coordinated legs, {what}; the file does not fly the "
+            f"plan's waypoints (of those: " + res.message.removeprefix(f"{name}: ") + ")"))
 
     # The part of the track that flies the plan: start pass (else t = 0) to arrival (else the end).
     t_lo = passes[0].t_s if passes[0] is not None else max(0.0, float(t[0]))
@@ -450,6 +527,9 @@ def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, 
         "cross_track", name, bool(d[i] <= th.max_cross_track_m), float(d[i]), th.max_cross_track_m, "m",
         f"<= {_num(th.max_cross_track_m)} m", _where(plan, tw[i], ew[i], nw[i], leg=legi),
         f"{name}: {d[i]:.1f} m from the planned path at t = {tw[i]:.1f} s (leg {legi})"))
+
+    # -- altitude
+    results.append(_altitude_check(plan, u, tr, passes, legs, th))
 
     # -- terrain
     lim = th.min_obstacle_distance_m
@@ -504,8 +584,8 @@ def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, 
     exc, v, i, tt, ee, nn_, legc = worst
     if legc is not None:
         pts = legs.points_m
-        wh = _where(plan, u.t_s[legc], pts[legc, 0], pts[legc, 1], leg=legc)
-        wh = replace(wh, t_s=None)
+        # The leg's start point, no time: the file may have legs the plan does not.
+        wh = _where(plan, None, pts[legc, 0], pts[legc, 1], leg=legc)
         txt = (f"{name}: leg {legc} commands {v:.2f} m/s (DO_CHANGE_SPEED, item {legs.speed_seq[legc]} of "
                f"{legs.path.name})")
     else:
@@ -569,12 +649,12 @@ def check_flight(plan: ValidationPlan, flown: FlightTimeline, thresholds: Thresh
         planned = planned_timeline(plan)
     uav_reports, arrivals, tracks = [], [], []
     for j in range(len(plan.uavs)):
-        tr = flown.of(j)
-        tr = tr if tr["t_s"].size else None
-        rep, arrival, _ = _uav_checks(plan, j, tr, th, tfield, None if legs is None else legs[j], label)
+        track = flown.of(j)
+        rep, arrival, _ = _uav_checks(plan, j, track if track["t_s"].size else None, th, tfield,
+                                      None if legs is None else legs[j], label)
         uav_reports.append(rep)
         arrivals.append(arrival)
-        tracks.append(flown.of(j))
+        tracks.append(track)
     fleet: list[CheckResult] = []
     # -- arrival spread
     got = [(plan.uavs[j].name, a) for j, a in enumerate(arrivals) if a is not None]
@@ -637,8 +717,9 @@ def planned_timeline(plan: ValidationPlan) -> FlightTimeline:
     log.info("%s: missing; the planned timeline is re-simulated from plan.json", path)
     tracks = []
     for u in plan.uavs:
-        pts = next(p for p in plan.doc["uavs"] if p.get("name") == u.name)["waypoints"]
-        v = np.array([[float(p["speed_m_s"]) for p in pts]])
+        pts = next(p for p in plan.doc["uavs"] if isinstance(p, dict) and p.get("name") == u.name)["waypoints"]
+        where = f"{plan.plan_dir / 'plan.json'}: uavs ({u.name!r}) waypoint"
+        v = np.array([[_doc_num(p, "speed_m_s", f"{where} {i}") for i, p in enumerate(pts)]])
         tl = simulate(paths_from_waypoints(u.waypoints_m[None], v), plan.dt_s, (u.name,))
         tracks.append(dict(t_s=tl.t_s, east_m=tl.east_m, north_m=tl.north_m, alt_m=np.full(tl.t_s.size, u.alt_m),
                            speed_m_s=tl.speed_m_s))

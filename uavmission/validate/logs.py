@@ -152,7 +152,8 @@ def _read_tlog(path: Path) -> FlightLog:
     stopped = None
 
     def frame_at(ofs: int, check_crc: bool):
-        """(total length, sysid, compid, msgid, packet start, header len, payload len) or None."""
+        """(total length, sysid, compid, msgid, header len, payload len); "short" for a
+        packet cut off by the end of the data; None where no packet is framed."""
         if ofs + 8 + 8 > size:
             return None
         marker = data[ofs + 8]
@@ -326,9 +327,11 @@ class Alignment:
     ``clock``: "log" (one clock for all UAVs: the coordinated start is the
     earliest start event of any UAV) or "boot" (each vehicle's own clock,
     each UAV aligned at its own start event).  ``events``: per matched UAV
-    ``(name, rule, event time on its clock)``, rule "MISSION_CURRENT" or
-    "start point".  ``t0_s``: the log-clock time of the coordinated start
-    (None with the boot clock).
+    ``(name, rule, event time on its clock)``, rule "MISSION_CURRENT",
+    "MISSION_ITEM_REACHED" (each followed by ", start pass" when the event
+    was moved to the closest pass of the start point, see
+    :func:`log_timeline`) or "start point".  ``t0_s``: the log-clock time of
+    the coordinated start (None with the boot clock).
     """
 
     clock: str
@@ -340,12 +343,61 @@ class Alignment:
                 "events": [{"uav": n, "rule": r, "t_s": t} for n, r, t in self.events]}
 
 
+_REPORT_LAG_S = 2.5  # MISSION_CURRENT comes at ~1 Hz: up to this long after the switch it reports
+
+
+def _closest_pass(t: np.ndarray, e: np.ndarray, n: np.ndarray, p: np.ndarray, lo: float, hi: float,
+                  radius: float) -> float | None:
+    """Time of the closest approach to point ``p`` (straight between samples)
+    in the time window ``[lo, hi]``, if it is a pass (not at an edge of the
+    window or of the track) within ``radius``; else None."""
+    sel = np.flatnonzero((t >= lo) & (t <= hi))
+    if sel.size < 2:
+        return None
+    a, b = int(sel[0]), int(sel[-1])
+    ax, ay, dx, dy = e[a:b], n[a:b], np.diff(e[a:b + 1]), np.diff(n[a:b + 1])
+    ll = np.maximum(dx * dx + dy * dy, 1e-12)
+    f = np.clip(((p[0] - ax) * dx + (p[1] - ay) * dy) / ll, 0.0, 1.0)
+    d = np.hypot(ax + f * dx - p[0], ay + f * dy - p[1])
+    j = int(np.argmin(d))
+    if d[j] > radius:
+        return None
+    at_edge = (j == 0 and f[j] <= 0.0) or (j == d.size - 1 and f[j] >= 1.0)
+    if at_edge and d[j] > 1.0:  # still closing in, or already leaving: not the pass
+        return None
+    ta, tb = t[a + j], t[a + j + 1]
+    return float(ta + f[j] * (tb - ta))
+
+
 def _start_event(u: PlannedUav, ls: LogSystem, e: np.ndarray, n: np.ndarray, radius: float):
-    """(rule, log time) of the UAV's coordinated start, or None."""
+    """(rule, log time) of the UAV's coordinated start, or None (see :func:`log_timeline`)."""
+    start_nav = u.start_seq - 1  # the start NAV_WAYPOINT's item number
     last_nav = u.start_seq + 2 * u.n_leg - 1  # the target's item number
     sel = (ls.current_seq >= u.start_seq) & (ls.current_seq <= last_nav)
+    reached = ls.reached_t_log_s[ls.reached_seq == start_nav]
+    event = None
     if sel.any():
-        return "MISSION_CURRENT", float(ls.current_t_log_s[np.argmax(sel)])
+        i = int(np.argmax(sel))
+        t_mc = float(ls.current_t_log_s[i])
+        if ls.current_seq[i] == u.start_seq:
+            # The current item was set to the first leg's DO_CHANGE_SPEED (`uavmission start`): the
+            # start is that moment, wherever the vehicle is.
+            return "MISSION_CURRENT", t_mc
+        # The vehicle flew through its start waypoint: accepted at its acceptance radius, reported
+        # by MISSION_ITEM_REACHED at once and by the next MISSION_CURRENT (~1 Hz).
+        near = reached[(reached >= t_mc - _REPORT_LAG_S) & (reached <= t_mc + 0.5)]
+        event = ("MISSION_ITEM_REACHED", float(near[-1])) if near.size else ("MISSION_CURRENT", t_mc)
+    elif reached.size:
+        event = ("MISSION_ITEM_REACHED", float(reached[0]))
+    if event is not None:
+        # Accepted up to the acceptance radius before the point: the start is the closest pass of
+        # the start point just after (while crossing the acceptance circle).
+        rule, t_ev = event
+        acc = max(u.profile.acceptance_radius_m, 1.0)
+        lo = t_ev - _REPORT_LAG_S
+        hi = t_ev + acc / max(u.profile.speed_min_m_s, 1.0) + _REPORT_LAG_S
+        t_pass = _closest_pass(ls.t_log_s, e, n, u.waypoints_m[0], lo, hi, acc)
+        return (f"{rule}, start pass", t_pass) if t_pass is not None else event
     # Geometric: the last closest pass of the start point before the first
     # closest pass of waypoint 1.
     d1 = np.hypot(e - u.waypoints_m[1, 0], n - u.waypoints_m[1, 1])
@@ -368,9 +420,18 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
 
     Alignment, per UAV: the first MISSION_CURRENT whose item is a
     coordinated one (from ``start_seq``, the first leg's DO_CHANGE_SPEED, to
-    the target), i.e. the moment the vehicle begins its first leg; without
-    one, the last time it passes closest to its start point (within
-    ``reach_radius_m``) before it first comes closest to waypoint 1.  With
+    the target), i.e. the moment the vehicle begins its first leg.  When that
+    item is ``start_seq`` (the current item was set there, as ``uavmission
+    start`` does) that moment is the start.  Otherwise the vehicle flew
+    through its start waypoint, which the autopilot accepts at its
+    acceptance radius (ArduPlane's WP_RADIUS, 90 m: ~6 s early) and reports
+    at ~1 Hz: the event is the MISSION_ITEM_REACHED of the start waypoint
+    just before (if the log has it), moved to the closest pass of the start
+    point within the acceptance radius and the time to cross it.  Without a
+    MISSION_CURRENT: the MISSION_ITEM_REACHED of the start waypoint (moved
+    the same way), else the last time the track passes closest to its start
+    point (within ``reach_radius_m``) before it first comes closest to
+    waypoint 1.  With
     ``clock="log"`` time 0 is the earliest of these events over the UAVs
     (one coordinated start for all); with ``clock="boot"`` every UAV's own
     event on its own vehicle clock.

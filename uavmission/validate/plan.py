@@ -56,6 +56,10 @@ class Thresholds:
         altitude − vertical clearance; must be greater.  Default the
         scenario's ``margin_m``, so the check is "outside the grown
         obstacles", the planner's definition.
+    max_alt_error_m : the altitude of every coordinated waypoint (of the
+        mission file when re-flying, else flown at its pass) may be this much
+        below the plan's ``alt_m``, or above it (above the target's layered
+        altitude ``alt_m + target_layer_m × rank`` at the target).
     speed_tolerance_m_s : allowed excursion beyond the profile's speed limits.
     max_gap_s : longest time without a position in a recorded track.
     step_s : time step of the separation check; default the plan's ``dt_s``
@@ -70,6 +74,7 @@ class Thresholds:
     min_separation_m: float | None = None
     terminal_radius_m: float | None = None
     min_obstacle_distance_m: float | None = None
+    max_alt_error_m: float = 5.0
     speed_tolerance_m_s: float = 0.5
     max_gap_s: float = 5.0
     step_s: float | None = None
@@ -166,6 +171,15 @@ class ValidationPlan:
     margin_m: float
     vertical_clearance_m: float
     scenario_file: Path | None = None
+    target_layer_m: float = 0.0  # the manifest's: the target of UAV rank r is r × this above alt_m
+
+    def target_alt_m(self, u: PlannedUav) -> float:
+        """The altitude (AMSL) the exporter gives UAV ``u``'s target: layered
+        upwards by ``target_layer_m × rank`` from the team's highest flight
+        altitude (``uavmission.mission.build_missions``)."""
+        if self.target_layer_m <= 0:
+            return u.alt_m
+        return max(v.alt_m for v in self.uavs) + self.target_layer_m * u.rank
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -208,10 +222,19 @@ class ValidationPlan:
         return terrain
 
 
-def _doc_num(d: Any, key: str, where: str) -> float:
+def _doc_num(d: Any, key: str, where: str, default: float | None = None, *, minimum: float | None = None,
+             positive: bool = False) -> float:
+    """``d[key]`` as a finite number (``default`` when the key is absent or
+    null, if one is given); ``minimum``/``positive`` bound it."""
     v = d.get(key) if isinstance(d, dict) else None
+    if v is None and default is not None:
+        return float(default)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise PlanDirError(f"{where}: {key} = {v!r}; expected a finite number")
+    if positive and v <= 0:
+        raise PlanDirError(f"{where}: {key} = {v!r}; expected a number > 0")
+    if minimum is not None and v < minimum:
+        raise PlanDirError(f"{where}: {key} = {v!r}; expected a number >= {minimum:g}")
     return float(v)
 
 
@@ -251,6 +274,8 @@ def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
     frame = EnuFrame(GeoPoint(_doc_num(frame_o, "lat_deg", f"{pj}: frame.origin"),
                               _doc_num(frame_o, "lon_deg", f"{pj}: frame.origin"),
                               _doc_num(frame_o, "alt_m", f"{pj}: frame.origin")))
+    if not isinstance(doc["uavs"], list):
+        raise PlanDirError(f"{pj}: uavs must be a list of the plan's UAVs")
     by_name = {u.get("name"): u for u in doc["uavs"] if isinstance(u, dict)}
     uavs = []
     for rank, mu in enumerate(man["uavs"]):
@@ -284,7 +309,8 @@ def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
         if np.any(np.diff(t) <= 0):
             raise PlanDirError(f"{pj}: uavs ({name!r}): waypoint times t_s must increase along the path")
         home = mu.get("home") if isinstance(mu.get("home"), dict) else {}
-        home_alt = float(home.get("alt_m", pu.get("home_alt_m", 0.0)) or 0.0)
+        home_alt = (_doc_num(home, "alt_m", f"{where}: home") if home.get("alt_m") is not None
+                    else _doc_num(pu, "home_alt_m", f"{pj}: uavs ({name!r})", 0.0))
         uavs.append(PlannedUav(rank, str(name), sysid, _profile(mu.get("profile"), man, where),
                                plan_dir / fname, start_seq, _doc_num(pu, "alt_m", f"{pj}: uavs ({name!r})"),
                                home_alt, wp, t))
@@ -292,11 +318,17 @@ def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
         raise PlanDirError(f"{pj}: the missions manifest lists no UAV")
     target = np.array([_doc_num(doc["target"], "east_m", f"{pj}: target"),
                        _doc_num(doc["target"], "north_m", f"{pj}: target")])
-    flight = (((doc.get("scenario") or {}).get("resolved") or {}).get("flight") or {})
+    sc = doc.get("scenario") if isinstance(doc.get("scenario"), dict) else {}
+    resolved = sc.get("resolved") if isinstance(sc.get("resolved"), dict) else {}
+    flight = resolved.get("flight") if isinstance(resolved.get("flight"), dict) else {}
+    fw = f"{pj}: scenario.resolved.flight"
     return ValidationPlan(
-        plan_dir=plan_dir, doc=doc, name=str((doc.get("scenario") or {}).get("name") or plan_dir.name),
+        plan_dir=plan_dir, doc=doc, name=str(sc.get("name") or plan_dir.name),
         frame=frame, uavs=tuple(uavs), target_m=target, d_safe_m=_doc_num(doc, "d_safe_m", str(pj)),
         terminal_radius_m=_doc_num(doc, "terminal_radius_m", str(pj)),
-        dt_s=float(doc.get("dt_s") or 1.0), margin_m=float(flight.get("margin_m", 0.0) or 0.0),
-        vertical_clearance_m=float(flight.get("vertical_clearance_m", 0.0) or 0.0),
-        scenario_file=None if scenario_file is None else Path(scenario_file))
+        dt_s=_doc_num(doc, "dt_s", str(pj), 1.0, positive=True),
+        margin_m=_doc_num(flight, "margin_m", fw, 0.0, minimum=0.0),
+        vertical_clearance_m=_doc_num(flight, "vertical_clearance_m", fw, 0.0, minimum=0.0),
+        scenario_file=None if scenario_file is None else Path(scenario_file),
+        # The exporter's default when an older manifest does not record it.
+        target_layer_m=_doc_num(man, "target_layer_m", f"{pj}: missions", 20.0, minimum=0.0))

@@ -68,8 +68,9 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
     """Reconstruct the legs of a mission file: the start NAV_WAYPOINT is item
     ``start_seq − 1`` (the manifest's ``start_seq`` is the first leg's
     DO_CHANGE_SPEED); every NAV_WAYPOINT after it ends a leg, flown at the
-    last DO_CHANGE_SPEED before it.  The first other navigation command
-    (loiter, RTL, land …) ends the coordinated legs."""
+    last horizontal speed a DO_CHANGE_SPEED set before it (see
+    :func:`_speed_change`).  The first other navigation command (loiter,
+    RTL, land …) ends the coordinated legs."""
     where = f"{mf.path}"
     items = mf.items
     i0 = uav.start_seq - 1
@@ -97,15 +98,17 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
     speed, sseq = None, -1
     for it in items[i0 + 1:]:
         if it.command == DO_CHANGE_SPEED:
-            if it.param2 > 0:
-                speed, sseq = float(it.param2), it.seq
+            v = _speed_change(it, where)
+            if v is not None:
+                speed, sseq = v, it.seq
             continue
         if it.frame == FRAME_MISSION:
             continue  # other DO_ commands do not move the vehicle
         if it.command != NAV_WAYPOINT:
             break  # loiter, RTL, land: the coordinated legs are over
         if speed is None:
-            raise MissionFileError(f"{where}: item {it.seq} (NAV_WAYPOINT): no DO_CHANGE_SPEED before it after the "
+            raise MissionFileError(f"{where}: item {it.seq} (NAV_WAYPOINT): no DO_CHANGE_SPEED setting a horizontal "
+                                   f"speed (param1 = 0 airspeed or 1 ground speed, param2 > 0) before it after the "
                                    f"start (item {i0}); every leg of a coordinated mission sets its speed")
         nav.append(it)
         speeds.append(speed)
@@ -118,6 +121,43 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
     return MissionLegs(uav.name, mf.path, np.stack([e, n], axis=1), np.array([amsl(it) for it in nav]),
                        np.array([max(0.0, float(it.param2)) for it in nav]), np.array([it.seq for it in nav]),
                        np.array(speeds), np.array(speed_seq))
+
+
+_SPEED_TYPES = {0: "airspeed", 1: "ground speed", 2: "climb speed", 3: "descent speed"}
+
+
+def _speed_change(it, where: str) -> float | None:
+    """The horizontal speed a DO_CHANGE_SPEED item sets, or None if it sets
+    none, as ArduPilot and PX4 read the item.
+
+    param1 is the speed type: 0 (airspeed) and 1 (ground speed) are the
+    horizontal speed the model flies (no wind: the two are the same);
+    2 and 3 (climb, descent) change only the vertical speed.  param2 is the
+    speed; a value <= 0 (-1: "no change") keeps the speed in force (ArduPlane's
+    -2, back to the default airspeed, is not known here: kept too, with a
+    warning).  param4 ("relative") is ignored by both firmwares (ArduPilot
+    does not read it, PX4 neither): param2 is flown as an absolute speed,
+    with a warning."""
+    st = it.param1
+    kind = _SPEED_TYPES.get(int(st)) if math.isfinite(st) and float(st).is_integer() else None
+    what = f"{where}: item {it.seq} (DO_CHANGE_SPEED)"
+    if kind is None:
+        warnings.warn(f"{what}: speed type param1 = {st:g} is none of 0 (airspeed), 1 (ground speed), 2 (climb), "
+                      f"3 (descent); the autopilot ignores it, so does the re-fly", ValidationWarning, stacklevel=4)
+        return None
+    v = float(it.param2)
+    if int(st) in (2, 3):
+        log.info("%s: sets the %s (%g m/s), not the horizontal speed", what, kind, v)
+        return None
+    if not math.isfinite(v) or v <= 0:
+        if math.isfinite(v) and abs(v + 2.0) < 1e-6:
+            warnings.warn(f"{what}: param2 = -2 returns ArduPlane to its default airspeed (AIRSPEED_CRUISE), which "
+                          f"is not known here; re-flown at the speed in force", ValidationWarning, stacklevel=4)
+        return None  # -1, 0: no change
+    if math.isfinite(it.param4) and it.param4 != 0:
+        warnings.warn(f"{what}: param4 = {it.param4:g} (relative speed change) is ignored by ArduPilot and PX4; "
+                      f"{v:g} m/s is flown as an absolute {kind}, as they do", ValidationWarning, stacklevel=4)
+    return v
 
 
 def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
@@ -147,7 +187,7 @@ def _refly_straight(legs: MissionLegs, accel: float | None, t_out: np.ndarray | 
     L = np.hypot(*np.diff(P, axis=0).T)
     v = float(legs.speeds_m_s[0])
     t0 = 0.0
-    pieces = []  # per leg: (t_start, duration, v_in, v_cmd, ramp_time, sign, length)
+    pieces = []  # per leg: (t_start, duration, v_in, v_cmd, ramp_time, sign, length, accel)
     for k in range(legs.n_leg):
         vc = float(legs.speeds_m_s[k])
         a = math.inf if accel is None else accel
@@ -176,7 +216,8 @@ def _refly_straight(legs: MissionLegs, accel: float | None, t_out: np.ndarray | 
     alt = np.empty(t_out.size)
     spd = np.empty(t_out.size)
     starts = np.array([p[0] for p in pieces])
-    leg = np.clip(np.searchsorted(starts, t_out, side="right") - 1, 0, legs.n_leg - 1)
+    # A time on a waypoint belongs to the leg arriving there (its speed at the waypoint).
+    leg = np.clip(np.searchsorted(starts, t_out, side="left") - 1, 0, legs.n_leg - 1)
     for k, (ts, T, vin, vc, tr, s, Lk, a) in enumerate(pieces):
         sel = leg == k
         if not sel.any():
@@ -190,7 +231,7 @@ def _refly_straight(legs: MissionLegs, accel: float | None, t_out: np.ndarray | 
         e[sel] = P[k, 0] + frac * (P[k + 1, 0] - P[k, 0])
         n[sel] = P[k, 1] + frac * (P[k + 1, 1] - P[k, 1])
         alt[sel] = legs.alt_m[k] + frac * (legs.alt_m[k + 1] - legs.alt_m[k])
-        spd[sel] = np.where(ramp, vin + acc * tau, vc)
+        spd[sel] = np.where(tau <= tr, vin + acc * np.minimum(tau, tr), vc)  # at a ramp's end: its end speed
     return dict(t_s=t_out, east_m=e, north_m=n, alt_m=alt, speed_m_s=spd), arrival
 
 

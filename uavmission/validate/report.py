@@ -31,31 +31,34 @@ def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = Non
     the plan.  Warnings are issued and also kept in the report."""
     if timeline is not None and log_file is not None:
         raise ValidationInputError("give a recorded timeline or a log, not both")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        plan = load_plan(plan_dir, mission_format=mission_format, scenario_file=scenario_file)
-        legs = None
-        alignment = None
-        if timeline is not None:
-            flown = read_timeline_csv(timeline, plan)
-            source = {"kind": "timeline", "path": str(timeline), "label": f"timeline {Path(timeline).name}"}
-        elif log_file is not None:
-            flog = read_flight_log(log_file)
-            th = thresholds.resolved(plan)
-            flown, alignment = log_timeline(plan, flog, clock=clock, match_radius_m=th.match_radius_m,
-                                            reach_radius_m=max(th.max_cross_track_m, 100.0))
-            source = {"kind": flog.kind, "path": str(log_file), "label": f"log {Path(log_file).name}",
-                      "messages": flog.n_messages, "damaged_bytes": flog.damaged_bytes, "stopped": flog.stopped}
-        else:
-            flown, legs = refly_plan(plan, model)
-            source = {"kind": "refly", "label": "re-flown mission files",
-                      "files": [str(u.mission_path) for u in plan.uavs],
-                      "model": {k: v for k, v in asdict(model).items()}}
-        report = check_flight(plan, flown, thresholds, legs=legs, source=source, alignment=alignment)
-    texts = []
-    for w in caught:
-        texts.append(str(w.message))
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            plan = load_plan(plan_dir, mission_format=mission_format, scenario_file=scenario_file)
+            legs = None
+            alignment = None
+            if timeline is not None:
+                flown = read_timeline_csv(timeline, plan)
+                source = {"kind": "timeline", "path": str(timeline), "label": f"timeline {Path(timeline).name}"}
+            elif log_file is not None:
+                flog = read_flight_log(log_file)
+                th = thresholds.resolved(plan)
+                flown, alignment = log_timeline(plan, flog, clock=clock, match_radius_m=th.match_radius_m,
+                                                reach_radius_m=max(th.max_cross_track_m, 100.0))
+                source = {"kind": flog.kind, "path": str(log_file), "label": f"log {Path(log_file).name}",
+                          "messages": flog.n_messages, "damaged_bytes": flog.damaged_bytes, "stopped": flog.stopped}
+            else:
+                flown, legs = refly_plan(plan, model)
+                source = {"kind": "refly", "label": "re-flown mission files",
+                          "files": [str(u.mission_path) for u in plan.uavs],
+                          "model": {k: v for k, v in asdict(model).items()}}
+            report = check_flight(plan, flown, thresholds, legs=legs, source=source, alignment=alignment)
+    finally:
+        # Also when an error follows: a warning (where a cut-off log stopped …) explains it.
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    texts = [str(w.message) for w in caught]
     return replace(report, warnings=tuple(texts))
 
 

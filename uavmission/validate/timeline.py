@@ -106,7 +106,7 @@ def read_timeline_csv(path: str | Path, plan: ValidationPlan) -> FlightTimeline:
     error."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Excel's "CSV UTF-8") is dropped
     except FileNotFoundError:
         raise TimelineFileError(f"{path}: no such timeline file") from None
     except (OSError, UnicodeDecodeError) as exc:
