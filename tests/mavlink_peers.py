@@ -34,17 +34,44 @@ log = logging.getLogger("tests.mavlink_peers")
 LOOPBACK = "127.0.0.1"
 
 
+_given_lock = threading.Lock()
+_given: set[tuple[int, int]] = set()  # (socket type, port) handed out in this process
+
+
+def _free_port(kind: int) -> int:
+    """A port on loopback that nobody is bound to right now and that this
+    process has not handed out before (the kernel may offer a port again as
+    soon as the probing socket is closed, before the test binds it)."""
+    with _given_lock:
+        for _ in range(1000):
+            with socket.socket(socket.AF_INET, kind) as s:
+                s.bind((LOOPBACK, 0))
+                port = s.getsockname()[1]
+            if (kind, port) not in _given:
+                _given.add((kind, port))
+                return port
+    raise RuntimeError("no free loopback port found")
+
+
 def free_udp_port() -> int:
-    """A UDP port on loopback that nobody is bound to right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((LOOPBACK, 0))
-        return s.getsockname()[1]
+    """A UDP port on loopback that nobody is bound to right now (distinct
+    from every port this function returned before)."""
+    return _free_port(socket.SOCK_DGRAM)
 
 
 def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOOPBACK, 0))
-        return s.getsockname()[1]
+    """A TCP port on loopback, as :func:`free_udp_port`."""
+    return _free_port(socket.SOCK_STREAM)
+
+
+def wait_until(predicate, timeout_s: float = 5.0, step_s: float = 0.01) -> bool:
+    """Poll ``predicate()`` until it is true (True) or ``timeout_s`` passes (False)."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(step_s)
+    return True
 
 
 _quiet_once = threading.Lock()
@@ -183,7 +210,10 @@ class VehicleBehaviour:
     or item ``at`` with a MISSION_ACK of that result.  ``silent``: answer
     nothing about missions.  ``legacy_requests``: ask with MISSION_REQUEST.
     ``repeat_requests``: ask for every item twice.  ``request_out_of_range``:
-    ask for item ``count`` after the last one.
+    ask for item ``count`` after the last one.  ``drop_item_once``: ignore
+    item k the first time it arrives (and do not re-request it: only the
+    ground station's resend helps).  ``withhold_request``: do not send the
+    first request for item k (it is re-requested after ``item_timeout_s``).
     """
 
     nack: tuple[int, int | None] | None = None
@@ -191,6 +221,8 @@ class VehicleBehaviour:
     legacy_requests: bool = False
     repeat_requests: bool = False
     request_out_of_range: bool = False
+    drop_item_once: int | None = None
+    withhold_request: int | None = None
 
 
 class PymavlinkVehicle:
@@ -218,9 +250,12 @@ class PymavlinkVehicle:
         self.mission_types: list[int] = []
         self.received_types: list[str] = []
         self.acks_sent: list[int] = []
+        self.acks_received: list[int] = []  # MISSION_ACK results from the ground station (15: cancelled)
         self.signed_received = 0
         self._stop = threading.Event()
         self._thread = None
+        self._dropped_once = False
+        self._withheld = False
 
     @property
     def rejected(self) -> int:
@@ -282,6 +317,9 @@ class PymavlinkVehicle:
             self._handle(msg, state)
 
     def _request(self, seq: int, mission_type: int, gcs: tuple[int, int]) -> None:
+        if self.behaviour.withhold_request == seq and not self._withheld:
+            self._withheld = True
+            return
         mav = self.conn.mav
         if self.behaviour.legacy_requests:
             m = mav.mission_request_encode(gcs[0], gcs[1], seq, mission_type)
@@ -314,6 +352,10 @@ class PymavlinkVehicle:
         if t in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
                  "MISSION_CLEAR_ALL"):
             self.mission_types.append(getattr(msg, "mission_type", 0))
+        if t == "MISSION_ACK":
+            self.acks_received.append(msg.type)
+            if msg.type == 15:  # MAV_MISSION_OPERATION_CANCELLED: the transfer is over
+                state["upload"] = None
         if b.silent and t.startswith("MISSION"):
             return
         if t == "MISSION_COUNT":
@@ -332,6 +374,9 @@ class PymavlinkVehicle:
             up = state["upload"]
             self.item_types.append(t)
             if up is None or msg.seq != up["next"]:
+                return
+            if b.drop_item_once == msg.seq and not self._dropped_once:
+                self._dropped_once = True
                 return
             self.items.append(msg)
             if b.nack and b.nack[1] == msg.seq:

@@ -9,8 +9,14 @@ not only by the ground station's own download.
 
 from __future__ import annotations
 
-import hashlib
 import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
 import time
 import warnings
 from contextlib import ExitStack, contextmanager
@@ -20,7 +26,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from mavlink_peers import (LossyUdpProxy, MavsdkAutopilot, PymavlinkVehicle, VehicleBehaviour, free_tcp_port,
-                           free_udp_port, import_qgc_plan)
+                           free_udp_port, import_qgc_plan, wait_until)
 from uavmission.cli.main import cli
 from uavmission.errors import InputError, UavMissionError
 from uavmission.formats import read_mission_file, read_plan, read_waypoints
@@ -58,9 +64,11 @@ def uav_items(plan_dir: Path, name: str):
     return read_mission_file(plan_dir / u["files"]["plan"], autopilot=u["autopilot"]).items
 
 
-def assert_vehicle_holds(peer: MavsdkAutopilot, items) -> None:
-    """The vehicle side received exactly ``items`` (what MAVSDK's server stored)."""
-    assert peer.wait_for(lambda p: p.uploads, 2.0), f"vehicle {peer.sysid} got no mission"
+def assert_vehicle_holds(peer: MavsdkAutopilot, items, k: int = 1) -> None:
+    """The vehicle side received exactly ``items`` (what MAVSDK's server
+    stored) with its ``k``-th upload."""
+    assert peer.wait_for(lambda p: len(p.uploads) >= k, 5.0), \
+        f"vehicle {peer.sysid} got {len(peer.uploads)} missions, not {k}"
     assert peer.uploads[-1].result == "SUCCESS", peer.uploads[-1].result
     diff = first_difference(items, peer.last_mission())
     assert diff is None, f"vehicle {peer.sysid}: {diff}"
@@ -107,7 +115,7 @@ def test_paper_cases_land_on_three_autopilots_over_one_link(paper_plans):
     so does what each MAVSDK autopilot stored."""
     port = free_udp_port()
     with mavsdk_autopilots([f"udpout://{LOCAL}:{port}"] * 3) as peers:
-        for k, plan_dir in paper_plans.items():
+        for k, plan_dir in paper_plans.items():  # the k-th upload to each vehicle
             r = invoke("upload", plan_dir, "--connect", f"udpin:{LOCAL}:{port}", "--json")
             assert_exit(r, 0)
             out = as_json(r)
@@ -117,7 +125,7 @@ def test_paper_cases_land_on_three_autopilots_over_one_link(paper_plans):
                 assert v["verified"] and v["error"] is None and v["sysid"] == peer.sysid
                 items = uav_items(plan_dir, v["uav"])
                 assert v["items"] == len(items) == 11
-                assert_vehicle_holds(peer, items)
+                assert_vehicle_holds(peer, items, k)
             assert all(len(p.uploads) == k for p in peers)
 
 
@@ -159,18 +167,18 @@ def test_lossy_link_uploads_land_intact(case1):
     ports = [free_udp_port() for _ in range(3)]
     with mavsdk_autopilots([f"udpin://{LOCAL}:{p}" for p in ports]) as peers, \
             LossyUdpProxy(ports, drop=0.2, duplicate=0.05, reorder=0.1, seed=7) as proxy:
-        timing = ProtocolTiming(retries=8)  # patience for MAVSDK's 5 requests 0.5 s apart
         t0 = time.monotonic()
-        r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{proxy.port}", "--retries", timing.retries,
-                   "--json")
+        r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{proxy.port}", "--json")  # default timing
         elapsed = time.monotonic() - t0
         assert_exit(r, 0)
         for row, peer in zip(as_json(r)["vehicles"], peers):
             assert row["verified"], row
             assert_vehicle_holds(peer, uav_items(case1, row["uav"]))
         assert proxy.dropped > 20 and proxy.duplicated > 0 and proxy.reordered > 0
-        bound = 5.0 + 2 * timing.attempts * timing.worst_case_s(11)  # discovery + upload and download, all attempts
-        assert elapsed < bound
+        # ~10 s as a rule; 60 s allows a few whole 8 s waits for a vehicle's
+        # lost re-requests, but not a transfer that gives up and starts over
+        # again and again (worst_case_s(11) is several minutes).
+        assert elapsed < 60.0
 
 
 def test_silent_vehicle_times_out_naming_it_and_others_still_land(case1):
@@ -286,11 +294,15 @@ def test_request_out_of_range_is_an_error(case1):
 
 # ------------------------------------------------------------------ signing
 
-PASSPHRASE = "correct horse battery staple"
+PASSPHRASE = "correct-horse-battery-staple"
+# hashlib.sha256(b"correct-horse-battery-staple").hexdigest(), computed once:
+# what MAVProxy's `signing setup correct-horse-battery-staple` sets up.
+PASSPHRASE_KEY_HEX = "87cbebfeebc05f7c54ac9336c4b4bbec831227a641951a4bde7edd56020f8590"
 
 
 def test_signing_key_is_mavproxys_passphrase_hash_or_hex():
-    assert passphrase_to_key(PASSPHRASE) == hashlib.sha256(PASSPHRASE.encode("ascii")).digest()
+    assert passphrase_to_key(PASSPHRASE).hex() == PASSPHRASE_KEY_HEX
+    assert parse_signing_key(f"  {PASSPHRASE}\n").key.hex() == PASSPHRASE_KEY_HEX  # surrounding blanks: as MAVProxy
     k = parse_signing_key(PASSPHRASE)
     assert k.key == passphrase_to_key(PASSPHRASE) and k.source == "passphrase"
     hexkey = "00ff" * 16
@@ -299,6 +311,51 @@ def test_signing_key_is_mavproxys_passphrase_hash_or_hex():
     assert hexkey not in repr(h) and PASSPHRASE not in repr(k)
     with pytest.raises(InputError, match="empty"):
         parse_signing_key("  ")
+
+
+@pytest.mark.parametrize("passphrase, fragment", [
+    ("correct horse", "only the first word"),
+    ("pässwort", "non-ASCII"),
+])
+def test_passphrase_mavproxy_cannot_take_is_refused_exit_2(case1, passphrase, fragment):
+    with pytest.raises(InputError, match=fragment):
+        parse_signing_key(passphrase)
+    r = invoke("upload", case1, "--connect", "udpout:127.0.0.1:14550", "--signing-key", passphrase)
+    assert_exit(r, 2)
+    assert fragment in r.stderr and "MAVProxy" in r.stderr
+
+
+def test_forged_future_timestamp_does_not_lock_out_and_replays_are_counted():
+    """pymavlink's own check would store a forged message's far-future
+    timestamp for the stream before failing its signature, and reject the
+    real vehicle from then on; the link checks the signature first."""
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    from uavmission.link.signing import signing_timestamp
+
+    def encoder(key: bytes, timestamp: int):
+        mav = ardupilotmega.MAVLink(None, srcSystem=9, srcComponent=1)
+        mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+        mav.signing.link_id, mav.signing.timestamp = 3, timestamp
+        return mav
+
+    key = parse_signing_key(PASSPHRASE)
+    forger = encoder(b"\x01" * 32, signing_timestamp() + 10 ** 12)  # wrong key, ~4 months ahead
+    real = encoder(key.key, signing_timestamp())
+    port = free_udp_port()
+    with Link(f"udpin:{LOCAL}:{port}", signing=key) as link, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.sendto(forger.heartbeat_encode(2, 3, 0, 0, 4).pack(forger), (LOCAL, port))
+        assert wait_until(lambda: link.signing_stats().rejected_bad_signature == 1, 3.0)
+        beats = [real.heartbeat_encode(2, 3, 0, 0, 4).pack(real) for _ in range(3)]
+        for b in beats:
+            s.sendto(b, (LOCAL, port))
+        assert link.wait_vehicle(9, 3.0) is not None, link.signing_stats()
+        assert wait_until(lambda: link.signing_stats().accepted_signed == 3, 3.0), link.signing_stats()
+        s.sendto(beats[1], (LOCAL, port))  # a replay
+        assert wait_until(lambda: link.signing_stats().rejected_replay == 1, 3.0), link.signing_stats()
+        st = link.signing_stats()
+        assert (st.accepted_signed, st.rejected_bad_signature, st.rejected_unsigned) == (3, 1, 0)
 
 
 def test_signed_upload_lands_and_every_message_is_signed(case1):
@@ -331,7 +388,7 @@ def test_wrong_key_both_ways_is_counted(case1):
     port = free_udp_port()
     with PymavlinkVehicle(2, port, signing_key=passphrase_to_key(PASSPHRASE)) as v:
         r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{port}", "--only", "uav2",
-                   "--signing-key", "not the passphrase", "--discover-timeout", 1.0, "--json")
+                   "--signing-key", "not-the-passphrase", "--discover-timeout", 1.0, "--json")
         assert_exit(r, 1)
         row = as_json(r)["vehicles"][0]
         assert "no HEARTBEAT from system 2" in row["error"]
@@ -390,7 +447,8 @@ def test_start_sets_the_first_coordinated_item_and_starts_all_together(case1):
         for row, peer in zip(out["vehicles"], peers):
             assert row["result"] == "ACCEPTED" and row["start_seq"] == 2 and row["attempts"] == 1
             assert row["ack_ms"] >= row["sent_ms"]
-            assert peer.current[-1] == 2  # the first leg's DO_CHANGE_SPEED
+            # the first leg's DO_CHANGE_SPEED (MAVSDK's callback may come after the ack)
+            assert peer.wait_for(lambda p: p.current and p.current[-1] == 2, 5.0), peer.current
             starts = [c for c in peer.commands if c[1] == 300]
             assert len(starts) == 1 and starts[0][2][:2] == [0.0, 0.0]  # ArduPilot: first/last item 0
         t = [next(c[0] for c in p.commands if c[1] == 300) for p in peers]
@@ -446,6 +504,7 @@ def test_backend_mavsdk_names_an_absent_vehicle(case1):
     ("udpout:127.0.0.1:99999", ["port '99999' is not a number 1..65535"]),
     ("/dev/ttyNOPE0:57600", ["no serial device /dev/ttyNOPE0", "plugged in"]),
     ("/dev/ttyNOPE0:fast", ["baud rate 'fast' is not a positive integer"]),
+    ("COM7:57600", ["no serial port COM7"]),
 ])
 def test_bad_connection_string_is_exit_2(case1, conn, fragments):
     r = invoke("upload", case1, "--connect", conn)
@@ -516,3 +575,254 @@ def test_import_qgc_plan_reads_our_plan_files_as_we_do(case1):
     assert first_difference(ours.items, got, skip_seq0=True) is None
     generic = import_qgc_plan(text, autopilot="generic")
     assert first_difference(ours.items[1:], generic) is None
+
+
+# ------------------------------------------------------------------ resends and waits
+
+def test_lost_item_is_resent_by_the_ground_station(case1):
+    """The vehicle loses item 4 and would not ask again for 30 s: the GCS
+    resends it after --item-timeout, as the specification says."""
+    port = free_udp_port()
+    b = VehicleBehaviour(drop_item_once=4)
+    with PymavlinkVehicle(2, port, behaviour=b, item_timeout_s=30.0) as v:
+        r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{port}", "--only", "uav2", "--attempts", 1,
+                   "--json")
+        assert_exit(r, 0)
+        row = as_json(r)["vehicles"][0]
+        assert row["verified"] and row["resends"] >= 1
+        assert [m.seq for m in v.items] == list(range(11))
+
+
+def test_upload_waits_for_a_vehicle_that_re_requests_slowly(case1):
+    """The vehicle's request for item 5 is lost and it asks again only after
+    2 s (ArduPilot re-requests about once a second, up to 8 s): longer than
+    the 1.5 s the upload used to wait, within the 8 s it waits now."""
+    port = free_udp_port()
+    b = VehicleBehaviour(withhold_request=5)
+    with PymavlinkVehicle(2, port, behaviour=b, item_timeout_s=2.0) as v:
+        r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{port}", "--only", "uav2", "--attempts", 1,
+                   "--json")
+        assert_exit(r, 0)
+        assert as_json(r)["vehicles"][0]["verified"]
+        assert [m.seq for m in v.items] == list(range(11))
+    assert ProtocolTiming().upload_item_wait_s >= 8.0
+
+
+# ------------------------------------------------------------------ cancelling (Ctrl-C)
+
+def test_interrupt_in_one_upload_cancels_every_transfer_at_once(case1):
+    """A KeyboardInterrupt in uav1's progress callback ends upload_fleet at
+    once, not after the silent uav2's timeouts (3 × 6 × 1.5 s with the
+    default timing); both vehicles are sent MISSION_ACK(OPERATION_CANCELLED)."""
+    from uavmission.link.fleet import load_plan_missions, upload_fleet
+    from uavmission.link.transport import LinkGroup
+
+    p1, p2 = free_udp_port(), free_udp_port()
+    missions = load_plan_missions(case1, only=["uav1", "uav2"])
+
+    def progress(uav, stage, done, total):
+        if uav == "uav1" and stage == "upload" and done >= 3:
+            assert wait_until(lambda: v2.mission_types, 10.0)  # uav2's upload is under way too
+            raise KeyboardInterrupt
+
+    with PymavlinkVehicle(1, p1) as v1, PymavlinkVehicle(2, p2, behaviour=VehicleBehaviour(silent=True)) as v2:
+        with LinkGroup.open([f"udpout:{LOCAL}:{p1}", f"udpout:{LOCAL}:{p2}"]) as group:
+            t0 = time.monotonic()
+            with pytest.raises(KeyboardInterrupt):
+                upload_fleet(group, missions, progress=progress)
+            elapsed = time.monotonic() - t0
+            assert wait_until(lambda: 15 in v1.acks_received and 15 in v2.acks_received, 3.0), \
+                (v1.acks_received, v2.acks_received)
+    assert elapsed < 10.0  # the silent vehicle alone would hold it for 27 s
+    assert len(v1.items) < 11 and v1.mission == []  # uav1's upload was cut short
+
+
+def test_ctrl_c_during_upload_exits_130_promptly_and_cancels(case1):
+    """SIGINT into an upload to a silent vehicle (once its MISSION_COUNT
+    arrived): exit code 130 at once (not after the 27 s of timeouts), and the
+    vehicle is told the transfer is cancelled."""
+    port = free_udp_port()
+    main = threading.main_thread().ident
+    with PymavlinkVehicle(2, port, behaviour=VehicleBehaviour(silent=True)) as v:
+        sent = []
+
+        def interrupt():
+            if wait_until(lambda: v.mission_types, 10.0):
+                sent.append(time.monotonic())
+                signal.pthread_kill(main, signal.SIGINT)
+
+        timer = threading.Thread(target=interrupt, daemon=True)
+        timer.start()
+        try:
+            r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{port}", "--only", "uav2", "-q")
+        finally:
+            timer.join()
+        assert sent, "the upload never began"
+        elapsed = time.monotonic() - sent[0]
+        assert r.exit_code == 130, (r.exit_code, r.stderr)
+        assert "interrupted" in r.stderr
+        assert wait_until(lambda: 15 in v.acks_received, 3.0), v.acks_received
+    assert elapsed < 10.0
+
+
+def test_closing_a_link_wakes_its_waiters():
+    port = free_udp_port()
+    with PymavlinkVehicle(7, port, behaviour=VehicleBehaviour(silent=True)):
+        link = Link(f"udpout:{LOCAL}:{port}").open()
+        try:
+            v = link.vehicle(link.wait_vehicle(7, 3.0))
+            got = []
+
+            def wait():
+                try:
+                    v.recv(Match(("MISSION_ACK",)), 60.0)
+                except Exception as exc:  # noqa: BLE001 - what the waiter sees
+                    got.append(exc)
+
+            th = threading.Thread(target=wait)
+            th.start()
+            time.sleep(0.1)
+        finally:
+            link.close()
+        th.join(timeout=10.0)
+        assert not th.is_alive(), "the waiter was not woken by close()"
+    assert got and isinstance(got[0], UavMissionError) and "closed" in str(got[0])
+
+
+# ------------------------------------------------------------------ failed links
+
+def test_tcpin_peer_disconnect_fails_the_link():
+    """A peer that connects to a tcpin link and hangs up is detected (pymavlink
+    returns b'' at EOF without saying so); waiters are woken with the error."""
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    port = free_tcp_port()
+    with Link(f"tcpin:{LOCAL}:{port}") as link:
+        mav = ardupilotmega.MAVLink(None, srcSystem=4, srcComponent=1)
+        with socket.create_connection((LOCAL, port), timeout=3.0) as s:
+            s.sendall(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav))
+            assert link.wait_vehicle(4, 3.0) is not None
+            v = link.vehicle(4)
+        # the peer has hung up
+        assert wait_until(lambda: link.error is not None, 5.0), "EOF not detected"
+        assert "connection closed by the other side" in str(link.error)
+        with pytest.raises(UavMissionError, match="closed by the other side"):
+            v.recv(Match(("MISSION_ACK",)), 5.0)
+        reader = [t for t in threading.enumerate() if t.name.startswith("uavmission-link-reader") and
+                  f"tcpin:{LOCAL}:{port}" in t.name]
+        assert all(wait_until(lambda t=t: not t.is_alive(), 3.0) for t in reader)  # not spinning on
+
+
+def _hang_up_after_first_bytes(server: socket.socket, done: threading.Event) -> None:
+    conn, _ = server.accept()
+    conn.recv(100)  # the link's first heartbeat
+    conn.close()
+    done.set()
+
+
+def test_a_failed_first_link_does_not_hide_a_vehicle_on_the_second(case1):
+    from uavmission.link.fleet import load_plan_missions, upload_fleet
+    from uavmission.link.transport import LinkGroup
+
+    udp = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as server, \
+            MavsdkAutopilot(2, f"udpin://{LOCAL}:{udp}") as peer:
+        server.bind((LOCAL, 0))
+        server.listen(1)
+        tcp = server.getsockname()[1]
+        hung_up = threading.Event()
+        threading.Thread(target=_hang_up_after_first_bytes, args=(server, hung_up), daemon=True).start()
+        with LinkGroup.open([f"tcp:{LOCAL}:{tcp}", f"udpout:{LOCAL}:{udp}"]) as group:
+            assert hung_up.wait(3.0)
+            assert wait_until(lambda: group.links[0].error is not None, 5.0)
+            result = upload_fleet(group, load_plan_missions(case1, only=["uav2"]))
+            assert result.ok, result.rows
+            assert result.rows[0].link == f"udpout:{LOCAL}:{udp}"
+            assert_vehicle_holds(peer, uav_items(case1, "uav2"))
+            # Every link failed: an error at once naming the links and why.
+            group.links[1].close()
+            t0 = time.monotonic()
+            with pytest.raises(UavMissionError) as ei:
+                group.vehicle(2, 30.0)
+            assert time.monotonic() - t0 < 5.0
+            text = str(ei.value)
+            assert "vehicle 2: cannot be reached, every link failed" in text
+            assert f"tcp:{LOCAL}:{tcp}: connection closed by the other side" in text
+            assert f"udpout:{LOCAL}:{udp}: the link was closed" in text
+
+
+def test_open_closes_the_socket_when_the_first_heartbeat_fails(monkeypatch):
+    from uavmission.link.errors import LinkError
+
+    def boom(self):
+        raise LinkError("test: cannot send")
+
+    monkeypatch.setattr(Link, "_send_heartbeat", boom)
+    port = free_udp_port()
+    with pytest.raises(LinkError, match="cannot send"):
+        Link(f"udpin:{LOCAL}:{port}").open()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((LOCAL, port))  # EADDRINUSE if the link's socket leaked
+
+
+# ------------------------------------------------------------------ files, imports, bad input
+
+def test_download_output_is_written_atomically(tmp_path, monkeypatch):
+    from uavmission.cli.download import write_text_atomically
+
+    out = tmp_path / "got.plan"
+    write_text_atomically(out, "first")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert out.read_text() == "first" and (out.stat().st_mode & 0o777) == 0o666 & ~mask
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["got.plan"]
+
+    def interrupted(fd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_text_atomically(out, "second")
+    assert out.read_text() == "first"
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["got.plan"]  # no temporary file left
+
+
+def test_cli_modules_import_on_their_own():
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+    for args in (["-m", "uavmission.cli.main", "--help"], ["-c", "import uavmission.cli.upload"],
+                 ["-c", "import uavmission.cli.download, uavmission.cli.start"]):
+        r = subprocess.run([sys.executable, *args], capture_output=True, text=True, env=env, timeout=60)
+        assert r.returncode == 0, (args, r.stderr)
+    assert "upload" in subprocess.run([sys.executable, "-m", "uavmission.cli.main", "--help"], capture_output=True,
+                                      text=True, env=env, timeout=60).stdout
+
+
+def test_manifest_files_not_an_object_is_exit_2(case1, tmp_path):
+    d = tmp_path / "plan"
+    shutil.copytree(case1, d)
+    doc = json.loads((d / "plan.json").read_text())
+    doc["missions"]["uavs"][1]["files"] = "uav2.plan"
+    (d / "plan.json").write_text(json.dumps(doc))
+    r = invoke("upload", d, "--connect", "udpout:127.0.0.1:14550")
+    assert_exit(r, 2)
+    assert "files = 'uav2.plan'; must be an object" in r.stderr
+
+
+def test_a_bad_mission_in_a_row_is_bad_input(case1):
+    """A mission that cannot be sent (items out of order) is that row's error,
+    marked bad input: the command's exit code is 2."""
+    import dataclasses
+
+    from uavmission.link.fleet import load_plan_missions, upload_fleet
+    from uavmission.link.transport import LinkGroup
+
+    m = load_plan_missions(case1, only=["uav2"])[0]
+    items = list(m.items)
+    items[3], items[4] = items[4], items[3]
+    bad = dataclasses.replace(m, items=tuple(items))
+    port = free_udp_port()
+    with PymavlinkVehicle(2, port), LinkGroup.open([f"udpout:{LOCAL}:{port}"]) as group:
+        result = upload_fleet(group, [bad])
+    row = result.rows[0]
+    assert not row.verified and row.bad_input and result.bad_input
+    assert "vehicle 2" in row.error and "items must be numbered" in row.error

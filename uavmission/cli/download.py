@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import os
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from .main import handle_errors, setup_logging
+from .common import handle_errors, setup_logging
 from .upload import link_options, make_timing, parse_link_args
 
 log = logging.getLogger("uavmission.cli.download")
@@ -50,18 +51,49 @@ def home_position(vehicle, timing):
     return m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1e3
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_text_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` at once: a temporary file beside it, flushed
+    and fsynced, given the mode a new file gets (0o666 less the umask, not
+    mkstemp's 0o600), then renamed over ``path``.  On any failure (Ctrl-C
+    included) the temporary file is removed and ``path`` is untouched."""
     from ..errors import OutputError
 
     path = Path(path)
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
+        tmp = None
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc}") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def _naming_vehicle(exc: Exception, sysid: int) -> Exception:
+    """The same error, its message naming the vehicle if it does not yet (a lost link)."""
+    text = str(exc)
+    if f"vehicle {sysid}" in text:
+        return exc
+    new = copy.copy(exc)
+    new.args = (f"vehicle {sysid}: {text}",)
+    return new
 
 
 @click.command("download")
@@ -82,6 +114,7 @@ def download_cmd(connect, signing_key, timeout_s, item_timeout_s, retries, attem
     .waypoints file (ArduPilot's item 0 becomes the home position)."""
     from tqdm import tqdm
 
+    from ..errors import UavMissionError
     from ..formats import MissionFileError, plan_text, waypoints_text
     from ..link.mission_protocol import download_mission
     from ..link.transport import LinkGroup
@@ -96,25 +129,31 @@ def download_cmd(connect, signing_key, timeout_s, item_timeout_s, retries, attem
     if profile_name is not None:
         profile(profile_name)  # an unknown name is bad input, before connecting
     with LinkGroup.open(endpoints, signing=key, source_system=source_system) as group:
-        vehicle = group.vehicle(sysid, discover_timeout_s)
-        prof = profile_for(vehicle.info, profile_name)
-        bar = tqdm(total=1, desc=f"vehicle {sysid}", unit="item", file=sys.stderr, leave=False,
-                   disable=True if quiet else None, dynamic_ncols=True)
-
-        def progress(done, total):
-            bar.total = max(total, 1)
-            bar.n = done
-            bar.refresh()
-
+        vehicle = None
         try:
-            items, stats = download_mission(vehicle, timing=timing, progress=progress)
+            vehicle = group.vehicle(sysid, discover_timeout_s)
+            prof = profile_for(vehicle.info, profile_name)
+            bar = tqdm(total=1, desc=f"vehicle {sysid}", unit="item", file=sys.stderr, leave=False,
+                       disable=True if quiet else None, dynamic_ncols=True)
+
+            def progress(done, total):
+                bar.total = max(total, 1)
+                bar.n = done
+                bar.refresh()
+
+            try:
+                items, stats = download_mission(vehicle, timing=timing, progress=progress)
+            finally:
+                bar.close()
+            if prof.home_at_seq0:
+                home = (items[0].lat_deg, items[0].lon_deg, items[0].alt_m) if items else None
+            else:
+                home = home_position(vehicle, timing)
+        except UavMissionError as exc:
+            raise _naming_vehicle(exc, sysid) from None
         finally:
-            bar.close()
-        if prof.home_at_seq0:
-            home = (items[0].lat_deg, items[0].lon_deg, items[0].alt_m) if items else None
-        else:
-            home = home_position(vehicle, timing)
-        vehicle.close()
+            if vehicle is not None:
+                vehicle.close()
     if home is None:
         first = next((it for it in items if it.frame != 2), None)
         home = (first.lat_deg, first.lon_deg, 0.0) if first else (0.0, 0.0, 0.0)

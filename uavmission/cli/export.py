@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .main import handle_errors, setup_logging
+from .common import handle_errors, setup_logging
 
 PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
 

@@ -1,4 +1,5 @@
-"""The ``uavmission`` command group and the error → exit-code mapping.
+"""The ``uavmission`` command group (the error → exit-code mapping is in
+:mod:`uavmission.cli.common`, re-exported here).
 
 Exit codes: 0 success, 1 runtime failure (including "no feasible plan"),
 2 bad input (scenario, terrain, options).  A user mistake never shows a
@@ -7,61 +8,10 @@ traceback; ``-v`` adds detail, ``UAVMISSION_DEBUG=1`` re-raises.
 
 from __future__ import annotations
 
-import functools
-import logging
-import os
-import sys
-import warnings
-
 import click
 
 from .. import __version__
-from ..errors import InputError, UavMissionError
-
-EXIT_RUNTIME = 1
-EXIT_INPUT = 2
-
-
-def setup_logging(verbose: int, quiet: bool) -> None:
-    level = logging.ERROR if quiet else logging.INFO if verbose == 1 else logging.DEBUG if verbose > 1 else logging.WARNING
-    root = logging.getLogger("uavmission")
-    root.handlers.clear()
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("uavmission: %(levelname)s: %(message)s"))
-    root.addHandler(handler)
-    root.setLevel(level)
-    root.propagate = False
-    logging.captureWarnings(True)
-    pw = logging.getLogger("py.warnings")
-    pw.handlers.clear()
-    pw.addHandler(handler)
-    pw.setLevel(logging.ERROR if quiet else logging.WARNING)
-    pw.propagate = False
-    warnings.simplefilter("default")
-
-
-def handle_errors(func):
-    """Map uavmission errors to messages and exit codes."""
-
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        try:
-            return func(*args, **kwargs)
-        except InputError as exc:
-            if os.environ.get("UAVMISSION_DEBUG"):
-                raise
-            click.echo(f"uavmission: error: {exc}", err=True)
-            sys.exit(EXIT_INPUT)
-        except UavMissionError as exc:
-            if os.environ.get("UAVMISSION_DEBUG"):
-                raise
-            click.echo(f"uavmission: error: {exc}", err=True)
-            sys.exit(EXIT_RUNTIME)
-        except KeyboardInterrupt:
-            click.echo("uavmission: interrupted", err=True)
-            sys.exit(130)
-
-    return wrapper
+from .common import EXIT_INPUT, EXIT_RUNTIME, handle_errors, setup_logging  # noqa: F401  (re-exported)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .main import EXIT_RUNTIME, handle_errors, setup_logging
+from .common import EXIT_RUNTIME, handle_errors, setup_logging
 
 
 @click.command("plan")

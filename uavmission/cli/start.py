@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .main import handle_errors, setup_logging
+from .common import handle_errors, setup_logging
 from .upload import link_options, make_timing, parse_link_args
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from .main import handle_errors, setup_logging
+from .common import handle_errors, setup_logging
 
 
 def link_options(func):
@@ -22,8 +22,8 @@ def link_options(func):
                      help="Where the vehicles are: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
                           "tcpin:HOST:PORT or a serial device /dev/ttyUSB0:57600.  Repeat for several links."),
         click.option("--signing-key", envvar="UAVMISSION_SIGNING_KEY", metavar="KEY",
-                     help="MAVLink 2 signing: a passphrase (hashed as MAVProxy does) or 64 hex digits "
-                          "[env UAVMISSION_SIGNING_KEY]."),
+                     help="MAVLink 2 signing: a one-word ASCII passphrase (hashed as MAVProxy's `signing "
+                          "setup` does) or 64 hex digits [env UAVMISSION_SIGNING_KEY]."),
         click.option("--timeout", "timeout_s", type=click.FloatRange(min=0.01, max=600), default=1.5,
                      show_default=True, help="Seconds to wait for a reply to MISSION_COUNT, MISSION_REQUEST_LIST "
                                              "or a command before resending."),
@@ -91,7 +91,8 @@ def signing_summary(links) -> dict | None:
     if not any(s for _, s in stats):
         return None
     return {name: {"accepted_signed": s.accepted_signed, "rejected_unsigned": s.rejected_unsigned,
-                   "rejected_bad_signature": s.rejected_bad_signature} for name, s in stats if s}
+                   "rejected_bad_signature": s.rejected_bad_signature, "rejected_replay": s.rejected_replay}
+            for name, s in stats if s}
 
 
 @click.command("upload")
@@ -112,7 +113,7 @@ def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retrie
     `uavmission export`) to the vehicles with the UAVs' system ids, all at
     once, and verify each by downloading it back.  Exit code 0 only if every
     vehicle holds exactly its planned mission."""
-    from ..link.errors import FleetError, SigningKeyError
+    from ..link.errors import FleetError, FleetInputError, SigningKeyError
     from ..link.fleet import load_plan_missions, upload_fleet
     from ..link.transport import LinkGroup
 
@@ -145,7 +146,8 @@ def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retrie
     else:
         click.echo(upload_table(result))
     if not result.ok:
-        raise FleetError("; ".join(f"{r.uav}: {r.error}" for r in result.failures()), result)
+        text = "; ".join(f"{r.uav}: {r.error}" for r in result.failures())
+        raise (FleetInputError if result.bad_input else FleetError)(text, result)
 
 
 def upload_table(result) -> str:

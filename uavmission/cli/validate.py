@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .main import handle_errors, setup_logging
+from .common import handle_errors, setup_logging
 
 EXIT_CHECK_FAILED = 3
 
@@ -54,6 +54,9 @@ def _plain_warnings() -> None:
 @click.option("--min-obstacle-distance", "min_obstacle_distance_m", type=click.FloatRange(min=0), metavar="M",
               help="Horizontal distance the track must keep from terrain at or above flight altitude - vertical "
                    "clearance [default: the scenario's margin_m, i.e. outside the grown obstacles].")
+@click.option("--max-alt-error", "max_alt_error_m", type=click.FloatRange(min=0), default=5.0, show_default=True,
+              metavar="M", help="How far a coordinated waypoint's altitude (of the mission file, or flown) may be below "
+                                "the plan's alt_m, or above it (at the target: above its layered altitude).")
 @click.option("--speed-tolerance", "speed_tolerance_m_s", type=click.FloatRange(min=0), default=0.5,
               show_default=True, metavar="M/S", help="Allowed excursion beyond the vehicle profile's speed limits.")
 @click.option("--max-gap", "max_gap_s", type=click.FloatRange(min=0, min_open=True), default=5.0, show_default=True,
@@ -74,15 +77,15 @@ def _plain_warnings() -> None:
 @handle_errors
 def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limit_m_s2, turn_radius_m,
                  max_time_error_s, max_cross_track_m, max_arrival_spread_s, min_separation_m, terminal_radius_m,
-                 min_obstacle_distance_m, speed_tolerance_m_s, max_gap_s, step_s, match_radius_m, scenario_file,
+                 min_obstacle_distance_m, max_alt_error_m, speed_tolerance_m_s, max_gap_s, step_s, match_radius_m, scenario_file,
                  write_timeline, no_plot, as_json, verbose, quiet):
     """Validate PLAN_DIR (written by `uavmission plan` / `export`).
 
     Without --timeline or --log, the mission files of the manifest are read
     from disk and flown by a point-mass model, then checked against the plan:
-    per-waypoint time error, cross-track error, arrival spread, separation of
-    every pair outside the terminal zone, terrain clearance, speeds within the
-    vehicle profile, coverage.  Writes PLAN_DIR/validation.png.
+    per-waypoint time error, cross-track error, waypoint altitudes, arrival
+    spread, separation of every pair outside the terminal zone, terrain
+    clearance, speeds within the vehicle profile, coverage.  Writes PLAN_DIR/validation.png.
 
     Exit codes: 0 every check passes, 3 a check fails, 1 runtime error, 2 bad
     input.
@@ -98,7 +101,7 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
         max_time_error_s=max_time_error_s, max_cross_track_m=max_cross_track_m,
         max_arrival_spread_s=max_arrival_spread_s, min_separation_m=min_separation_m,
         terminal_radius_m=terminal_radius_m, min_obstacle_distance_m=min_obstacle_distance_m,
-        speed_tolerance_m_s=speed_tolerance_m_s, max_gap_s=max_gap_s, step_s=step_s, match_radius_m=match_radius_m)
+        max_alt_error_m=max_alt_error_m, speed_tolerance_m_s=speed_tolerance_m_s, max_gap_s=max_gap_s, step_s=step_s, match_radius_m=match_radius_m)
     model = ReflyModel(accel_limit_m_s2=accel_limit_m_s2, turn_radius_m=turn_radius_m)
     report = validate_plan_dir(plan_dir, timeline=timeline, log_file=log_file, thresholds=thresholds, model=model,
                                clock=clock, mission_format=mission_format, scenario_file=scenario_file)

@@ -41,6 +41,11 @@ class LinkError(UavMissionError, RuntimeError):
         self.sysid = sysid
 
 
+class LinkCancelled(LinkError):
+    """The operation was cancelled by the user (Ctrl-C) or by the program;
+    every wait on the link ends with it at once."""
+
+
 class LinkTimeout(LinkError, TimeoutError):
     """Nothing matching arrived in time.
 
@@ -98,3 +103,8 @@ class FleetError(LinkError):
     def __init__(self, message: str, result=None):
         super().__init__(message)
         self.result = result
+
+
+class FleetInputError(FleetError, InputError):
+    """A vehicle failed because of bad input (e.g. a mission file with a bad
+    item), not the link: exit code 2."""

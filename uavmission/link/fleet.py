@@ -53,7 +53,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import UavMissionError
+from ..errors import InputError, UavMissionError
 from ..formats import read_mission_file
 from ..mission import MissionItem, first_difference
 from .errors import AckLost, CommandRejected, LinkTimeout, SelectionError, VerificationError
@@ -69,6 +69,8 @@ MAV_RESULT_IN_PROGRESS = 5
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
                     5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY"}
 DISCOVER_TIMEOUT_S = 5.0
+# How long a command may stay MAV_RESULT_IN_PROGRESS before it counts as unanswered.
+COMMAND_IN_PROGRESS_LIMIT_S = 30.0
 
 # progress(uav, stage, done, total); stage is "upload", "verify" or "clear"
 FleetProgress = Callable[[str, str, int, int], None]
@@ -116,6 +118,9 @@ def load_plan_missions(plan_dir: str | Path, *, only: Sequence[str] | None = Non
         if autopilot not in ("ardupilot", "px4"):
             raise PlanDirError(f"{w} ({name}): autopilot = {autopilot!r}; allowed are 'ardupilot', 'px4'")
         files = u.get("files") or {}
+        if not isinstance(files, dict):
+            raise PlanDirError(f"{w} ({name}): files = {files!r}; must be an object naming the mission files "
+                               f"(e.g. {{\"plan\": \"{name}.plan\"}}); re-run `uavmission export {plan_dir}`")
         fname = files.get("plan") or files.get("waypoints")
         if not isinstance(fname, str) or not fname:
             raise PlanDirError(f"{w} ({name}): no mission file (files.plan or files.waypoints); export the "
@@ -162,6 +167,7 @@ class VehicleResult:
     link: str | None = None
     resends: int = 0
     note: str | None = None
+    bad_input: bool = False  # the failure was bad input (e.g. a mission item), not the link
 
     def as_dict(self) -> dict[str, Any]:
         return {"uav": self.uav, "sysid": self.sysid, "items": self.items,
@@ -179,6 +185,11 @@ class FleetResult:
 
     def failures(self) -> list[VehicleResult]:
         return [r for r in self.rows if not r.verified]
+
+    @property
+    def bad_input(self) -> bool:
+        """A failure was bad input (a mission the vehicle cannot be sent): exit code 2 rather than 1."""
+        return any(r.bad_input for r in self.failures())
 
 
 def verify_mission(vehicle: Vehicle, m: UavMission, *, timing: ProtocolTiming,
@@ -236,7 +247,7 @@ def upload_one(group: LinkGroup, m: UavMission, *, timing: ProtocolTiming = Prot
     except UavMissionError as exc:
         log.debug("%s: %s", m.name, exc)
         return VehicleResult(m.name, m.sysid, len(m.items), time.monotonic() - t0, False, error=_naming(exc, m),
-                             link=vehicle.link.name if vehicle else None)
+                             link=vehicle.link.name if vehicle else None, bad_input=isinstance(exc, InputError))
     finally:
         if vehicle is not None:
             vehicle.close()
@@ -254,10 +265,9 @@ def upload_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: Pr
     """Upload and verify every mission, all vehicles at once."""
     if not missions:
         return FleetResult(())
-    with ThreadPoolExecutor(max_workers=len(missions), thread_name_prefix="uavmission-upload") as pool:
-        futures = [pool.submit(upload_one, group, m, timing=timing, clear=clear,
-                               discover_timeout_s=discover_timeout_s, progress=progress) for m in missions]
-        rows = tuple(f.result() for f in futures)
+    rows = run_all(group, [lambda m=m: upload_one(group, m, timing=timing, clear=clear,
+                                                  discover_timeout_s=discover_timeout_s, progress=progress)
+                           for m in missions], "uavmission-upload")
     for r in rows:
         if r.verified:
             log.info("%s: %d items uploaded to vehicle %d and verified in %.2f s", r.uav, r.items, r.sysid,
@@ -265,6 +275,30 @@ def upload_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: Pr
         else:
             log.info("%s: failed: %s", r.uav, r.error)
     return FleetResult(rows)
+
+
+def run_all(group, jobs: Sequence[Callable[[], Any]], name: str) -> list:
+    """Run ``jobs`` concurrently (a thread each) and return their results in order.
+
+    If collecting them is interrupted (Ctrl-C in the main thread) or one
+    job raises something other than a uavmission error (a KeyboardInterrupt
+    from a progress callback, a bug), every link of ``group`` is cancelled
+    — all waits end at once, the transfers under way send their vehicles a
+    MISSION_ACK(OPERATION_CANCELLED) — and the exception goes on once every
+    thread has ended; jobs not yet started are not started.  ``group``:
+    anything with ``cancel(reason)``."""
+    pool = ThreadPoolExecutor(max_workers=max(1, len(jobs)), thread_name_prefix=name)
+    try:
+        futures = [pool.submit(job) for job in jobs]
+        results = [f.result() for f in futures]
+    except BaseException as exc:
+        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"cancelled ({type(exc).__name__})"
+        log.debug("%s: %s; cancelling every transfer", name, reason)
+        group.cancel(reason)
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return results
 
 
 # ------------------------------------------------------------------ commands
@@ -288,7 +322,7 @@ def command_long(vehicle: Vehicle, command: int, params: Sequence[float], *, tim
     ``confirmation`` on each timeout (the command protocol)."""
     p = list(params) + [0.0] * (7 - len(params))
     if at is not None:
-        _sleep_until(at)
+        vehicle.sleep_until(at)  # woken by a cancellation
     sent_at = None
     for attempt in range(timing.retries + 1):
         msg = vehicle.mav.command_long_encode(vehicle.sysid, vehicle.compid, command, attempt, *p)
@@ -296,25 +330,25 @@ def command_long(vehicle: Vehicle, command: int, params: Sequence[float], *, tim
         vehicle.send(msg)
         sent_at = t if sent_at is None else sent_at
         match = Match(("COMMAND_ACK",), where=lambda a: a.command == command, what=f"COMMAND_ACK for {what}")
-        try:
-            while True:
+        in_progress_until = None
+        while True:
+            try:
                 t_ack, ack = vehicle.recv_timed(match, timing.timeout_s)
-                if ack.result != MAV_RESULT_IN_PROGRESS:
-                    return CommandOutcome(ack.result, sent_at, t_ack, attempt + 1)
-        except LinkTimeout:
-            continue
+            except LinkTimeout:
+                break  # resend
+            if ack.result != MAV_RESULT_IN_PROGRESS:
+                return CommandOutcome(ack.result, sent_at, t_ack, attempt + 1)
+            if in_progress_until is None:
+                in_progress_until = t_ack + COMMAND_IN_PROGRESS_LIMIT_S
+            elif t_ack > in_progress_until:
+                raise LinkTimeout(f"vehicle {vehicle.sysid}: {what} was still IN_PROGRESS after "
+                                  f"{COMMAND_IN_PROGRESS_LIMIT_S:g} s on {vehicle.link.name}",
+                                  sysid=vehicle.sysid, awaited=f"the final COMMAND_ACK for {what}",
+                                  timeout_s=COMMAND_IN_PROGRESS_LIMIT_S)
     raise LinkTimeout(f"vehicle {vehicle.sysid}: no COMMAND_ACK for {what} within {timing.timeout_s:g} s, "
                       f"{timing.retries + 1} times on {vehicle.link.name}{vehicle.link.signing_hint()}",
                       sysid=vehicle.sysid, awaited=f"COMMAND_ACK for {what}",
                       timeout_s=(timing.retries + 1) * timing.timeout_s)
-
-
-def _sleep_until(t: float) -> None:
-    while True:
-        left = t - time.monotonic()
-        if left <= 0:
-            return
-        time.sleep(left - 0.002 if left > 0.004 else 0)
 
 
 def set_current_item(vehicle: Vehicle, seq: int, *, timing: ProtocolTiming) -> str:
@@ -412,8 +446,7 @@ def start_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: Pro
                 errors[m.name] = _naming(exc, m)
 
     try:
-        with ThreadPoolExecutor(max_workers=max(1, len(missions)), thread_name_prefix="uavmission-start") as pool:
-            list(pool.map(prepare, missions))
+        run_all(group, [lambda m=m: prepare(m) for m in missions], "uavmission-start")
         if errors:
             failed = ", ".join(errors)
             rows = tuple(StartRow(m.name, m.sysid, m.start_seq, m.name not in errors,
@@ -435,8 +468,7 @@ def start_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: Pro
             except UavMissionError as exc:
                 outcomes[m.name] = _naming(exc, m)
 
-        with ThreadPoolExecutor(max_workers=len(missions), thread_name_prefix="uavmission-go") as pool:
-            list(pool.map(fire, missions))
+        run_all(group, [lambda m=m: fire(m) for m in missions], "uavmission-go")
     finally:
         for v in vehicles.values():
             v.close()

@@ -13,9 +13,12 @@ comparison as the default backend.
 MAVSDK runs the mission protocol itself, with its own timeouts and retries;
 ``timing`` only bounds how long each operation may take in all
 (``ProtocolTiming.worst_case_s`` × ``attempts``), after which the transfer is
-cancelled and reported as a timeout.  The MAVSDK Python binding exposes no
-MAVLink 2 signing, so ``--signing-key`` is refused with this backend.
-MAVSDK's own log lines are routed to the ``uavmission.link.mavsdk`` logger.
+cancelled and reported as a timeout.  On Ctrl-C every transfer under way is
+cancelled (``cancel_mission_upload`` / ``cancel_mission_download``: MAVSDK
+sends the vehicle MISSION_ACK(OPERATION_CANCELLED)) before the command ends.
+The MAVSDK Python binding exposes no MAVLink 2 signing, so ``--signing-key``
+is refused with this backend.  MAVSDK's own log lines are routed to the
+``uavmission.link.mavsdk`` logger.
 """
 
 from __future__ import annotations
@@ -23,13 +26,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
-from ..errors import UavMissionError
+from ..errors import InputError, UavMissionError
 from ..mission import MissionItem, e7_to_deg, first_difference
-from .errors import LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
-from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult
+from .errors import LinkCancelled, LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
+from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult, run_all
 from .mission_protocol import ProtocolTiming
 from .transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, Endpoint
 
@@ -55,24 +57,17 @@ RESULT_MESSAGES = {
     "INT_MESSAGES_NOT_SUPPORTED": "does not support MISSION_ITEM_INT",
 }
 
-_log_lock = threading.Lock()
-_log_routed = False
+def _mavsdk_log_handler(level, message, file, line) -> bool:
+    mavsdk_log.debug("%s: %s", level.name, message)
+    return True  # not printed by MAVSDK
 
 
 def _route_mavsdk_log() -> None:
-    """MAVSDK prints to stderr by default; send it to Python logging instead."""
-    global _log_routed
-    with _log_lock:
-        if _log_routed:
-            return
-        from mavsdk import log_subscribe
+    """MAVSDK prints to stderr by default; send it to Python logging instead
+    (MAVSDK keeps one log callback per process; setting it again is harmless)."""
+    from mavsdk import log_subscribe
 
-        def handler(level, message, file, line):
-            mavsdk_log.debug("%s: %s", level.name, message)
-            return True
-
-        log_subscribe(handler)
-        _log_routed = True
+    log_subscribe(_mavsdk_log_handler)
 
 
 def to_mavsdk_item(it: MissionItem):
@@ -106,6 +101,8 @@ class MavsdkGroundStation:
         self.source_system = source_system
         self.source_component = source_component
         self._mavsdk = None
+        self._cancelled = threading.Event()
+        self._reason = "cancelled"
 
     def __enter__(self) -> "MavsdkGroundStation":
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
@@ -115,12 +112,24 @@ class MavsdkGroundStation:
         self._cfg.system_id = self.source_system
         self._cfg.component_id = self.source_component
         self._mavsdk = Mavsdk(self._cfg)
-        for ep in self.endpoints:
-            res = self._mavsdk.add_any_connection(ep.mavsdk_url)
-            if res != ConnectionResult.SUCCESS:
-                self.close()
-                raise LinkError(f"{ep.text}: MAVSDK cannot open {ep.mavsdk_url}: {res.name}")
+        try:
+            for ep in self.endpoints:
+                res = self._mavsdk.add_any_connection(ep.mavsdk_url)
+                if res != ConnectionResult.SUCCESS:
+                    raise LinkError(f"{ep.text}: MAVSDK cannot open {ep.mavsdk_url}: {res.name}")
+        except BaseException:
+            self.close()
+            raise
         return self
+
+    def cancel(self, reason: str = "cancelled") -> None:
+        """End every wait at once (the transfers under way are cancelled)."""
+        self._reason = reason
+        self._cancelled.set()
+
+    def check_cancelled(self, sysid: int) -> None:
+        if self._cancelled.is_set():
+            raise LinkCancelled(f"vehicle {sysid}: {self._reason}", sysid=sysid)
 
     def close(self) -> None:
         if self._mavsdk is not None:
@@ -137,6 +146,7 @@ class MavsdkGroundStation:
             for s in self._mavsdk.get_systems():
                 if s.get_system_id() == sysid and s.has_autopilot():
                     return s
+            self.check_cancelled(sysid)
             if time.monotonic() > deadline:
                 heard = sorted({s.get_system_id() for s in self._mavsdk.get_systems()})
                 raise VehicleNotFound(
@@ -147,14 +157,21 @@ class MavsdkGroundStation:
             time.sleep(0.05)
 
 
-def _wait(event: threading.Event, timeout_s: float, cancel, sysid: int, what: str) -> None:
-    if not event.wait(timeout_s):
-        try:
-            cancel()
-        except Exception:  # cancelling a transfer that just ended
-            pass
-        raise LinkTimeout(f"vehicle {sysid}: the {what} through MAVSDK did not finish within {timeout_s:.1f} s",
-                          sysid=sysid, awaited=f"the end of the {what}", timeout_s=timeout_s)
+def _wait(gs: MavsdkGroundStation, event: threading.Event, timeout_s: float, cancel, sysid: int,
+          what: str) -> None:
+    """Wait for MAVSDK's callback; cancel the transfer on a timeout or a
+    cancellation of the ground station (Ctrl-C)."""
+    deadline = time.monotonic() + timeout_s
+    while not event.wait(max(0.0, min(0.05, deadline - time.monotonic()))):
+        if gs._cancelled.is_set() or time.monotonic() >= deadline:
+            try:
+                cancel()
+            except Exception:  # cancelling a transfer that just ended
+                pass
+            gs.check_cancelled(sysid)
+            raise LinkTimeout(f"vehicle {sysid}: the {what} through MAVSDK did not finish within "
+                              f"{timeout_s:.1f} s", sysid=sysid, awaited=f"the end of the {what}",
+                              timeout_s=timeout_s)
 
 
 def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: ProtocolTiming = ProtocolTiming(),
@@ -166,6 +183,7 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
     n = len(m.items)
     budget_s = timing.worst_case_s(n) * timing.attempts
     link = ", ".join(e.text for e in gs.endpoints)
+    mr = None
     try:
         system = gs.system(m.sysid, discover_timeout_s)
         mr = MissionRaw(system)
@@ -173,7 +191,7 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
         if clear:
             done, box = threading.Event(), {}
             mr.clear_mission_async(lambda r, _u: (box.update(r=r), done.set()))
-            _wait(done, timing.worst_case_s(0) * timing.attempts, lambda: None, m.sysid, "clear")
+            _wait(gs, done, timing.worst_case_s(0) * timing.attempts, lambda: None, m.sysid, "clear")
             if box["r"] != MissionRawResult.SUCCESS:
                 raise _result_error(box["r"].name, m.sysid, "clear", n)
 
@@ -191,7 +209,7 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
         if progress:
             progress(m.name, "upload", 0, n)
         mr.upload_mission_with_progress_async(MissionPlan([to_mavsdk_item(it) for it in m.items]), on_upload)
-        _wait(done, budget_s, mr.cancel_mission_upload, m.sysid, "upload")
+        _wait(gs, done, budget_s, mr.cancel_mission_upload, m.sysid, "upload")
         if box["r"] != MissionRawResult.SUCCESS:
             raise _result_error(box["r"].name, m.sysid, "upload", n)
         if progress:
@@ -205,7 +223,7 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
             done.set()
 
         mr.download_mission_async(on_download)
-        _wait(done, budget_s, mr.cancel_mission_download, m.sysid, "download")
+        _wait(gs, done, budget_s, mr.cancel_mission_download, m.sysid, "download")
         if box["r"] != MissionRawResult.SUCCESS:
             raise _result_error(box["r"].name, m.sysid, "download", n)
         got = [from_mavsdk_item(it) for it in box["items"]]
@@ -219,7 +237,14 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
         return VehicleResult(m.name, m.sysid, n, time.monotonic() - t0, True, link=link, note="MAVSDK")
     except UavMissionError as exc:
         log.debug("%s: %s", m.name, exc)
-        return VehicleResult(m.name, m.sysid, n, time.monotonic() - t0, False, error=str(exc), link=link)
+        return VehicleResult(m.name, m.sysid, n, time.monotonic() - t0, False, error=str(exc), link=link,
+                             bad_input=isinstance(exc, InputError))
+    finally:
+        if mr is not None:
+            try:
+                mr.destroy()
+            except Exception:  # pragma: no cover - the plugin is gone with its Mavsdk instance
+                pass
 
 
 def upload_fleet_mavsdk(endpoints: Sequence[Endpoint], missions: Sequence[UavMission], *,
@@ -230,7 +255,7 @@ def upload_fleet_mavsdk(endpoints: Sequence[Endpoint], missions: Sequence[UavMis
     if not missions:
         return FleetResult(())
     with MavsdkGroundStation(endpoints, source_system=source_system, source_component=source_component) as gs:
-        with ThreadPoolExecutor(max_workers=len(missions), thread_name_prefix="uavmission-mavsdk") as pool:
-            futures = [pool.submit(upload_one_mavsdk, gs, m, timing=timing, clear=clear,
-                                   discover_timeout_s=discover_timeout_s, progress=progress) for m in missions]
-            return FleetResult(tuple(f.result() for f in futures))
+        rows = run_all(gs, [lambda m=m: upload_one_mavsdk(gs, m, timing=timing, clear=clear,
+                                                          discover_timeout_s=discover_timeout_s, progress=progress)
+                            for m in missions], "uavmission-mavsdk")
+        return FleetResult(tuple(rows))

@@ -22,19 +22,26 @@ retries), all configurable:
 * the GCS resends MISSION_COUNT, MISSION_REQUEST_LIST, MISSION_CLEAR_ALL and,
   in a download, each MISSION_REQUEST_INT when its reply does not come in
   time, up to ``retries`` times;
-* in an upload the vehicle drives: it re-requests an item it did not get on
-  its own item timeout.  The GCS answers every request, a repeated one again
-  (its reply was lost), but does not resend items unasked (that restarts
-  MAVSDK's item timer and draws INVALID_SEQUENCE NACKs from others); it
-  waits ``item_timeout_s × (retries + 1)`` (at least ``timeout_s``) for the
-  next request.  A MAV_MISSION_INVALID_SEQUENCE NACK during an upload (a
-  duplicated or late item reached the vehicle) is not fatal; a request for
-  an item outside the mission is a protocol error;
+* in an upload the GCS answers every request, a repeated one again (its
+  reply was lost).  When no new request comes within ``item_timeout_s`` of
+  an item, the GCS resends that item, as the specification says, up to
+  ``retries`` times; then it stops resending (MAVSDK's MissionRawServer
+  restarts its item timer on every incoming item, so endless resends would
+  keep it from ever re-requesting) and waits for the vehicle's own
+  re-requests, ``request_wait_s`` (8 s) after the item in all: ArduPilot
+  re-requests at most about once a second and gives up after 8 s, MAVSDK
+  asks five times 0.5 s apart.  A MAV_MISSION_INVALID_SEQUENCE NACK during
+  an upload (a duplicated or late item reached the vehicle) is not fatal; a
+  request for an item outside the mission is a protocol error;
 * in a download an item received out of sequence is dropped and the expected
   one requested again; a late MISSION_ACK of an earlier transfer is ignored;
 * beyond the specification, a transfer that timed out is started again from
   the beginning, up to ``attempts`` transfers (vehicles give up after their
-  own retries, and may keep a partial mission: ArduPilot, MAVSDK).
+  own retries, and may keep a partial mission: ArduPilot, MAVSDK);
+* a transfer that the GCS abandons — a timeout before the next attempt or
+  the last, a protocol error, a cancellation (Ctrl-C) — is cancelled on the
+  vehicle with MISSION_ACK(MAV_MISSION_OPERATION_CANCELLED), so the vehicle
+  does not sit in the transfer until its own timeout.
 
 Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT, as the
 specification asks.
@@ -83,13 +90,17 @@ class ProtocolTiming:
     timeout_s: float = 1.5  # reply to MISSION_COUNT / MISSION_REQUEST_LIST / MISSION_CLEAR_ALL / a command
     item_timeout_s: float = 0.25  # reply to a mission item or an item request
     retries: int = 5  # resends after the first try, without progress
+    # How long an upload waits, after sending an item, for the vehicle's next
+    # request (its own re-requests included): ArduPilot re-requests at most
+    # about once a second and gives up after 8 s.
+    request_wait_s: float = 8.0
     # Beyond the specification: a transfer that timed out (e.g. the vehicle
     # gave up re-requesting an item over a lossy link) is started again from
     # MISSION_COUNT / MISSION_REQUEST_LIST, up to this many transfers in all.
     attempts: int = 3
 
     def __post_init__(self):
-        for name in ("timeout_s", "item_timeout_s"):
+        for name in ("timeout_s", "item_timeout_s", "request_wait_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 600):
                 raise TimingError(f"{name} = {v!r}: allowed is 0 < {name} <= 600 s")
@@ -101,8 +112,9 @@ class ProtocolTiming:
     @property
     def upload_item_wait_s(self) -> float:
         """How long an upload waits for the vehicle's next request after an
-        item: the time a vehicle needs to re-request it ``retries`` times."""
-        return max(self.timeout_s, self.item_timeout_s * (self.retries + 1))
+        item, resends of the item included: ``request_wait_s``, and at least
+        the time of ``retries`` resends ``item_timeout_s`` apart."""
+        return max(self.request_wait_s, self.timeout_s, self.item_timeout_s * (self.retries + 1))
 
     def worst_case_s(self, n_items: int) -> float:
         """An upper bound of one transfer's duration when every wait times
@@ -204,6 +216,32 @@ def _type_of(msg) -> int:
 
 # ----------------------------------------------------------------- upload
 
+def send_cancel(vehicle: Vehicle, mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:
+    """Tell the vehicle the transfer is over: MISSION_ACK(MAV_MISSION_OPERATION_CANCELLED).
+
+    Best effort, also on a cancelled link (its connection is still open);
+    a link that is lost or closed cannot send it any more."""
+    try:
+        vehicle.send(vehicle.mav.mission_ack_encode(vehicle.sysid, vehicle.compid, MAV_MISSION_OPERATION_CANCELLED,
+                                                    mission_type), even_if_cancelled=True)
+        log.debug("vehicle %d: transfer cancelled (MISSION_ACK OPERATION_CANCELLED sent)", vehicle.sysid)
+    except Exception as exc:  # the link is gone: nothing to tell the vehicle with
+        log.debug("vehicle %d: cannot send the cancelling MISSION_ACK: %s", vehicle.sysid, exc)
+
+
+def _cancelling(run, vehicle: Vehicle, mission_type: int):
+    """``run()``; if it ends with an exception other than the vehicle's own
+    MISSION_ACK (which ended the transfer on its side), cancel the transfer
+    on the vehicle before the exception goes on."""
+    try:
+        return run()
+    except (MissionTransferError, MissionProtocolError):
+        raise  # the vehicle ended it, or the protocol error already cancelled it
+    except BaseException:
+        send_cancel(vehicle, mission_type)
+        raise
+
+
 def _attempts(run, timing: ProtocolTiming, what: str, sysid: int):
     """``run()`` up to ``timing.attempts`` times while it times out."""
     for k in range(1, timing.attempts + 1):
@@ -236,8 +274,8 @@ def upload_mission(vehicle: Vehicle, items: Sequence[MissionItem], *, timing: Pr
     for i, it in enumerate(items):
         if it.seq != i:
             raise MissionError(f"mission item {i} has seq {it.seq}; items must be numbered 0..{n - 1}")
-    return _attempts(lambda: _upload_once(vehicle, items, timing, mission_type, progress), timing, "upload",
-                     vehicle.sysid)
+    return _attempts(lambda: _cancelling(lambda: _upload_once(vehicle, items, timing, mission_type, progress),
+                                         vehicle, mission_type), timing, "upload", vehicle.sysid)
 
 
 def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTiming, mission_type: int,
@@ -251,6 +289,8 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
     log.debug("vehicle %d: MISSION_COUNT %d (%s)", sysid, n, tname)
     highest = -1  # highest item requested (and sent) so far; what a timeout resends
     tries = resends = repeats = 0
+    item_sent_at = t0  # when items[highest] was last sent on a new request
+    item_resends = 0  # resends of items[highest] since then
     out_of_sequence = 0  # MAV_MISSION_INVALID_SEQUENCE NACKs: a duplicate or late item, not fatal
     types = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
     where = lambda m: _type_of(m) == mission_type  # noqa: E731
@@ -268,16 +308,24 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
             wait_s = timing.timeout_s
             awaited = "MISSION_REQUEST_INT for item 0" if n else "MISSION_ACK"
         else:
-            # The vehicle drives an upload: it re-requests what it did not
-            # get, on its own item timeout.  Resending items unasked would
-            # restart that timer (MAVSDK) or draw INVALID_SEQUENCE NACKs, so
-            # only wait, as long as a vehicle needs for its retries.
-            wait_s = timing.upload_item_wait_s
+            # Resend the item after item_timeout_s (the specification), at
+            # most `retries` times; then only wait for the vehicle's own
+            # re-requests (endless resends keep MAVSDK from re-requesting),
+            # upload_item_wait_s after the item in all.
+            left = item_sent_at + timing.upload_item_wait_s - time.monotonic()
+            wait_s = max(0.0, min(timing.item_timeout_s, left) if item_resends < timing.retries else left)
             awaited = (f"MISSION_ACK after the last item ({n - 1})" if highest == n - 1
                        else f"MISSION_REQUEST_INT for item {highest + 1}")
         try:
             msg = vehicle.recv(Match(types, where, awaited), wait_s)
         except LinkTimeout as exc:
+            if highest >= 0 and time.monotonic() < item_sent_at + timing.upload_item_wait_s:
+                if item_resends < timing.retries:
+                    item_resends += 1
+                    resends += 1
+                    log.debug("%s; resending item %d", exc, highest)
+                    vehicle.send(item_message(vehicle, items[highest], mission_type))
+                continue
             tries += 1
             total = time.monotonic() - t0
             if highest < 0 and tries <= timing.retries:
@@ -289,7 +337,8 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
                 text = (f"vehicle {sysid}: no {awaited} within {wait_s:g} s, {timing.retries + 1} times "
                         f"({timing.retries} resends of MISSION_COUNT; {total:.1f} s in all)")
             else:
-                text = f"vehicle {sysid}: no {awaited} within {wait_s:g} s ({total:.1f} s into the upload)"
+                text = (f"vehicle {sysid}: no {awaited} within {timing.upload_item_wait_s:g} s of item {highest} "
+                        f"({item_resends} resends of it; {total:.1f} s into the upload)")
             text += f" on {vehicle.link.name}{vehicle.link.signing_hint()}"
             if out_of_sequence:
                 text += f"; before that it answered {out_of_sequence} times: " + mission_result_message(13, sysid)
@@ -323,11 +372,14 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
         if seq <= highest:
             repeats += 1
             log.debug("vehicle %d: item %d requested again (%s)", sysid, seq, mtype)
+            if seq == highest:  # the vehicle is there and its own timer restarted: so does ours
+                item_sent_at, item_resends = time.monotonic(), 0
         else:
             if seq > highest + 1:
                 log.debug("vehicle %d: item %d requested after item %d", sysid, seq, highest)
             highest = seq
             tries = 0
+            item_sent_at, item_resends = time.monotonic(), 0
             if progress:
                 progress(seq, n)
         vehicle.send(item_message(vehicle, items[seq], mission_type))
@@ -343,8 +395,8 @@ def download_mission(vehicle: Vehicle, *, timing: ProtocolTiming = ProtocolTimin
     Raises :class:`MissionTransferError` if the vehicle answers with an
     error and :class:`LinkTimeout` if it stops answering (after
     ``timing.attempts`` transfers)."""
-    return _attempts(lambda: _download_once(vehicle, timing, mission_type, progress), timing, "download",
-                     vehicle.sysid)
+    return _attempts(lambda: _cancelling(lambda: _download_once(vehicle, timing, mission_type, progress),
+                                         vehicle, mission_type), timing, "download", vehicle.sysid)
 
 
 # In a download, a MISSION_ACK ACCEPTED or INVALID_SEQUENCE is a late copy

@@ -5,13 +5,21 @@ The 32-byte secret key comes from ``--signing-key``:
 * 64 hexadecimal digits are the key itself (as Mission Planner shows it);
 * anything else is a passphrase, hashed the way MAVProxy's ``signing``
   module does it (``signing setup PASSPHRASE``): the SHA-256 digest of the
-  passphrase's bytes.  A vehicle set up from MAVProxy with a passphrase
-  therefore accepts this tool with the same passphrase.
+  passphrase's ASCII bytes.  MAVProxy takes one word (``args[0]``: anything
+  after a space is dropped) and encodes it as ASCII, so a passphrase here
+  must be one word of printable ASCII; one with a space or a non-ASCII
+  character is refused (it would give another key than MAVProxy's).  A
+  vehicle set up from MAVProxy with a passphrase therefore accepts this tool
+  with the same passphrase.
 
 With a key, every outgoing message is signed (pymavlink's signing, link id
 per link, timestamps in 10 µs since 2015-01-01 as the specification asks),
-and an incoming message that is unsigned or carries a wrong signature (or an
-old timestamp, i.e. a replay) is rejected and counted.  As MAVProxy does, the
+and an incoming message that is unsigned, carries a wrong signature, or an
+old timestamp (a replay) is rejected and counted, each kind on its own.
+The signature is checked before the timestamp is believed: pymavlink's own
+check stores a stream's timestamp before verifying the signature, so one
+corrupt or forged message with a far-future timestamp would lock the real
+vehicle out; the link uses its own check instead.  As MAVProxy does, the
 unsigned RADIO and RADIO_STATUS messages that SiK telemetry radios insert
 themselves are let through.
 """
@@ -19,7 +27,9 @@ themselves are let through.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import re
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -33,9 +43,26 @@ UNSIGNED_ALLOWED_IDS = frozenset({166, 109})
 _HEX_KEY = re.compile(r"[0-9a-fA-F]{64}")
 
 
+def check_passphrase(passphrase: str) -> str:
+    """``passphrase`` if MAVProxy would hash it the same way: one word of
+    ASCII (no whitespace); raises :class:`SigningKeyError` otherwise."""
+    if not passphrase:
+        raise SigningKeyError("the signing passphrase is empty")
+    if any(c.isspace() for c in passphrase):
+        raise SigningKeyError("--signing-key: the passphrase has a space in it; MAVProxy's `signing setup` uses "
+                              "only the first word of its argument, so it would set up another key: use one "
+                              "word (or the 32-byte key as 64 hexadecimal digits)")
+    if not passphrase.isascii():
+        raise SigningKeyError("--signing-key: the passphrase has a non-ASCII character; MAVProxy's `signing "
+                              "setup` hashes it as ASCII and cannot take it: use one word of ASCII letters, "
+                              "digits and punctuation (or the 32-byte key as 64 hexadecimal digits)")
+    return passphrase
+
+
 def passphrase_to_key(passphrase: str) -> bytes:
-    """The 32-byte key of a passphrase, as MAVProxy computes it (SHA-256)."""
-    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+    """The 32-byte key of a passphrase, as MAVProxy computes it:
+    ``hashlib.sha256(passphrase.encode('ascii')).digest()`` of one word."""
+    return hashlib.sha256(check_passphrase(passphrase).encode("ascii")).digest()
 
 
 @dataclass(frozen=True, repr=False)
@@ -63,8 +90,9 @@ def parse_signing_key(text: str) -> SigningKey:
     if not isinstance(text, str) or not text.strip():
         raise SigningKeyError("--signing-key is empty; give a passphrase (as for MAVProxy's `signing setup`) "
                               "or the 32-byte key as 64 hexadecimal digits")
-    if _HEX_KEY.fullmatch(text.strip()):
-        return SigningKey(bytes.fromhex(text.strip()), "hex")
+    text = text.strip()  # as MAVProxy's splitting of its command line does
+    if _HEX_KEY.fullmatch(text):
+        return SigningKey(bytes.fromhex(text), "hex")
     return SigningKey(passphrase_to_key(text), "passphrase")
 
 
@@ -82,14 +110,15 @@ class SigningStats:
     rejected_unsigned: int = 0
     rejected_bad_signature: int = 0
     allowed_unsigned: int = 0
+    rejected_replay: int = 0  # correctly signed, but with an old timestamp
 
     @property
     def rejected(self) -> int:
-        return self.rejected_unsigned + self.rejected_bad_signature
+        return self.rejected_unsigned + self.rejected_bad_signature + self.rejected_replay
 
     def describe(self) -> str:
-        return (f"{self.accepted_signed} signed messages accepted, {self.rejected_unsigned} unsigned and "
-                f"{self.rejected_bad_signature} wrongly signed rejected")
+        return (f"{self.accepted_signed} signed messages accepted, {self.rejected_unsigned} unsigned, "
+                f"{self.rejected_bad_signature} wrongly signed and {self.rejected_replay} replayed rejected")
 
 
 @dataclass
@@ -102,11 +131,15 @@ class LinkSigning:
     _unsigned: int = 0
     _badsig: int = 0
     _allowed: int = 0
+    _replay: int = 0
+    _good: int = 0
     _seen_badsig: int = 0
+    _last_failure: str | None = None  # why the last signed message failed: "signature" or "replay"
     _mav: object = field(default=None, repr=False)
 
     def install(self, mav) -> None:
-        """Sign outgoing messages of ``mav`` and check incoming ones."""
+        """Sign outgoing messages of ``mav`` and check incoming ones (with
+        :meth:`check_signature` in place of pymavlink's, on this object only)."""
         s = mav.signing
         s.secret_key = self.key.key
         s.sign_outgoing = True
@@ -114,24 +147,56 @@ class LinkSigning:
         s.timestamp = signing_timestamp()
         s.allow_unsigned_callback = self._allow_unsigned
         self._mav = mav
+        mav.check_signature = lambda msgbuf, src_system, src_component: self.check_signature(
+            mav, msgbuf, src_system, src_component)
+
+    def check_signature(self, mav, msgbuf, src_system: int, src_component: int) -> bool:
+        """The signature of a signed MAVLink 2 frame first, then its timestamp.
+
+        Only a correctly signed message may move a stream's timestamp on
+        (and the link's own); one that is signed correctly but not newer than
+        its stream's last one (or, for a new stream, more than a minute older
+        than the link's clock) is a replay."""
+        s = mav.signing
+        h = hashlib.sha256()
+        h.update(s.secret_key)
+        h.update(bytes(msgbuf[:-6]))
+        if not hmac.compare_digest(h.digest()[:6], bytes(msgbuf[-6:])):
+            self._last_failure = "signature"
+            return False
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], src_system, src_component)
+        last = s.stream_timestamps.get(stream)
+        if (timestamp <= last) if last is not None else (timestamp + 6000 * 1000 < s.timestamp):
+            self._last_failure = "replay"
+            return False
+        s.stream_timestamps[stream] = timestamp
+        s.timestamp = max(s.timestamp, timestamp)
+        with self._lock:
+            self._good += 1
+        return True
 
     def _allow_unsigned(self, mav, msg_id: int) -> bool:
         # pymavlink calls this for an unsigned message and for one whose
-        # signature failed (after counting it in badsig_count).
+        # signature check failed (after counting it in badsig_count).
         with self._lock:
-            bad = mav.signing.badsig_count > self._seen_badsig
+            failed_check = mav.signing.badsig_count > self._seen_badsig
             self._seen_badsig = mav.signing.badsig_count
-            if msg_id in UNSIGNED_ALLOWED_IDS and not bad:
+            why, self._last_failure = self._last_failure, None
+            if msg_id in UNSIGNED_ALLOWED_IDS and not failed_check:
                 self._allowed += 1
                 return True
-            if bad:
+            if failed_check and why == "replay":
+                self._replay += 1
+            elif failed_check:
                 self._badsig += 1
             else:
                 self._unsigned += 1
             return False
 
     def stats(self) -> SigningStats:
-        good = getattr(getattr(self._mav, "signing", None), "goodsig_count", 0)
         with self._lock:
-            return SigningStats(accepted_signed=good, rejected_unsigned=self._unsigned,
-                                rejected_bad_signature=self._badsig, allowed_unsigned=self._allowed)
+            return SigningStats(accepted_signed=self._good, rejected_unsigned=self._unsigned,
+                                rejected_bad_signature=self._badsig, allowed_unsigned=self._allowed,
+                                rejected_replay=self._replay)

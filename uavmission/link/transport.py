@@ -22,17 +22,21 @@ instead; all clocks are ``time.monotonic()``.
 
 from __future__ import annotations
 
+import copy
 import glob
 import logging
 import os
 import re
+import select
+import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
-from .errors import ConnectionStringError, LinkError, LinkTimeout, SerialDeviceError, VehicleNotFound
+from .errors import (ConnectionStringError, LinkCancelled, LinkError, LinkTimeout, SerialDeviceError,
+                     VehicleNotFound)
 from .signing import LinkSigning, SigningKey, SigningStats
 
 log = logging.getLogger(__name__)
@@ -44,6 +48,10 @@ HEARTBEAT_PERIOD_S = 1.0
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
+# Not vehicles, though they send HEARTBEATs (pymavlink's probably_vehicle_heartbeat and more).
+MAV_COMP_ID_GIMBAL = 154
+NOT_VEHICLE_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31})  # ANTENNA_TRACKER, GCS, ONBOARD_CONTROLLER, GIMBAL,
+# ADSB, CAMERA, CHARGING_STATION
 AUTOPILOT_NAMES = {0: "generic", 3: "ardupilot", 12: "px4"}
 
 CONNECTION_FORMS = ("udpin:HOST:PORT (listen)", "udpout:HOST:PORT (send to)", "tcp:HOST:PORT (connect)",
@@ -106,6 +114,9 @@ def parse_connection(text: str) -> Endpoint:
         if baud_s is not None and (not baud_s.isdigit() or int(baud_s) <= 0):
             raise ConnectionStringError(f"--connect {text!r}: baud rate {baud_s!r} is not a positive integer")
         dev = m["dev"]
+        if not dev.startswith("/dev/") and not _com_port_exists(dev):
+            raise SerialDeviceError(f"--connect {text!r}: no serial port {dev.upper()} "
+                                    f"({_com_ports_present()}; is the radio or autopilot plugged in?)")
         if dev.startswith("/dev/") and not os.path.exists(dev):
             present = sorted(glob.glob("/dev/ttyUSB*") + glob.glob("/dev/ttyACM*") + glob.glob("/dev/serial/by-id/*"))
             raise SerialDeviceError(f"--connect {text!r}: no serial device {dev} "
@@ -116,6 +127,40 @@ def parse_connection(text: str) -> Endpoint:
     if re.fullmatch(r"[\w.-]+:\d+", s):
         hint = f" (say udpin:{s} to listen or udpout:{s} to send)"
     raise ConnectionStringError(f"--connect {text!r}: unknown connection string{hint}; allowed are {allowed}")
+
+
+def _com_port_exists(dev: str) -> bool:
+    """Whether a Windows COMx port exists (never on other systems)."""
+    if sys.platform != "win32":
+        return False
+    try:
+        from serial.tools import list_ports
+    except ImportError:  # no pyserial: let opening the port tell
+        return True
+    return any(p.device.upper() == dev.upper() for p in list_ports.comports())
+
+
+def _com_ports_present() -> str:
+    if sys.platform != "win32":
+        return "COM ports exist only on Windows; here serial devices are /dev/tty*"
+    try:
+        from serial.tools import list_ports
+
+        names = sorted(p.device for p in list_ports.comports())
+    except ImportError:
+        names = []
+    return "present: " + ", ".join(names) if names else "no serial port is present"
+
+
+def fresh(error: BaseException) -> BaseException:
+    """A copy of ``error`` to raise in one more thread (an exception instance
+    raised in several threads would share and grow one traceback)."""
+    try:
+        new = copy.copy(error)
+    except Exception:  # pragma: no cover - an exception that cannot be copied
+        return LinkError(str(error))
+    new.__traceback__ = None
+    return new
 
 
 @dataclass(frozen=True)
@@ -175,6 +220,16 @@ class _Inbox:
             self._q.clear()
             return n
 
+    def wait_failure(self, deadline: float) -> None:
+        """Sleep until ``deadline`` (monotonic), or raise at once if the link fails."""
+        with self._cv:
+            while self.error is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return
+                self._cv.wait(left)
+            raise fresh(self.error)
+
     def get(self, match: Match, deadline: float):
         """The first matching message before ``deadline`` (monotonic) with
         its arrival time, or None; earlier messages that do not match are
@@ -186,7 +241,7 @@ class _Inbox:
                     if match(msg):
                         return t, msg
                 if self.error is not None:
-                    raise self.error
+                    raise fresh(self.error)
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
@@ -221,6 +276,7 @@ class Link:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._error: LinkError | None = None
+        self._watchers: list[Callable[[], None]] = []
         self.messages_received = 0
         self.bad_data = 0
 
@@ -244,21 +300,31 @@ class Link:
             raise LinkError(f"{self.name}: cannot open the connection: {exc}") from None
         except Exception as exc:  # serial.SerialException is not an OSError subclass everywhere
             raise LinkError(f"{self.name}: cannot open the connection: {exc}") from None
-        # Our own MAVLink 2 parser/encoder instead of pymavlink's module-level dialect.
-        mav = ardupilotmega.MAVLink(conn, srcSystem=self.source_system, srcComponent=self.source_component)
-        mav.robust_parsing = True
-        conn.mav = mav
-        conn.WIRE_PROTOCOL_VERSION = "2.0"
-        conn.first_byte = False  # no switching of versions behind our back
-        if ep.kind in ("tcp", "tcpin"):
-            # pymavlink prints and reconnects on EOF/reset; a lost link is an error here.
-            conn.handle_eof = self._disconnected
-            conn.handle_disconnect = self._disconnected
-        if self._signing is not None:
-            self._signing.install(mav)
-        self._conn = conn
-        self.mav = mav
-        self._send_heartbeat()  # a udpout peer learns our address from it
+        try:
+            # Our own MAVLink 2 parser/encoder instead of pymavlink's module-level dialect.
+            mav = ardupilotmega.MAVLink(conn, srcSystem=self.source_system, srcComponent=self.source_component)
+            mav.robust_parsing = True
+            conn.mav = mav
+            conn.WIRE_PROTOCOL_VERSION = "2.0"
+            conn.first_byte = False  # no switching of versions behind our back
+            if ep.kind in ("tcp", "tcpin"):
+                # pymavlink prints and reconnects on EOF/reset; a lost link is an error here.
+                conn.handle_eof = self._disconnected
+                conn.handle_disconnect = self._disconnected
+            if ep.kind == "tcpin":
+                _detect_tcpin_eof(conn)
+            if self._signing is not None:
+                self._signing.install(mav)
+            self._conn = conn
+            self.mav = mav
+            self._send_heartbeat()  # a udpout peer learns our address from it
+        except BaseException:
+            self._conn = None
+            try:
+                conn.close()
+            except Exception:  # pragma: no cover - closing what could not be used
+                pass
+            raise
         for target, name in ((self._read_loop, "reader"), (self._heartbeat_loop, "heartbeat")):
             t = threading.Thread(target=target, name=f"uavmission-link-{name} {self.name}", daemon=True)
             t.start()
@@ -267,7 +333,31 @@ class Link:
                   " (signing)" if self._signing else "")
         return self
 
+    def cancel(self, reason: str = "cancelled") -> None:
+        """Fail the link: every wait on it (a vehicle's messages, discovery)
+        raises :class:`LinkCancelled` at once.  The connection stays open, so
+        that the transfers can still tell their vehicles they are cancelled."""
+        self._fail(LinkCancelled(f"{self.name}: {reason}"))
+
+    @property
+    def error(self) -> LinkError | None:
+        """Why the link failed (lost, closed, cancelled), or None."""
+        return self._error
+
+    def add_watcher(self, fn: Callable[[], None]) -> None:
+        """Call ``fn()`` (from the reader thread) when a vehicle is found or the link fails."""
+        with self._lock:
+            if fn not in self._watchers:
+                self._watchers.append(fn)
+
+    def _notify(self) -> None:
+        with self._lock:
+            watchers = list(self._watchers)
+        for fn in watchers:
+            fn()
+
     def close(self) -> None:
+        self._fail(LinkError(f"{self.name}: the link was closed"))
         self._stop.set()
         for t in self._threads:
             if t is not threading.current_thread():
@@ -288,10 +378,15 @@ class Link:
 
     # ------------------------------------------------------------ sending
 
-    def send(self, msg) -> None:
-        """Send one pymavlink message (made with ``link.mav.<name>_encode``)."""
-        if self._error is not None:
-            raise self._error
+    def send(self, msg, *, even_if_cancelled: bool = False) -> None:
+        """Send one pymavlink message (made with ``link.mav.<name>_encode``).
+
+        A failed link refuses to send; ``even_if_cancelled``: unless it was
+        only cancelled (the connection is still there, e.g. to send a
+        MISSION_ACK that cancels a transfer)."""
+        err = self._error
+        if err is not None and not (even_if_cancelled and isinstance(err, LinkCancelled)):
+            raise fresh(err)
         if self._conn is None:
             raise LinkError(f"{self.name}: the link is not open")
         with self._send_lock:
@@ -299,7 +394,7 @@ class Link:
                 self.mav.send(msg)
             except _Disconnected:
                 self._fail(LinkError(f"{self.name}: connection closed by the other side"))
-                raise self._error from None
+                raise fresh(self._error) from None
             except OSError as exc:
                 raise LinkError(f"{self.name}: cannot send {msg.get_type()}: {exc}") from None
 
@@ -320,12 +415,15 @@ class Link:
 
     def _fail(self, error: LinkError) -> None:
         with self._lock:
-            if self._error is None:
+            first = self._error is None
+            if first:
                 self._error = error
             inboxes = [i for lst in self._inboxes.values() for i in lst]
             self._seen.notify_all()
         for i in inboxes:
             i.fail(self._error)
+        if first:
+            self._notify()
 
     def _read_loop(self) -> None:
         conn = self._conn
@@ -345,7 +443,12 @@ class Link:
             if msg is None:
                 conn.select(0.05)
                 continue
-            self._dispatch(msg)
+            try:
+                self._dispatch(msg)
+            except Exception as exc:  # a bug must fail the link, not end the reader silently
+                log.debug("%s: error handling %s", self.name, msg.get_type(), exc_info=True)
+                self._fail(LinkError(f"{self.name}: internal error handling {msg.get_type()}: {exc!r}"))
+                return
 
     def _dispatch(self, msg) -> None:
         mtype = msg.get_type()
@@ -370,8 +473,10 @@ class Link:
                 i.offer(msg)
 
     def _note_heartbeat(self, msg, sysid: int, compid: int) -> None:
-        if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type == MAV_TYPE_GCS:
-            return  # another ground station, a camera, a radio...
+        if (msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type in NOT_VEHICLE_TYPES
+                or compid == MAV_COMP_ID_GIMBAL):
+            return  # another ground station, a gimbal, a camera, a companion computer, a radio...
+        found = False
         with self._lock:
             old = self._vehicles.get(sysid)
             # Keep the autopilot component (1) if the system has several.
@@ -380,6 +485,9 @@ class Link:
                 log.debug("%s: vehicle %d (component %d, %s) found", self.name, sysid, compid,
                           self._vehicles[sysid].autopilot_name)
                 self._seen.notify_all()
+                found = True
+        if found:
+            self._notify()
 
     # ------------------------------------------------------------ vehicles
 
@@ -392,7 +500,7 @@ class Link:
         with self._seen:
             while sysid not in self._vehicles:
                 if self._error is not None:
-                    raise self._error
+                    raise fresh(self._error)
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
@@ -423,13 +531,39 @@ class Link:
         """A note for timeout messages when signing kept messages out."""
         st = self.signing_stats()
         if st is not None and st.rejected:
-            return (f"; signing on {self.name} rejected {st.rejected_unsigned} unsigned and "
-                    f"{st.rejected_bad_signature} wrongly signed messages (is the vehicle set up with the same key?)")
+            return (f"; signing on {self.name} rejected {st.rejected_unsigned} unsigned, "
+                    f"{st.rejected_bad_signature} wrongly signed and {st.rejected_replay} replayed messages "
+                    f"(is the vehicle set up with the same key?)")
         return ""
 
 
 class _Disconnected(Exception):
     pass
+
+
+def _detect_tcpin_eof(conn) -> None:
+    """Make pymavlink's ``tcpin`` connection report a peer that hung up.
+
+    Its ``recv`` returns an empty string at EOF without calling
+    ``handle_eof`` (and drops the socket on a reset), so the reader would
+    spin on a readable, empty socket.  Readable but empty is EOF: raise the
+    disconnect."""
+    recv = conn.recv
+
+    def recv_detecting_eof(n=None):
+        port = conn.port
+        if port is None:  # not connected yet: pymavlink accepts
+            return recv(n)
+        try:
+            readable = bool(select.select([port], [], [], 0)[0])
+        except (OSError, ValueError):  # closed under us
+            raise _Disconnected() from None
+        data = recv(n)
+        if conn.port is not port or (readable and not data):
+            raise _Disconnected()
+        return data
+
+    conn.recv = recv_detecting_eof
 
 
 class Vehicle:
@@ -453,8 +587,8 @@ class Vehicle:
         """The encoder: ``vehicle.mav.mission_count_encode(...)``."""
         return self.link.mav
 
-    def send(self, msg) -> None:
-        self.link.send(msg)
+    def send(self, msg, *, even_if_cancelled: bool = False) -> None:
+        self.link.send(msg, even_if_cancelled=even_if_cancelled)
 
     def recv(self, match: Match, timeout_s: float):
         """The next message from this vehicle matching ``match``; raises
@@ -479,6 +613,16 @@ class Vehicle:
         """Forget the messages received so far (before a new operation)."""
         return self._inbox.drain()
 
+    def sleep_until(self, t: float) -> None:
+        """Sleep until the monotonic instant ``t`` (to within a millisecond or
+        two); raises the link's error at once if it fails or is cancelled."""
+        self._inbox.wait_failure(t - 0.01)
+        while True:
+            left = t - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(left - 0.002 if left > 0.004 else 0)
+
     def close(self) -> None:
         self.link._release(self._inbox)
 
@@ -491,6 +635,7 @@ class LinkGroup:
     """Several links at once; vehicles are looked up by system id on all of them."""
 
     links: list[Link] = field(default_factory=list)
+    _cv: threading.Condition = field(default_factory=threading.Condition, repr=False, compare=False)
 
     @classmethod
     def open(cls, endpoints: Iterable[Endpoint | str], *, signing: SigningKey | None = None,
@@ -514,6 +659,15 @@ class LinkGroup:
         for link in self.links:
             link.close()
 
+    def cancel(self, reason: str = "cancelled") -> None:
+        """Cancel every link (see :meth:`Link.cancel`): all waits end at once."""
+        for link in self.links:
+            link.cancel(reason)
+
+    def _poke(self) -> None:
+        with self._cv:
+            self._cv.notify_all()
+
     def __enter__(self) -> "LinkGroup":
         return self
 
@@ -522,22 +676,37 @@ class LinkGroup:
 
     def vehicle(self, sysid: int, timeout_s: float) -> Vehicle:
         """The vehicle with this system id, on the first link it is heard on;
-        raises :class:`VehicleNotFound` if no HEARTBEAT comes in ``timeout_s``."""
+        raises :class:`VehicleNotFound` if no HEARTBEAT comes in ``timeout_s``
+        on any link that still works, and :class:`LinkError` at once if every
+        link has failed (a failed link is skipped while others work)."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            for link in self.links:
-                info = link.vehicles().get(sysid)
-                if info is not None:
-                    return link.vehicle(info)
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            # Wait on the first link; poll the others every 50 ms.
-            self.links[0].wait_vehicle(sysid, min(left, 0.05))
+        for link in self.links:
+            link.add_watcher(self._poke)
+        with self._cv:
+            while True:
+                live = [link for link in self.links if link.error is None]
+                for link in live:
+                    info = link.vehicles().get(sysid)
+                    if info is not None:
+                        return link.vehicle(info)
+                if not live:
+                    cancelled = [link.error for link in self.links if isinstance(link.error, LinkCancelled)]
+                    if cancelled:
+                        raise fresh(cancelled[0])
+                    errors = "; ".join(f"{link.error}" for link in self.links)
+                    raise LinkError(f"vehicle {sysid}: cannot be reached, every link failed: {errors}",
+                                    sysid=sysid)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                # Woken when a vehicle is found or a link fails; the bound is a safety net.
+                self._cv.wait(min(left, 0.25))
+        failed = "".join(f"; {link.error}" for link in self.links if link.error is not None)
         heard = sorted({s for link in self.links for s in link.vehicles()})
         names = ", ".join(link.name for link in self.links)
         hints = "".join(link.signing_hint() for link in self.links)
         raise VehicleNotFound(
             f"vehicle {sysid}: no HEARTBEAT from system {sysid} within {timeout_s:g} s on {names} "
-            f"({'heard systems ' + ', '.join(map(str, heard)) if heard else 'no vehicle heard at all'}){hints}",
+            f"({'heard systems ' + ', '.join(map(str, heard)) if heard else 'no vehicle heard at all'}){hints}"
+            f"{failed}",
             sysid=sysid, awaited="HEARTBEAT", timeout_s=timeout_s)
