@@ -223,6 +223,7 @@ class VehicleBehaviour:
     request_out_of_range: bool = False
     drop_item_once: int | None = None
     withhold_request: int | None = None
+    lose_final_ack: bool = False  # the ACCEPTED after the last item is lost; stray items then get MISSION_ERROR
 
 
 class PymavlinkVehicle:
@@ -373,6 +374,9 @@ class PymavlinkVehicle:
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             up = state["upload"]
             self.item_types.append(t)
+            if up is None and b.lose_final_ack and self.mission:
+                self._ack(1, msg.mission_type, gcs)  # MAV_MISSION_ERROR: no transfer going on
+                return
             if up is None or msg.seq != up["next"]:
                 return
             if b.drop_item_once == msg.seq and not self._dropped_once:
@@ -394,7 +398,8 @@ class PymavlinkVehicle:
             else:
                 self.mission = up["items"]
                 state["upload"] = None
-                self._ack(0, up["type"], gcs)
+                if not b.lose_final_ack:
+                    self._ack(0, up["type"], gcs)
         elif t == "MISSION_REQUEST_LIST":
             self._send(self.conn.mav.mission_count_encode(gcs[0], gcs[1], len(self.mission), msg.mission_type))
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):

@@ -278,6 +278,18 @@ def test_legacy_and_repeated_requests_are_answered_with_mission_item_int(case1):
         assert first_difference(uav_items(case1, "uav2"), [_item(m) for m in v.mission]) is None
 
 
+def test_an_error_answering_a_resent_last_item_is_settled_by_the_download(case1):
+    """The final ACCEPTED is lost; the resent last item meets a vehicle that
+    has finished and answers MAV_MISSION_ERROR: the mission is there, and
+    the verifying download says so."""
+    port = free_udp_port()
+    with PymavlinkVehicle(2, port, behaviour=VehicleBehaviour(lose_final_ack=True)) as v:
+        r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{port}", "--only", "uav2", "--json")
+        assert_exit(r, 0)
+        assert as_json(r)["vehicles"][0]["verified"]
+        assert first_difference(uav_items(case1, "uav2"), [_item(m) for m in v.mission]) is None
+
+
 def _item(msg):
     from uavmission.link.mission_protocol import item_from_message
 

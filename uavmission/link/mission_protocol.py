@@ -354,6 +354,13 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
                 log.debug("vehicle %d: MISSION_ACK ACCEPTED before item %d was requested: stale, ignored",
                           sysid, n - 1)
                 continue
+            if n and highest == n - 1 and item_resends > 0:
+                # We resent the last item because its ACK did not come: a
+                # vehicle that had finished may answer the stray copy with an
+                # error.  Whether the mission landed only a download can tell.
+                raise AckLost(f"vehicle {sysid}: after the last item ({n - 1}) was resent it answered "
+                              f"{MISSION_RESULT_NAMES.get(msg.type, msg.type)}; its ACCEPTED may have been lost",
+                              sysid=sysid, awaited="MISSION_ACK", timeout_s=time.monotonic() - t0)
             if msg.type == 13 and highest >= 0:
                 # A duplicated or late item reached the vehicle; it asks again for what it needs.
                 out_of_sequence += 1
