@@ -451,3 +451,42 @@ def test_a_waypoints_file_with_nan_position_is_refused(paper_plans, tmp_path):
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(MissionFileError, match="line 3: latitude nan is not valid"):
         read_waypoints(path)
+
+
+SHARED_MISSIONS = Path(__file__).resolve().parents[2] / "shared" / "data" / "missions"
+
+
+@pytest.mark.skipif(not SHARED_MISSIONS.is_dir(), reason=f"shared mission files not found at {SHARED_MISSIONS}")
+def test_real_mission_files_from_qgc_and_mission_planner_are_read():
+    """Files QGroundControl, Mission Planner and ArduPilot wrote: the simple
+    ones parse item for item as pymavlink reads them; a survey (complex
+    item) is refused with a message that says so."""
+    from uavmission.formats import MissionFileError
+
+    plans = sorted(SHARED_MISSIONS.rglob("*.plan"))
+    wpls = [p for p in SHARED_MISSIONS.rglob("*") if p.suffix in (".waypoints", ".txt")]
+    assert plans and wpls
+    for p in wpls:
+        mf = read_waypoints(p)
+        loader = mavwp.MAVWPLoader()
+        assert loader.load(str(p)) == len(mf.items)
+        for i, it in enumerate(mf.items):
+            g = loader.wp(i)
+            assert (g.command, g.frame) == (it.command, it.frame)
+            assert deg_to_e7(g.x) == it.x and deg_to_e7(g.y) == it.y
+    read = 0
+    for p in plans:
+        doc = json.loads(p.read_text())
+        if any(i.get("type") != "SimpleItem" for i in doc["mission"]["items"]):
+            with pytest.raises(MissionFileError, match="only SimpleItem"):
+                read_plan(p)
+            continue
+        mf = read_plan(p)
+        simple = doc["mission"]["items"]
+        offset = 1 if mf.autopilot == "ardupilot" else 0  # home re-inserted at seq 0
+        assert len(mf.items) == len(simple) + offset
+        for raw, it in zip(simple, mf.items[offset:]):
+            assert (it.command, it.frame) == (raw["command"], raw["frame"])
+            assert it.lat_deg == raw["params"][4] and it.lon_deg == raw["params"][5]
+        read += 1
+    assert read >= 2

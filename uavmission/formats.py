@@ -102,14 +102,19 @@ def _fnum(v: Any, where: str, allow_null: bool = False) -> float:
 
 
 def _check_position(path: Path, where: str, frame: int, lat: float, lon: float, alt: float) -> None:
-    """Latitude, longitude and altitude must be finite numbers in range on
-    items with a position (NaN there would send a vehicle to 0°, 0°)."""
+    """Latitude and longitude must be finite numbers in range on items with
+    a position (NaN there would send a vehicle to 0°, 0°); the altitude may
+    be NaN (QGroundControl writes null: keep the current altitude), not
+    infinite."""
     if frame == FRAME_MISSION:
         return
-    for name, v, lim in (("latitude", lat, 90.0), ("longitude", lon, 180.0), ("altitude", alt, None)):
-        if not math.isfinite(v) or (lim is not None and abs(v) > lim):
-            allowed = f"a finite number within ±{lim:g}" if lim is not None else "a finite number"
-            raise MissionFileError(f"{path}: {where}: {name} {v!r} is not valid; allowed is {allowed}")
+    for name, v, lim in (("latitude", lat, 90.0), ("longitude", lon, 180.0)):
+        if not math.isfinite(v) or abs(v) > lim:
+            raise MissionFileError(f"{path}: {where}: {name} {v!r} is not valid; allowed is a finite number "
+                                   f"within ±{lim:g}")
+    if math.isinf(alt):
+        raise MissionFileError(f"{path}: {where}: altitude {alt!r} is not valid; allowed is a finite number "
+                               f"(or null/NaN: keep the current altitude)")
 
 
 def read_plan(path: str | Path) -> MissionFile:

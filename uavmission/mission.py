@@ -122,8 +122,8 @@ class MissionItem:
         """What MAVLink transmits of this item (floats as float32, lat/lon as
         1e-7 integers): two items are the same mission item when these are
         equal.  NaN params compare equal to NaN."""
-        p = tuple("nan" if math.isnan(v) else as_float32(v) for v in self.params)
-        return (self.command, self.frame, *p, self.x, self.y, as_float32(self.alt_m), self.autocontinue)
+        p = tuple("nan" if math.isnan(v) else as_float32(v) for v in (*self.params, self.alt_m))
+        return (self.command, self.frame, *p[:4], self.x, self.y, p[4], self.autocontinue)
 
 
 def first_difference(a: Iterable[MissionItem], b: Iterable[MissionItem], *, skip_seq0: bool = False) -> str | None:
