@@ -64,3 +64,15 @@ def handle_errors(func):
             sys.exit(130)
 
     return wrapper
+
+
+def output_options(*, json_help: str, quiet_help: str, verbose_help: str = "More log output (-vv for debug)."):
+    """The ``--json``, ``-v/--verbose`` and ``-q/--quiet`` options every
+    command has (parameters ``as_json``, ``verbose``, ``quiet``)."""
+
+    def decorate(func):
+        func = click.option("-q", "--quiet", is_flag=True, help=quiet_help)(func)
+        func = click.option("-v", "--verbose", count=True, help=verbose_help)(func)
+        return click.option("--json", "as_json", is_flag=True, help=json_help)(func)
+
+    return decorate

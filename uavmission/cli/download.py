@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from .common import handle_errors, setup_logging
+from .common import handle_errors, output_options, setup_logging
 from .upload import link_options, make_timing, parse_link_args
 
 log = logging.getLogger("uavmission.cli.download")
@@ -104,9 +104,7 @@ def _naming_vehicle(exc: Exception, sysid: int) -> Exception:
 @click.option("--profile", "profile_name", metavar="NAME",
               help="Vehicle profile of the file (arduplane, arducopter, px4-fixedwing, px4-multicopter) "
                    "[default: from the vehicle's HEARTBEAT].")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
-@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bar, only errors.")
+@output_options(json_help="Print a JSON summary on stdout.", quiet_help="No progress bar, only errors.")
 @handle_errors
 def download_cmd(connect, signing_key, timeout_s, item_timeout_s, retries, attempts, discover_timeout_s,
                  source_system, sysid, output, profile_name, as_json, verbose, quiet):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .common import handle_errors, setup_logging
+from .common import handle_errors, output_options, setup_logging
 
 PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
 
@@ -33,9 +33,7 @@ PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
 @click.option("--loiter-radius", "loiter_radius_m", type=click.FloatRange(min=0), help="Loiter radius (m).")
 @click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path),
               help="Output directory [default: PLAN_DIR].")
-@click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON.")
-@click.option("-v", "--verbose", count=True, help="More log output.")
-@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+@output_options(json_help="Print the manifest as JSON.", quiet_help="Only errors.", verbose_help="More log output.")
 @handle_errors
 def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, target_layer_m, speed_min_m_s,
                speed_max_m_s, acceptance_radius_m, loiter_radius_m, output, as_json, verbose, quiet):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .common import EXIT_RUNTIME, handle_errors, setup_logging
+from .common import EXIT_RUNTIME, handle_errors, output_options, setup_logging
 
 
 @click.command("plan")
@@ -18,9 +18,7 @@ from .common import EXIT_RUNTIME, handle_errors, setup_logging
 @click.option("--seed", type=click.IntRange(min=0), help="Seed of every random stream [default: the scenario's].")
 @click.option("--generations", type=click.IntRange(min=0), help="DE generations [default: the scenario's].")
 @click.option("--population", type=click.IntRange(min=4), help="DE population size [default: the scenario's].")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout instead of the table.")
-@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bar, only errors.")
+@output_options(json_help="Print a JSON summary on stdout instead of the table.", quiet_help="No progress bar, only errors.")
 @handle_errors
 def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, quiet):
     """Plan coordinated paths for SCENARIO (a .toml file; default: the

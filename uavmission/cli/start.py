@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .common import handle_errors, setup_logging
+from .common import handle_errors, output_options, setup_logging
 from .upload import link_options, make_timing, parse_link_args
 
 
@@ -20,9 +20,7 @@ from .upload import link_options, make_timing, parse_link_args
               help="Download each vehicle's mission first and refuse to start if it is not the planned one.")
 @click.option("--lead", "lead_s", type=click.FloatRange(min=0.0, max=10.0), default=0.2, show_default=True,
               help="Seconds between the last vehicle being ready and the common start instant.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout instead of the table.")
-@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
-@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+@output_options(json_help="Print the result as JSON on stdout instead of the table.", quiet_help="Only errors.")
 @handle_errors
 def start_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries, attempts, discover_timeout_s,
               source_system, only, verify, lead_s, as_json, verbose, quiet):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from .common import handle_errors, setup_logging
+from .common import handle_errors, output_options, setup_logging
 
 
 def link_options(func):
@@ -103,9 +103,7 @@ def signing_summary(links) -> dict | None:
 @click.option("--backend", type=click.Choice(["pymavlink", "mavsdk"]), default="pymavlink", show_default=True,
               help="The MAVLink implementation to upload with.")
 @click.option("--clear", is_flag=True, help="Clear each vehicle's mission (MISSION_CLEAR_ALL) before the upload.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout instead of the table.")
-@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bars, only errors.")
+@output_options(json_help="Print the result as JSON on stdout instead of the table.", quiet_help="No progress bars, only errors.")
 @handle_errors
 def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries, attempts, discover_timeout_s,
                source_system, only, backend, clear, as_json, verbose, quiet):

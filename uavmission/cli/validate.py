@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .common import handle_errors, setup_logging
+from .common import handle_errors, output_options, setup_logging
 
 EXIT_CHECK_FAILED = 3
 
@@ -71,9 +71,7 @@ def _plain_warnings() -> None:
 @click.option("--write-timeline", "write_timeline", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the flown (re-flown or aligned recorded) timeline to this CSV.")
 @click.option("--no-plot", is_flag=True, help="Do not write PLAN_DIR/validation.png.")
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout instead of the table.")
-@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
-@click.option("-q", "--quiet", is_flag=True, help="Only errors; no table.")
+@output_options(json_help="Print the report as JSON on stdout instead of the table.", quiet_help="Only errors; no table.")
 @handle_errors
 def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limit_m_s2, turn_radius_m,
                  max_time_error_s, max_cross_track_m, max_arrival_spread_s, min_separation_m, terminal_radius_m,
