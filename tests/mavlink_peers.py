@@ -27,7 +27,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from uavmission.mission import MissionItem, e7_to_deg
+from uavmission.missions.items import MissionItem, e7_to_deg
 
 log = logging.getLogger("tests.mavlink_peers")
 
@@ -528,7 +528,7 @@ def import_qgc_plan(text: str, *, autopilot: str | None = None, timeout_s: float
     ``param1..4`` (float32 values, NaN where the plan has null), ``lat_deg``/
     ``lon_deg`` (from MAVSDK's 1e-7 integers), ``alt_m``, ``current`` and
     ``autocontinue``; ``kind``/``leg``/``t_s`` are unset.  Compare with
-    ``MissionItem.wire()`` or ``uavmission.mission.first_difference``.
+    ``MissionItem.wire()`` or ``uavmission.missions.items.first_difference``.
     Raises ``mavsdk.plugins.mission_raw.MissionRawError`` if MAVSDK refuses
     the plan (``FAILED_TO_PARSE_QGC_PLAN``).
     """

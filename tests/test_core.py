@@ -8,11 +8,11 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from uavmission.cost import CoordinationProblem
-from uavmission.de import DifferentialEvolution, MaxGenerations
-from uavmission.planner import build_terrain, plan
+from uavmission.planner.cost import CoordinationProblem
+from uavmission.planner.de import DifferentialEvolution, MaxGenerations
+from uavmission.planner.run import build_terrain, plan
 from uavmission.scenario import load_scenario, resolve
-from uavmission.simulator import pair_separations, simulate
+from uavmission.planner.simulator import pair_separations, simulate
 
 
 @lru_cache(maxsize=None)

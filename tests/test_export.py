@@ -17,13 +17,13 @@ from hypothesis import strategies as st
 from pymavlink import mavwp
 
 from uavmission.cli.main import cli
-from uavmission.export import export_plan_dir
-from uavmission.formats import read_plan, read_waypoints
+from uavmission.missions.export import export_plan_dir
+from uavmission.missions.formats import read_plan, read_waypoints
 from uavmission.frame import EnuFrame, GeoPoint
-from uavmission.mission import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM,
+from uavmission.missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM,
                                 NAV_WAYPOINT, PROFILES, as_float32, deg_to_e7, e7_to_deg)
-from uavmission.output import write_plan_dir
-from uavmission.planner import plan
+from uavmission.planner.output import write_plan_dir
+from uavmission.planner.run import plan
 from uavmission.scenario import load_scenario, resolve
 
 CASES = (1, 2, 3, 4)
@@ -67,8 +67,8 @@ def mavsdk_system():
 
 
 def mission_of(plan_dir: Path, uav: str) -> list:
-    from uavmission.export import read_plan_json
-    from uavmission.mission import MissionOptions, build_missions, profile
+    from uavmission.missions.export import read_plan_json
+    from uavmission.missions.items import MissionOptions, build_missions, profile
 
     doc = read_plan_json(plan_dir)
     man = doc["missions"]
@@ -382,7 +382,7 @@ def test_degrees_are_rounded_not_truncated():
 
 
 def test_takeoff_comes_first_and_shifts_the_coordinated_start(paper_plans, tmp_path):
-    from uavmission.mission import NAV_TAKEOFF
+    from uavmission.missions.items import NAV_TAKEOFF
 
     _, d = paper_plans[1]
     plain, _ = export_plan_dir(d, tmp_path / "a")
@@ -428,7 +428,7 @@ def test_scenario_overrides_belong_to_the_scenario_vehicle(tmp_path, case1_text)
     (lambda items: items[2]["params"].__setitem__(4, 95.0), "latitude 95.0 is not valid"),
 ])
 def test_a_plan_file_with_a_bad_position_is_refused(paper_plans, tmp_path, edit, message):
-    from uavmission.formats import MissionFileError
+    from uavmission.missions.formats import MissionFileError
 
     _, d = paper_plans[1]
     doc = json.loads((d / "uav1.plan").read_text())
@@ -440,7 +440,7 @@ def test_a_plan_file_with_a_bad_position_is_refused(paper_plans, tmp_path, edit,
 
 
 def test_a_waypoints_file_with_nan_position_is_refused(paper_plans, tmp_path):
-    from uavmission.formats import MissionFileError
+    from uavmission.missions.formats import MissionFileError
 
     _, d = paper_plans[1]
     lines = (d / "uav1.waypoints").read_text().splitlines()
@@ -461,7 +461,7 @@ def test_real_mission_files_from_qgc_and_mission_planner_are_read():
     """Files QGroundControl, Mission Planner and ArduPilot wrote: the simple
     ones parse item for item as pymavlink reads them; a survey (complex
     item) is refused with a message that says so."""
-    from uavmission.formats import MissionFileError
+    from uavmission.missions.formats import MissionFileError
 
     plans = sorted(SHARED_MISSIONS.rglob("*.plan"))
     wpls = [p for p in SHARED_MISSIONS.rglob("*") if p.suffix in (".waypoints", ".txt")]

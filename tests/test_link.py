@@ -29,14 +29,14 @@ from mavlink_peers import (LossyUdpProxy, MavsdkAutopilot, PymavlinkVehicle, Veh
                            free_udp_port, import_qgc_plan, wait_until)
 from uavmission.cli.main import cli
 from uavmission.errors import InputError, UavMissionError
-from uavmission.formats import read_mission_file, read_plan, read_waypoints
+from uavmission.missions.formats import read_mission_file, read_plan, read_waypoints
 from uavmission.link import (ConnectionStringError, LinkTimeout, ProtocolTiming, SerialDeviceError, parse_connection,
                              parse_signing_key, passphrase_to_key)
 from uavmission.link.mission_protocol import MISSION_RESULT_NAMES, mission_result_message
 from uavmission.link.transport import Link, Match
-from uavmission.mission import first_difference
-from uavmission.output import write_plan_dir
-from uavmission.planner import plan
+from uavmission.missions.items import first_difference
+from uavmission.planner.output import write_plan_dir
+from uavmission.planner.run import plan
 from uavmission.scenario import load_scenario, resolve
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"

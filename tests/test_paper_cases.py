@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from uavmission.planner import build_terrain, plan
+from uavmission.planner.run import build_terrain, plan
 from uavmission.scenario import load_scenario, resolve
-from uavmission.simulator import min_separation_m
+from uavmission.planner.simulator import min_separation_m
 from uavmission.terrain import SyntheticConstants, synthetic_elevation_m
 
 CASES = [1, 2, 3, 4]

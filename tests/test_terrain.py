@@ -261,7 +261,7 @@ def test_project_geotiff_default_grid_covers_its_footprint():
 
 
 def test_mission_islands_geotiff_builds_the_same_terrain():
-    from uavmission.planner import build_terrain
+    from uavmission.planner.run import build_terrain
     from uavmission.scenario import load_scenario, resolve
 
     sc = resolve(load_scenario(MISSION))

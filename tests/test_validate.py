@@ -20,8 +20,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uavmission.cli.main import cli
-from uavmission.output import TIMELINE_COLUMNS, write_plan_dir
-from uavmission.planner import plan as run_plan
+from uavmission.planner.output import TIMELINE_COLUMNS, write_plan_dir
+from uavmission.planner.run import plan as run_plan
 from uavmission.scenario import load_scenario, resolve
 from uavmission.validate import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning,
                                  MissionFilesDifferWarning, ReflyModel, Thresholds, TimelineFileError,

@@ -44,9 +44,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from uavmission.cost import CoordinationProblem  # noqa: E402
-from uavmission.de import DifferentialEvolution  # noqa: E402
-from uavmission.planner import build_terrain  # noqa: E402
+from uavmission.planner.cost import CoordinationProblem  # noqa: E402
+from uavmission.planner.de import DifferentialEvolution  # noqa: E402
+from uavmission.planner.run import build_terrain  # noqa: E402
 from uavmission.scenario import load_scenario, resolve  # noqa: E402
 
 POP = 50

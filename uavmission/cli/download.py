@@ -23,7 +23,7 @@ MAV_TYPE_FIXED_WING = 1
 def profile_for(info, name: str | None):
     """The vehicle profile to write the file with: ``--profile``, else the heartbeat's autopilot and type."""
     from ..link.errors import SelectionError
-    from ..mission import PROFILES, profile
+    from ..missions.items import PROFILES, profile
 
     if name is not None:
         return profile(name)
@@ -113,10 +113,10 @@ def download_cmd(connect, signing_key, timeout_s, item_timeout_s, retries, attem
     from tqdm import tqdm
 
     from ..errors import UavMissionError
-    from ..formats import MissionFileError, plan_text, waypoints_text
+    from ..missions.formats import MissionFileError, plan_text, waypoints_text
     from ..link.mission_protocol import download_mission
     from ..link.transport import LinkGroup
-    from ..mission import Mission, profile
+    from ..missions.items import Mission, profile
 
     setup_logging(verbose, quiet)
     if output.suffix not in (".plan", ".waypoints"):

@@ -40,7 +40,7 @@ def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, targe
     """Write the per-UAV missions of PLAN_DIR (made by `uavmission plan`):
     <uav>.plan, <uav>.waypoints, mission.geojson, and the manifest in
     plan.json, without re-optimising."""
-    from ..export import export_plan_dir
+    from ..missions.export import export_plan_dir
 
     setup_logging(verbose, quiet)
     fmts = None if formats is None else [f for f in formats.split(",") if f.strip()]

@@ -27,10 +27,10 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
     (see `uavmission export`) to the output directory."""
     from tqdm import tqdm
 
-    from ..mission import MissionError
-    from ..output import summary, write_plan_dir
-    from ..cost import CoordinationProblem
-    from ..planner import build_terrain, check_points, plan
+    from ..missions.items import MissionError
+    from ..planner.output import summary, write_plan_dir
+    from ..planner.cost import CoordinationProblem
+    from ..planner.run import build_terrain, check_points, plan
     from ..scenario import load_scenario, resolve
 
     setup_logging(verbose, quiet)

@@ -88,7 +88,7 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
     Exit codes: 0 every check passes, 3 a check fails, 1 runtime error, 2 bad
     input.
     """
-    from ..output import write_files_atomically
+    from ..planner.output import write_files_atomically
     from ..validate import ReflyModel, Thresholds, ValidationInputError, format_table, validate_plan_dir
 
     setup_logging(verbose, quiet)
@@ -109,7 +109,7 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
         written += write_files_atomically(write_timeline.parent if str(write_timeline.parent) else Path("."),
                                           {write_timeline.name: lambda p: p.write_text(text, encoding="utf-8")})
     if not no_plot:
-        from ..plots_validate import write_validation_png
+        from ..validate.plots import write_validation_png
 
         written.append(write_validation_png(report))
     if as_json:

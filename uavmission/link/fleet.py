@@ -54,8 +54,8 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..errors import InputError, UavMissionError
-from ..formats import read_mission_file
-from ..mission import MissionItem, first_difference
+from ..missions.formats import read_mission_file
+from ..missions.items import MissionItem, first_difference
 from .errors import AckLost, CommandRejected, LinkTimeout, SelectionError, VerificationError
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission
 from .transport import LinkGroup, Match, Vehicle
@@ -95,7 +95,7 @@ class UavMission:
 
 def load_plan_missions(plan_dir: str | Path, *, only: Sequence[str] | None = None) -> list[UavMission]:
     """The missions of ``plan_dir`` (``only``: UAV names or system ids)."""
-    from ..export import PlanDirError, read_plan_json  # here: export pulls in the optimiser (numba)
+    from ..missions.export import PlanDirError, read_plan_json  # here: export pulls in the optimiser (numba)
 
     plan_dir = Path(plan_dir)
     doc = read_plan_json(plan_dir)

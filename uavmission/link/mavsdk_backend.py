@@ -29,7 +29,7 @@ import time
 from typing import Sequence
 
 from ..errors import InputError, UavMissionError
-from ..mission import MissionItem, e7_to_deg, first_difference
+from ..missions.items import MissionItem, e7_to_deg, first_difference
 from .errors import LinkCancelled, LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
 from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult, run_all
 from .mission_protocol import ProtocolTiming

@@ -60,7 +60,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from ..mission import COMMAND_NAMES, MissionError, MissionItem, e7_to_deg
+from ..missions.items import COMMAND_NAMES, MissionError, MissionItem, e7_to_deg
 from .errors import AckLost, LinkTimeout, MissionProtocolError, MissionTransferError, TimingError
 from .transport import Match, Vehicle
 

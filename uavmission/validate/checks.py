@@ -711,8 +711,8 @@ def planned_timeline(plan: ValidationPlan) -> FlightTimeline:
     path = plan.plan_dir / "timeline.csv"
     if path.is_file():
         return read_timeline_csv(path, plan)
-    from ..cost import paths_from_waypoints
-    from ..simulator import simulate
+    from ..planner.cost import paths_from_waypoints
+    from ..planner.simulator import simulate
 
     log.info("%s: missing; the planned timeline is re-simulated from plan.json", path)
     tracks = []

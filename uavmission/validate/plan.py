@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from ..export import PlanDirError, read_plan_json
+from ..missions.export import PlanDirError, read_plan_json
 from ..frame import EnuFrame, GeoPoint
-from ..mission import PROFILES, VehicleProfile
+from ..missions.items import PROFILES, VehicleProfile
 from .errors import ValidationInputError, ValidationWarning
 
 __all__ = ["Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan"]
@@ -205,7 +205,7 @@ class ValidationPlan:
     def terrain(self):
         """The scenario's terrain, rebuilt (``planner.build_terrain``)."""
         from ..errors import TerrainError
-        from ..planner import build_terrain
+        from ..planner.run import build_terrain
 
         sc = self.scenario()
         try:

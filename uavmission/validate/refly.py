@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..formats import MissionFile, MissionFileError, read_mission_file
+from ..missions.formats import MissionFile, MissionFileError, read_mission_file
 from ..frame import EnuFrame
-from ..mission import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
+from ..missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
                        first_difference)
 from .errors import MissionFilesDifferWarning, ValidationWarning
 from .plan import PlannedUav, ReflyModel, ValidationPlan

@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from ..frame import EnuFrame
-from ..output import TIMELINE_COLUMNS
+from ..planner.output import TIMELINE_COLUMNS
 from .errors import TimelineFileError, ValidationWarning
 from .plan import ValidationPlan
 

@@ -21,11 +21,11 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
-from .output import write_files_atomically
-from .plots import SEA_RGB, _terrain_rgb, _uav_color
+from ..planner.output import write_files_atomically
+from ..planner.plots import SEA_RGB, _terrain_rgb, _uav_color
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .validate import ValidationReport
+    from . import ValidationReport
 
 __all__ = ["plot_validation", "write_validation_png"]
 

@@ -12,11 +12,11 @@ import numpy as np
 
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
-from .errors import InfeasiblePlanWarning, TerrainError
+from ..errors import InfeasiblePlanWarning, TerrainError
 from .refine import Refinement, time_on_target
-from .scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
+from ..scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
 from .simulator import Timeline, min_separation_m, simulate
-from .terrain import SyntheticConstants, Terrain, geotiff_terrain, synthetic_terrain
+from ..terrain import SyntheticConstants, Terrain, geotiff_terrain, synthetic_terrain
 
 log = logging.getLogger(__name__)
 

@@ -20,9 +20,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import __version__
-from .errors import OutputError
-from .planner import Plan, mission_separation_m
+from .. import __version__
+from ..errors import OutputError
+from .run import Plan, mission_separation_m
 
 PLAN_SCHEMA = "uavmission.plan/1"
 TIMELINE_COLUMNS = ("t_s", "uav", "east_m", "north_m", "lat_deg", "lon_deg", "alt_m", "speed_m_s")
@@ -163,8 +163,8 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
     vehicle's limits) the rest is written and :class:`MissionError` raised."""
     from . import plots
 
-    from .export import mission_writers, options_from, formats_from
-    from .mission import MissionError
+    from ..missions.export import mission_writers, options_from, formats_from
+    from ..missions.items import MissionError
 
     doc = plan_document(plan)
     writers: dict[str, Callable[[Path], None]] = {}
@@ -185,7 +185,7 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
     old = _old_manifest(Path(out_dir))
     written = write_files_atomically(Path(out_dir), writers)
     # Mission files of an earlier run that this one did not rewrite are stale.
-    from .export import remove_stale
+    from ..missions.export import remove_stale
     remove_stale(Path(out_dir), old, set(writers))
     if mission_error is not None:
         raise MissionError(f"the plan was written to {out_dir}, its missions were not: {mission_error}; "

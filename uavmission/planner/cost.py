@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from .scenario import ResolvedScenario
-from .terrain import Terrain
+from ..scenario import ResolvedScenario
+from ..terrain import Terrain
 
 N_TERMS = 5
 

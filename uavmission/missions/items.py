@@ -27,7 +27,7 @@ from typing import Any, Iterable, Literal
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 # MAV_CMD
 NAV_WAYPOINT = 16

@@ -21,12 +21,12 @@ from typing import Any, Callable, Iterable
 import numpy as np
 from pydantic import ValidationError
 
-from .cost import paths_from_waypoints
-from .errors import InputError
+from ..planner.cost import paths_from_waypoints
+from ..errors import InputError
 from .formats import geojson_text, plan_text, waypoints_text
-from .mission import Mission, MissionError, MissionOptions, build_missions, profile
-from .output import PLAN_SCHEMA, write_files_atomically
-from .scenario import MissionSpec
+from .items import Mission, MissionError, MissionOptions, build_missions, profile
+from ..planner.output import PLAN_SCHEMA, write_files_atomically
+from ..scenario import MissionSpec
 
 log = logging.getLogger(__name__)
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
-from .mission import (AUTOPILOT_ARDUPILOTMEGA, AUTOPILOT_PX4, FRAME_MISSION, Mission, MissionItem)
+from ..errors import InputError
+from .items import (AUTOPILOT_ARDUPILOTMEGA, AUTOPILOT_PX4, FRAME_MISSION, Mission, MissionItem)
 
 WPL_HEADER = "QGC WPL 110"
 

@@ -23,7 +23,7 @@ from matplotlib.ticker import MaxNLocator
 
 if TYPE_CHECKING:  # pragma: no cover
     from .de import DEResult
-    from .planner import Plan
+    from .run import Plan
 
 __all__ = ["plot_map", "plot_convergence"]
 
