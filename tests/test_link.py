@@ -30,9 +30,9 @@ from mavlink_peers import (LossyUdpProxy, MavsdkAutopilot, PymavlinkVehicle, Veh
 from uavmission.cli.main import cli
 from uavmission.errors import InputError, UavMissionError
 from uavmission.missions.formats import read_mission_file, read_plan, read_waypoints
-from uavmission.link import (ConnectionStringError, LinkTimeout, ProtocolTiming, SerialDeviceError, parse_connection,
-                             parse_signing_key, passphrase_to_key)
-from uavmission.link.mission_protocol import MISSION_RESULT_NAMES, mission_result_message
+from uavmission.link import ProtocolTiming, parse_connection, parse_signing_key, passphrase_to_key
+from uavmission.errors import ConnectionStringError, LinkTimeout, SerialDeviceError
+from uavmission.link.mission_protocol import mission_result_message
 from uavmission.link.transport import Link, Match
 from uavmission.missions.items import first_difference
 from uavmission.planner.output import write_plan_dir
@@ -257,7 +257,6 @@ def test_every_mission_result_has_its_own_message():
         text = mission_result_message(code, 7, n_items=11)
         assert text.startswith("vehicle 7 ")
         assert mav.enums["MAV_MISSION_RESULT"][code].name in text
-        assert MISSION_RESULT_NAMES[code] == mav.enums["MAV_MISSION_RESULT"][code].name
         msgs[code] = text
     assert len(set(msgs.values())) == len(codes)
     assert "refused 11 items" in msgs[4]
@@ -764,7 +763,7 @@ def test_a_failed_first_link_does_not_hide_a_vehicle_on_the_second(case1):
 
 
 def test_open_closes_the_socket_when_the_first_heartbeat_fails(monkeypatch):
-    from uavmission.link.errors import LinkError
+    from uavmission.errors import LinkError
 
     def boom(self):
         raise LinkError("test: cannot send")

@@ -17,20 +17,18 @@ from .upload import link_options, make_timing, parse_link_args
 
 log = logging.getLogger("uavmission.cli.download")
 
-MAV_TYPE_FIXED_WING = 1
-
-
 def profile_for(info, name: str | None):
     """The vehicle profile to write the file with: ``--profile``, else the heartbeat's autopilot and type."""
-    from ..link.errors import SelectionError
+    from ..errors import SelectionError
+    from ..mavenums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, MAV_TYPE_FIXED_WING
     from ..missions.items import PROFILES, profile
 
     if name is not None:
         return profile(name)
     fixed = info.mav_type == MAV_TYPE_FIXED_WING
-    if info.autopilot == 3:
+    if info.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
         return profile("arduplane" if fixed else "arducopter")
-    if info.autopilot == 12:
+    if info.autopilot == MAV_AUTOPILOT_PX4:
         return profile("px4-fixedwing" if fixed else "px4-multicopter")
     raise SelectionError(f"vehicle {info.sysid} reports {info.autopilot_name} (MAV_AUTOPILOT {info.autopilot}), "
                          f"neither ArduPilot nor PX4; say how to write its mission with --profile "
@@ -39,7 +37,7 @@ def profile_for(info, name: str | None):
 
 def home_position(vehicle, timing):
     """HOME_POSITION (lat, lon, alt AMSL) asked for with MAV_CMD_REQUEST_MESSAGE, or None."""
-    from ..link.errors import LinkTimeout
+    from ..errors import LinkTimeout
     from ..link.transport import Match
 
     vehicle.drain()
@@ -113,7 +111,8 @@ def download_cmd(connect, signing_key, timeout_s, item_timeout_s, retries, attem
     from tqdm import tqdm
 
     from ..errors import UavMissionError
-    from ..missions.formats import MissionFileError, plan_text, waypoints_text
+    from ..missions.formats import plan_text, waypoints_text
+    from ..errors import MissionFileError
     from ..link.mission_protocol import download_mission
     from ..link.transport import LinkGroup
     from ..missions.items import Mission, profile

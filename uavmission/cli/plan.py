@@ -27,7 +27,7 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
     (see `uavmission export`) to the output directory."""
     from tqdm import tqdm
 
-    from ..missions.items import MissionError
+    from ..errors import MissionError
     from ..planner.output import summary, write_plan_dir
     from ..planner.cost import CoordinationProblem
     from ..planner.run import build_terrain, check_points, plan

@@ -29,7 +29,7 @@ def start_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries
     (MAV_CMD_MISSION_START); report each acknowledgement and the skew.
     No vehicle is started unless all are ready.  Arming and takeoff are
     not done here."""
-    from ..link.errors import FleetError
+    from ..errors import FleetError
     from ..link.fleet import load_plan_missions, start_fleet
     from ..link.transport import LinkGroup
 

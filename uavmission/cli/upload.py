@@ -111,7 +111,7 @@ def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retrie
     `uavmission export`) to the vehicles with the UAVs' system ids, all at
     once, and verify each by downloading it back.  Exit code 0 only if every
     vehicle holds exactly its planned mission."""
-    from ..link.errors import FleetError, FleetInputError, SigningKeyError
+    from ..errors import FleetError, FleetInputError, SigningKeyError
     from ..link.fleet import load_plan_missions, upload_fleet
     from ..link.transport import LinkGroup
 

@@ -89,7 +89,8 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
     input.
     """
     from ..planner.output import write_files_atomically
-    from ..validate import ReflyModel, Thresholds, ValidationInputError, format_table, validate_plan_dir
+    from ..validate import ReflyModel, Thresholds, format_table, validate_plan_dir
+    from ..errors import ValidationInputError
 
     setup_logging(verbose, quiet)
     _plain_warnings()

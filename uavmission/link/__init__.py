@@ -11,7 +11,7 @@
   MissionRaw (``--backend mavsdk``).
 """
 
-from .errors import (AckLost, CommandRejected, ConnectionStringError, FleetError, LinkError, LinkTimeout,  # noqa: F401
+from ..errors import (AckLost, CommandRejected, ConnectionStringError, FleetError, LinkError, LinkTimeout,  # noqa: F401
                      MissionProtocolError, MissionTransferError, SelectionError, SerialDeviceError, SigningKeyError,
                      TimingError, VehicleNotFound, VerificationError)
 from .fleet import FleetResult, StartResult, UavMission, load_plan_missions, start_fleet, upload_fleet  # noqa: F401

@@ -54,20 +54,16 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..errors import InputError, UavMissionError
+from ..mavenums import (MAV_CMD_DO_SET_MISSION_CURRENT, MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED,
+                        MAV_RESULT_IN_PROGRESS, enum_name)
 from ..missions.formats import read_mission_file
 from ..missions.items import MissionItem, first_difference
-from .errors import AckLost, CommandRejected, LinkTimeout, SelectionError, VerificationError
+from ..errors import AckLost, CommandRejected, LinkTimeout, SelectionError, VerificationError
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission
 from .transport import LinkGroup, Match, Vehicle
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-MAV_CMD_MISSION_START = 300
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_IN_PROGRESS = 5
-MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                    5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY"}
 DISCOVER_TIMEOUT_S = 5.0
 # How long a command may stay MAV_RESULT_IN_PROGRESS before it counts as unanswered.
 COMMAND_IN_PROGRESS_LIMIT_S = 30.0
@@ -95,7 +91,8 @@ class UavMission:
 
 def load_plan_missions(plan_dir: str | Path, *, only: Sequence[str] | None = None) -> list[UavMission]:
     """The missions of ``plan_dir`` (``only``: UAV names or system ids)."""
-    from ..missions.export import PlanDirError, read_plan_json  # here: export pulls in the optimiser (numba)
+    from ..missions.export import read_plan_json  # here: export pulls in the optimiser (numba)
+    from ..errors import PlanDirError
 
     plan_dir = Path(plan_dir)
     doc = read_plan_json(plan_dir)
@@ -312,7 +309,7 @@ class CommandOutcome:
 
     @property
     def result_name(self) -> str:
-        return MAV_RESULT_NAMES.get(self.result, str(self.result))
+        return enum_name("MAV_RESULT", self.result, strip_prefix=True)
 
 
 def command_long(vehicle: Vehicle, command: int, params: Sequence[float], *, timing: ProtocolTiming,

@@ -30,7 +30,7 @@ from typing import Sequence
 
 from ..errors import InputError, UavMissionError
 from ..missions.items import MissionItem, e7_to_deg, first_difference
-from .errors import LinkCancelled, LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
+from ..errors import LinkCancelled, LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
 from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult, run_all
 from .mission_protocol import ProtocolTiming
 from .transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, Endpoint

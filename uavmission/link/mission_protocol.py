@@ -60,25 +60,23 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from ..missions.items import COMMAND_NAMES, MissionError, MissionItem, e7_to_deg
-from .errors import AckLost, LinkTimeout, MissionProtocolError, MissionTransferError, TimingError
+from ..mavenums import (MAV_MISSION_ACCEPTED, MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_TYPE_FENCE,
+                        MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY, enum_name)
+from ..missions.items import MissionItem, command_name, e7_to_deg
+from ..errors import MissionError
+from ..errors import AckLost, LinkTimeout, MissionProtocolError, MissionTransferError, TimingError
 from .transport import Match, Vehicle
 
 log = logging.getLogger(__name__)
 
-MAV_MISSION_TYPE_MISSION = 0
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_OPERATION_CANCELLED = 15
-MISSION_TYPE_NAMES = {0: "mission", 1: "geofence", 2: "rally points"}
+MISSION_TYPE_NAMES = {MAV_MISSION_TYPE_MISSION: "mission", MAV_MISSION_TYPE_FENCE: "geofence",
+                      MAV_MISSION_TYPE_RALLY: "rally points"}
 
-MISSION_RESULT_NAMES = {
-    0: "MAV_MISSION_ACCEPTED", 1: "MAV_MISSION_ERROR", 2: "MAV_MISSION_UNSUPPORTED_FRAME",
-    3: "MAV_MISSION_UNSUPPORTED", 4: "MAV_MISSION_NO_SPACE", 5: "MAV_MISSION_INVALID",
-    6: "MAV_MISSION_INVALID_PARAM1", 7: "MAV_MISSION_INVALID_PARAM2", 8: "MAV_MISSION_INVALID_PARAM3",
-    9: "MAV_MISSION_INVALID_PARAM4", 10: "MAV_MISSION_INVALID_PARAM5_X", 11: "MAV_MISSION_INVALID_PARAM6_Y",
-    12: "MAV_MISSION_INVALID_PARAM7", 13: "MAV_MISSION_INVALID_SEQUENCE", 14: "MAV_MISSION_DENIED",
-    15: "MAV_MISSION_OPERATION_CANCELLED",
-}
+
+def mission_result_name(result: int) -> str:
+    """``MAV_MISSION_RESULT`` value → its name (``MAV_MISSION_DENIED``)."""
+    return enum_name("MAV_MISSION_RESULT", result)
+
 
 ProgressFn = Callable[[int, int], None]
 
@@ -139,7 +137,7 @@ def _item_label(items: Sequence[MissionItem], seq: int | None) -> str:
     if seq is None or not 0 <= seq < len(items):
         return ""
     it = items[seq]
-    return f" item {seq} ({COMMAND_NAMES.get(it.command, f'command {it.command}')}, frame {it.frame})"
+    return f" item {seq} ({command_name(it.command)}, frame {it.frame})"
 
 
 def mission_result_message(result: int, sysid: int, *, n_items: int | None = None,
@@ -150,7 +148,7 @@ def mission_result_message(result: int, sysid: int, *, n_items: int | None = Non
     ``seq``: the last item sent (most vehicles NACK the item they refuse);
     ``items``: the mission, to quote the refused value.
     """
-    name = MISSION_RESULT_NAMES.get(result, f"MAV_MISSION_RESULT {result}")
+    name = mission_result_name(result)
     v = f"vehicle {sysid}"
     where = _item_label(items, seq)
     n = n_items if n_items is not None else len(items)
@@ -359,7 +357,7 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
                 # vehicle that had finished may answer the stray copy with an
                 # error.  Whether the mission landed only a download can tell.
                 raise AckLost(f"vehicle {sysid}: after the last item ({n - 1}) was resent it answered "
-                              f"{MISSION_RESULT_NAMES.get(msg.type, msg.type)}; its ACCEPTED may have been lost",
+                              f"{mission_result_name(msg.type)}; its ACCEPTED may have been lost",
                               sysid=sysid, awaited="MISSION_ACK", timeout_s=time.monotonic() - t0)
             if msg.type == 13 and highest >= 0:
                 # A duplicated or late item reached the vehicle; it asks again for what it needs.
@@ -368,7 +366,7 @@ def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTim
                 continue
             raise MissionTransferError(
                 mission_result_message(msg.type, sysid, n_items=n, items=items, seq=highest if highest >= 0 else None),
-                sysid=sysid, result=msg.type, result_name=MISSION_RESULT_NAMES.get(msg.type, str(msg.type)))
+                sysid=sysid, result=msg.type, result_name=mission_result_name(msg.type))
         seq = msg.seq
         if not 0 <= seq < n:
             vehicle.send(vehicle.mav.mission_ack_encode(sysid, vehicle.compid, MAV_MISSION_OPERATION_CANCELLED,
@@ -426,7 +424,7 @@ def _download_once(vehicle: Vehicle, timing: ProtocolTiming, mission_type: int,
     resends += r
     if msg.get_type() == "MISSION_ACK":
         raise MissionTransferError(mission_result_message(msg.type, sysid, operation="download"), sysid=sysid,
-                                   result=msg.type, result_name=MISSION_RESULT_NAMES.get(msg.type, str(msg.type)))
+                                   result=msg.type, result_name=mission_result_name(msg.type))
     n = msg.count
     if progress:
         progress(0, n)
@@ -443,7 +441,7 @@ def _download_once(vehicle: Vehicle, timing: ProtocolTiming, mission_type: int,
         if got.get_type() == "MISSION_ACK":
             raise MissionTransferError(mission_result_message(got.type, sysid, seq=seq, operation="download"),
                                        sysid=sysid, result=got.type,
-                                       result_name=MISSION_RESULT_NAMES.get(got.type, str(got.type)))
+                                       result_name=mission_result_name(got.type))
         items.append(item_from_message(got))
         if progress:
             progress(seq + 1, n)
@@ -482,4 +480,4 @@ def clear_mission(vehicle: Vehicle, *, timing: ProtocolTiming = ProtocolTiming()
     if ack.type != MAV_MISSION_ACCEPTED:
         raise MissionTransferError(mission_result_message(ack.type, vehicle.sysid, operation="clear"),
                                    sysid=vehicle.sysid, result=ack.type,
-                                   result_name=MISSION_RESULT_NAMES.get(ack.type, str(ack.type)))
+                                   result_name=mission_result_name(ack.type))

@@ -34,7 +34,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from .errors import SigningKeyError
+from ..errors import SigningKeyError
 
 # Seconds between 1970-01-01 and 2015-01-01, the signing epoch.
 SIGNING_EPOCH_S = 1420070400

@@ -35,24 +35,24 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
-from .errors import (ConnectionStringError, LinkCancelled, LinkError, LinkTimeout, SerialDeviceError,
+from ..errors import (ConnectionStringError, LinkCancelled, LinkError, LinkTimeout, SerialDeviceError,
                      VehicleNotFound)
+from ..mavenums import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_GENERIC, MAV_AUTOPILOT_INVALID,
+                        MAV_AUTOPILOT_PX4, MAV_COMP_ID_GIMBAL, MAV_COMP_ID_MISSIONPLANNER, MAV_STATE_ACTIVE,
+                        MAV_TYPE_ADSB, MAV_TYPE_ANTENNA_TRACKER, MAV_TYPE_CAMERA, MAV_TYPE_CHARGING_STATION,
+                        MAV_TYPE_GCS, MAV_TYPE_GIMBAL, MAV_TYPE_ONBOARD_CONTROLLER)
 from .signing import LinkSigning, SigningKey, SigningStats
 
 log = logging.getLogger(__name__)
 
 GCS_SYSTEM_ID = 255
-GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+GCS_COMPONENT_ID = MAV_COMP_ID_MISSIONPLANNER
 DEFAULT_BAUD = 57600  # SiK telemetry radios
 HEARTBEAT_PERIOD_S = 1.0
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
 # Not vehicles, though they send HEARTBEATs (pymavlink's probably_vehicle_heartbeat and more).
-MAV_COMP_ID_GIMBAL = 154
-NOT_VEHICLE_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31})  # ANTENNA_TRACKER, GCS, ONBOARD_CONTROLLER, GIMBAL,
-# ADSB, CAMERA, CHARGING_STATION
-AUTOPILOT_NAMES = {0: "generic", 3: "ardupilot", 12: "px4"}
+NOT_VEHICLE_TYPES = frozenset({MAV_TYPE_ANTENNA_TRACKER, MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER, MAV_TYPE_GIMBAL,
+                               MAV_TYPE_ADSB, MAV_TYPE_CAMERA, MAV_TYPE_CHARGING_STATION})
+AUTOPILOT_NAMES = {MAV_AUTOPILOT_GENERIC: "generic", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV_AUTOPILOT_PX4: "px4"}
 
 CONNECTION_FORMS = ("udpin:HOST:PORT (listen)", "udpout:HOST:PORT (send to)", "tcp:HOST:PORT (connect)",
                     "tcpin:HOST:PORT (listen)", "a serial device with an optional baud rate, "

@@ -22,9 +22,10 @@ import numpy as np
 from pydantic import ValidationError
 
 from ..planner.cost import paths_from_waypoints
-from ..errors import InputError
+from ..errors import InputError, PlanDirError
 from .formats import geojson_text, plan_text, waypoints_text
-from .items import Mission, MissionError, MissionOptions, build_missions, profile
+from .items import Mission, MissionOptions, build_missions, profile
+from ..errors import MissionError
 from ..planner.output import PLAN_SCHEMA, write_files_atomically
 from ..scenario import MissionSpec
 
@@ -32,10 +33,6 @@ log = logging.getLogger(__name__)
 
 FORMATS = ("plan", "waypoints", "geojson")
 MANIFEST_SCHEMA = "uavmission.missions/1"
-
-
-class PlanDirError(InputError, ValueError):
-    """A plan directory is missing, or its ``plan.json`` is damaged."""
 
 
 def read_plan_json(plan_dir: str | Path) -> dict[str, Any]:

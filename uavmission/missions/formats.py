@@ -23,14 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, MissionFileError
 from .items import (AUTOPILOT_ARDUPILOTMEGA, AUTOPILOT_PX4, FRAME_MISSION, Mission, MissionItem)
 
 WPL_HEADER = "QGC WPL 110"
-
-
-class MissionFileError(InputError, ValueError):
-    """A mission file is missing, unreadable or malformed (names the file and the item)."""
 
 
 @dataclass(frozen=True)

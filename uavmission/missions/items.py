@@ -27,37 +27,34 @@ from typing import Any, Iterable, Literal
 
 import numpy as np
 
-from ..errors import InputError
+from .. import mavenums as mav
+from ..errors import MissionError
 
-# MAV_CMD
-NAV_WAYPOINT = 16
-NAV_LOITER_UNLIM = 17
-NAV_RETURN_TO_LAUNCH = 20
-NAV_TAKEOFF = 22
-DO_CHANGE_SPEED = 178
-# MAV_FRAME
-FRAME_GLOBAL = 0  # altitude above mean sea level
-FRAME_MISSION = 2  # a command without a position
-FRAME_GLOBAL_RELATIVE_ALT = 3  # altitude above home
+# Short names of the MAVLink numbers a mission uses (values from pymavlink, see mavenums).
+NAV_WAYPOINT = mav.MAV_CMD_NAV_WAYPOINT
+NAV_LOITER_UNLIM = mav.MAV_CMD_NAV_LOITER_UNLIM
+NAV_RETURN_TO_LAUNCH = mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
+NAV_TAKEOFF = mav.MAV_CMD_NAV_TAKEOFF
+DO_CHANGE_SPEED = mav.MAV_CMD_DO_CHANGE_SPEED
+FRAME_GLOBAL = mav.MAV_FRAME_GLOBAL  # altitude above mean sea level
+FRAME_MISSION = mav.MAV_FRAME_MISSION  # a command without a position
+FRAME_GLOBAL_RELATIVE_ALT = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT  # altitude above home
 # MAV_AUTOPILOT / MAV_TYPE (QGroundControl's firmwareType / vehicleType)
-AUTOPILOT_ARDUPILOTMEGA = 3
-AUTOPILOT_PX4 = 12
-TYPE_FIXED_WING = 1
-TYPE_QUADROTOR = 2
+AUTOPILOT_ARDUPILOTMEGA = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+AUTOPILOT_PX4 = mav.MAV_AUTOPILOT_PX4
+TYPE_FIXED_WING = mav.MAV_TYPE_FIXED_WING
+TYPE_QUADROTOR = mav.MAV_TYPE_QUADROTOR
 
-COMMAND_NAMES = {
-    NAV_WAYPOINT: "NAV_WAYPOINT", NAV_LOITER_UNLIM: "NAV_LOITER_UNLIM",
-    NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", NAV_TAKEOFF: "NAV_TAKEOFF",
-    DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
-}
+
+def command_name(command: int) -> str:
+    """``MAV_CMD_NAV_WAYPOINT`` → ``NAV_WAYPOINT`` (the number itself if unknown)."""
+    name = mav.enum_name("MAV_CMD", command, strip_prefix=True)
+    return str(command) if name.startswith("MAV_CMD ") else name
+
+
 ALT_FRAMES = {"rel": FRAME_GLOBAL_RELATIVE_ALT, "amsl": FRAME_GLOBAL}
 _NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 END_ACTIONS = ("loiter", "rtl", "none")
-
-
-class MissionError(InputError, ValueError):
-    """A mission cannot be built as asked (a speed outside the vehicle's
-    limits, an unknown profile, a damaged plan)."""
 
 
 def deg_to_e7(deg: float) -> int:
@@ -116,7 +113,7 @@ class MissionItem:
 
     @property
     def command_name(self) -> str:
-        return COMMAND_NAMES.get(self.command, str(self.command))
+        return command_name(self.command)
 
     def wire(self) -> tuple:
         """What MAVLink transmits of this item (floats as float32, lat/lon as

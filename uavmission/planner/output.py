@@ -164,7 +164,7 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
     from . import plots
 
     from ..missions.export import mission_writers, options_from, formats_from
-    from ..missions.items import MissionError
+    from ..errors import MissionError
 
     doc = plan_document(plan)
     writers: dict[str, Callable[[Path], None]] = {}

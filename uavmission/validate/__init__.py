@@ -57,7 +57,7 @@ from __future__ import annotations
 
 from .checks import (CHECKS, CheckResult, PairSeparation, UavReport, ValidationReport, Where, check_flight,
                      pair_separations, planned_timeline)
-from .errors import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, MissionFilesDifferWarning,
+from ..errors import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, MissionFilesDifferWarning,
                      TimelineFileError, TrackGapWarning, ValidationInputError, ValidationWarning)
 from .logs import Alignment, FlightLog, LogSystem, log_timeline, read_flight_log
 from .plan import PlannedUav, ReflyModel, Thresholds, ValidationPlan, load_plan

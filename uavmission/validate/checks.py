@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ._util import _polyline_distance
-from .errors import TrackGapWarning
+from ..errors import TrackGapWarning
 from .logs import Alignment
 from .plan import PlannedUav, Thresholds, ValidationPlan, _doc_num
 from .refly import MissionLegs

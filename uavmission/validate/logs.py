@@ -27,7 +27,7 @@ import numpy as np
 import pyproj
 
 from ._util import _polyline_distance, _utc
-from .errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, ValidationInputError
+from ..errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, ValidationInputError
 from .plan import PlannedUav, ValidationPlan
 from .timeline import FlightTimeline
 

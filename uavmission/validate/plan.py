@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from ..missions.export import PlanDirError, read_plan_json
+from ..missions.export import read_plan_json
+from ..errors import PlanDirError
 from ..frame import EnuFrame, GeoPoint
 from ..missions.items import PROFILES, VehicleProfile
-from .errors import ValidationInputError, ValidationWarning
+from ..errors import ValidationInputError, ValidationWarning
 
 __all__ = ["Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan"]
 

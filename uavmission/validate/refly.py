@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..missions.formats import MissionFile, MissionFileError, read_mission_file
+from ..missions.formats import MissionFile, read_mission_file
+from ..errors import MissionFileError
 from ..frame import EnuFrame
 from ..missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
                        first_difference)
-from .errors import MissionFilesDifferWarning, ValidationWarning
+from ..errors import MissionFilesDifferWarning, ValidationWarning
 from .plan import PlannedUav, ReflyModel, ValidationPlan
 from .timeline import FlightTimeline
 

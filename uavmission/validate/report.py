@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ._util import _utc
 from .checks import ValidationReport, check_flight
-from .errors import ValidationInputError
+from ..errors import ValidationInputError
 from .logs import log_timeline, read_flight_log
 from .plan import ReflyModel, Thresholds, load_plan
 from .refly import refly_plan

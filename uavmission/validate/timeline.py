@@ -20,7 +20,7 @@ import numpy as np
 
 from ..frame import EnuFrame
 from ..planner.output import TIMELINE_COLUMNS
-from .errors import TimelineFileError, ValidationWarning
+from ..errors import TimelineFileError, ValidationWarning
 from .plan import ValidationPlan
 
 __all__ = ["FlightTimeline", "read_timeline_csv"]
