@@ -24,7 +24,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from uavmission.cli.main import cli
-from uavmission.planner.run import build_terrain
+from uavmission.terrain import build_terrain
 from uavmission.scenario import load_scenario, resolve
 
 PLAN_FILES = {"plan.json", "timeline.csv", "map.png", "convergence.png", "mission.geojson",

@@ -4,20 +4,24 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from uavmission.planner.cost import CoordinationProblem
 from uavmission.planner.de import DifferentialEvolution, MaxGenerations
-from uavmission.planner.run import build_terrain, plan
+from uavmission.planner.run import plan
+from uavmission.terrain import build_terrain
 from uavmission.scenario import load_scenario, resolve
 from uavmission.planner.simulator import pair_separations, simulate
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
 
 @lru_cache(maxsize=None)
 def problem1() -> CoordinationProblem:
-    sc = resolve(load_scenario("missions/paper-case1.toml"))
+    sc = resolve(load_scenario(MISSIONS / "paper-case1.toml"))
     return CoordinationProblem(sc, build_terrain(sc))
 
 
@@ -77,6 +81,57 @@ def test_f5_is_eq10():
         assert t[4] == pytest.approx(np.sum((a.max() - a) / a.max()), rel=1e-12)
 
 
+def test_f1_f3_f5_of_hand_built_paths(write_scenario):
+    """Three UAVs on straight legs to a target at the origin, each number
+    worked out by hand (not by the code under test)."""
+    path = write_scenario(
+        "hand.toml",
+        ("east_m = -1083.0\nnorth_m = 1917.0", "east_m = 0.0\nnorth_m = 0.0"),  # target
+        ("start = { east_m = -4583.0, north_m = 2917.0 }", "start = { east_m = -4000.0, north_m = 0.0 }"),
+        ("start = { east_m = 3333.0, north_m = 2917.0 }", "start = { east_m = 3000.0, north_m = -4000.0 }"),
+        ("start = { east_m = 417.0, north_m = -1667.0 }", "start = { east_m = 0.0, north_m = 4000.0 }"),
+        ("speed_initial_m_s = 17.0", "speed_initial_m_s = 16.0"),  # uav2: v0 = vf = 16
+    )
+    sc = resolve(load_scenario(path))
+    P = CoordinationProblem(sc, build_terrain(sc))
+    assert (P.n_uav, P.n_free) == (3, 3)
+    np.testing.assert_array_equal(P.v0, [16.0, 16.0, 15.0])
+    np.testing.assert_array_equal(P.vf, [16.0, 16.0, 15.0])
+    # (seg_length_m, seg_angle_deg, speed_m_s); the first angle is absolute
+    # (CCW from east), the others relative to the previous segment.
+    x = np.array([
+        # uav1 from (-4000, 0) due east: 1000 m x 3, then 1000 m to the target, 16 m/s throughout.
+        [(1000.0, 0.0, 16.0), (1000.0, 0.0, 16.0), (1000.0, 0.0, 16.0)],
+        # uav2 from (3000, -4000) (a 3-4-5 triangle: 5000 m direct): north 2000 + 2000 m
+        # to (3000, 0), a left turn to west for 1000 m to (2000, 0), then 2000 m to the target.
+        [(2000.0, 90.0, 16.0), (2000.0, 0.0, 16.0), (1000.0, 90.0, 16.0)],
+        # uav3 from (0, 4000) due south: 1000 m x 3, then 1000 m; 15 -> 17 -> 15 -> 17 -> 15 m/s.
+        [(1000.0, -90.0, 17.0), (1000.0, 0.0, 15.0), (1000.0, 0.0, 17.0)],
+    ])
+    paths = P.decode(x.ravel())
+    np.testing.assert_allclose(paths.waypoints_m, [
+        [(-4000, 0), (-3000, 0), (-2000, 0), (-1000, 0), (0, 0)],
+        [(3000, -4000), (3000, -2000), (3000, 0), (2000, 0), (0, 0)],
+        [(0, 4000), (0, 3000), (0, 2000), (0, 1000), (0, 0)],
+    ], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(paths.leg_length_m, [[1000] * 4, [2000, 2000, 1000, 2000], [1000] * 4],
+                               rtol=0, atol=1e-9)
+    # Leg time T = 2 L / (v_a + v_b): uav1 4000 m / 16 m/s = 250 s; uav2 7000 / 16 = 437.5 s;
+    # uav3 four legs of 2 * 1000 / (15 + 17) = 62.5 s = 250 s (1000/15 + 1000/17 + ... would not be).
+    np.testing.assert_allclose(paths.arrival_s, [250.0, 437.5, 250.0], rtol=1e-12)
+
+    f1, _, f3, _, f5 = P.terms(x.reshape(1, -1))[0]
+    # f1 = sum of path length / direct distance - 1: 4000/4000 - 1 + 7000/5000 - 1 + 4000/4000 - 1.
+    assert f1 == pytest.approx(0.4, rel=1e-12)
+    # f3: the approach azimuths (last free waypoint - target) are 180 (uav1, from the west),
+    # 0 (uav2, from the east) and 90 degrees (uav3, from the north); in descending order
+    # 180, 90, 0 the gaps are 90, 90 and 180 degrees (0 to 180 - 360), against the uniform 120:
+    # (30 + 30 + 60 degrees) / 9 degrees (pi / 20) = 40 / 3.
+    assert f3 == pytest.approx(40.0 / 3.0, rel=1e-9)
+    # f5 = sum of (t_max - t_j) / t_max = 2 * (437.5 - 250) / 437.5 + 0 = 6 / 7.
+    assert f5 == pytest.approx(6.0 / 7.0, rel=1e-12)
+
+
 def test_batch_equals_one_by_one():
     P = problem1()
     X = random_population(P, 30, seed=7)
@@ -97,7 +152,7 @@ def test_f2_counts_samples_inside_obstacles():
 
 @lru_cache(maxsize=None)
 def problem(case: int) -> CoordinationProblem:
-    sc = resolve(load_scenario(f"missions/paper-case{case}.toml"))
+    sc = resolve(load_scenario(MISSIONS / f"paper-case{case}.toml"))
     return CoordinationProblem(sc, build_terrain(sc))
 
 
@@ -194,7 +249,7 @@ def test_de_validates_arguments(kw, msg):
 
 
 def test_plan_is_bit_identical_for_a_seed():
-    sc = resolve(load_scenario("missions/paper-case2.toml"))
+    sc = resolve(load_scenario(MISSIONS / "paper-case2.toml"))
     terrain = build_terrain(sc)
     p1 = plan(sc, seed=3, generations=40, terrain=terrain)
     p2 = plan(sc, seed=3, generations=40, terrain=terrain)
@@ -205,12 +260,25 @@ def test_plan_is_bit_identical_for_a_seed():
     assert not np.array_equal(p1.x, p3.x)
 
 
+@pytest.mark.slow
 def test_refinement_keeps_paths_and_feasibility():
-    p = plan(resolve(load_scenario("missions/paper-case1.toml")), seed=2)
-    raw = p.problem.decode(p.result.x)
+    p = plan(resolve(load_scenario(MISSIONS / "paper-case1.toml")), seed=2)
     assert p.refinement is not None and p.refinement.applied
     assert p.arrival_spread_pct < 1.0
     assert p.feasible
     # Only speeds changed for the individual that was refined: lengths within a path's bounds.
     assert np.all(p.paths.speeds_m_s >= 12.0 - 1e-9) and np.all(p.paths.speeds_m_s <= 20.0 + 1e-9)
-    assert raw.waypoints_m.shape == p.paths.waypoints_m.shape
+    # The refined individual is one of the final population (not necessarily
+    # the optimiser's best): the one with the same segment lengths and angles.
+    P = p.problem
+    shape = (P.n_uav, P.n_free, 3)
+    geometry = p.x.reshape(shape)[..., :2]
+    source = [x for x in p.result.population if np.array_equal(x.reshape(shape)[..., :2], geometry)]
+    assert source, "no individual of the final population has the plan's segment lengths and angles"
+    raw = P.decode(source[0])
+    np.testing.assert_allclose(p.paths.waypoints_m, raw.waypoints_m, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(p.paths.leg_length_m, raw.leg_length_m, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(p.paths.speeds_m_s[:, [0, -1]], raw.speeds_m_s[:, [0, -1]])  # start, target
+    # ...and the speeds did change, towards a common arrival.
+    assert not np.allclose(p.paths.speeds_m_s, raw.speeds_m_s)
+    assert np.ptp(p.paths.arrival_s) < np.ptp(raw.arrival_s)

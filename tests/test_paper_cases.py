@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from uavmission.planner.run import build_terrain, plan
+from uavmission.planner.run import plan
+from uavmission.terrain import build_terrain
 from uavmission.scenario import load_scenario, resolve
 from uavmission.planner.simulator import min_separation_m
 from uavmission.terrain import SyntheticConstants, synthetic_elevation_m
@@ -24,17 +25,8 @@ from uavmission.terrain import SyntheticConstants, synthetic_elevation_m
 CASES = [1, 2, 3, 4]
 SEEDS = range(10)
 
-
-@lru_cache(maxsize=None)
-def _scenario(case: int):
-    sc = resolve(load_scenario(f"missions/paper-case{case}.toml"))
-    return sc, build_terrain(sc)
-
-
-@lru_cache(maxsize=None)
-def _plan(case: int, seed: int):
-    sc, terrain = _scenario(case)
-    return plan(sc, seed=seed, terrain=terrain)
+# The plans come from paper_plans (conftest.py): paper_plans.plan(case, seed),
+# planned once per session and shared with the other modules.
 
 
 def uniform_deviation_deg(azimuths_deg: np.ndarray) -> float:
@@ -91,9 +83,10 @@ def assert_clear_of_terrain(p) -> None:
             f"{u.name} passes {clearance:.0f} m from solid ground (margin {sc.doc.flight.margin_m} m)"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
-def test_seed0_plan_is_feasible(case):
-    p = _plan(case, 0)
+def test_seed0_plan_is_feasible(paper_plans, case):
+    p = paper_plans.plan(case, 0)
     assert p.feasible
     assert_clear_of_terrain(p)
     assert p.terms[3] == 0.0
@@ -102,11 +95,11 @@ def test_seed0_plan_is_feasible(case):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
-def test_acceptance_all_seeds(case):
-    d_safe = _scenario(case)[0].doc.coordination.d_safe_m
+def test_acceptance_all_seeds(paper_plans, case):
+    d_safe = paper_plans.scenario(case)[0].doc.coordination.d_safe_m
     ff = []
     for seed in SEEDS:
-        p = _plan(case, seed)
+        p = paper_plans.plan(case, seed)
         label = f"case {case} seed {seed}"
         assert p.feasible, label
         assert_clear_of_terrain(p)

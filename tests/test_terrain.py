@@ -22,7 +22,6 @@ from uavmission.terrain import (SyntheticConstants, Terrain, eq20, geotiff_terra
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT_TIF = ROOT / "geo" / "islands-utm35n.tif"
 MISSION = ROOT / "missions" / "islands-geotiff.toml"
-SHARED_DEM = Path(__file__).resolve().parents[2] / "shared" / "data" / "dem"
 
 # paper-case1's island terrain
 K = SyntheticConstants(a=1.9, b=0.7, c=1.3, d=2.4, e=0.7, f=0.4, g=-0.8)
@@ -261,7 +260,7 @@ def test_project_geotiff_default_grid_covers_its_footprint():
 
 
 def test_mission_islands_geotiff_builds_the_same_terrain():
-    from uavmission.planner.run import build_terrain
+    from uavmission.terrain import build_terrain
     from uavmission.scenario import load_scenario, resolve
 
     sc = resolve(load_scenario(MISSION))
@@ -360,14 +359,13 @@ REAL = {
 
 
 @pytest.fixture(scope="module")
-def real_terrains():
-    if not SHARED_DEM.is_dir():
-        pytest.skip(f"shared DEMs not found at {SHARED_DEM}")
+def real_terrains(shared_data):
+    dem = shared_data("dem")
     out = {}
     for name, (origin, _, _) in REAL.items():
-        path = SHARED_DEM / name
+        path = dem / name
         if not path.is_file():
-            continue
+            continue  # _real() skips (or fails under CI) the tests of this one
         frame = EnuFrame(GeoPoint(*origin))
         with rasterio.open(path) as ds:
             band = ds.read(1, masked=True)
@@ -379,9 +377,8 @@ def real_terrains():
     return out
 
 
-def _real(real_terrains, name):
-    if name not in real_terrains:
-        pytest.skip(f"{SHARED_DEM / name} not found")
+def _real(real_terrains, shared_data, name):
+    shared_data("dem", name)  # skips, or fails under CI=true, if it is missing
     return real_terrains[name]
 
 
@@ -400,8 +397,8 @@ def test_real_dem_sources_are_what_the_tests_assume(real_terrains):
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
-def test_real_dem_loads_with_sea_as_zero(real_terrains, name):
-    t, frame, info = _real(real_terrains, name)
+def test_real_dem_loads_with_sea_as_zero(real_terrains, shared_data, name):
+    t, frame, info = _real(real_terrains, shared_data, name)
     z = t.elevation_m
     assert z.ndim == 2 and min(z.shape) > 100
     assert np.isfinite(z).all()
@@ -415,10 +412,10 @@ def test_real_dem_loads_with_sea_as_zero(real_terrains, name):
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
-def test_real_dem_known_land_and_sea_points(real_terrains, name):
-    t, frame, _ = _real(real_terrains, name)
+def test_real_dem_known_land_and_sea_points(real_terrains, shared_data, name):
+    t, frame, _ = _real(real_terrains, shared_data, name)
     _, land, sea = REAL[name]
-    with rasterio.open(SHARED_DEM / name) as ds:
+    with rasterio.open(shared_data("dem", name)) as ds:
         to_dem = Transformer.from_crs("EPSG:4326", ds.crs, always_xy=True)
         band = ds.read(1, masked=True)
         values = []

@@ -46,7 +46,7 @@ if str(ROOT) not in sys.path:
 
 from uavmission.planner.cost import CoordinationProblem  # noqa: E402
 from uavmission.planner.de import DifferentialEvolution  # noqa: E402
-from uavmission.planner.run import build_terrain  # noqa: E402
+from uavmission.terrain import build_terrain  # noqa: E402
 from uavmission.scenario import load_scenario, resolve  # noqa: E402
 
 POP = 50

@@ -22,6 +22,7 @@ from scipy import ndimage
 
 from .errors import TerrainError, TerrainWarning
 from .frame import EnuFrame
+from .scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,12 +97,24 @@ class Terrain:
         such a cell: the paper's "equivalent obstacle ground growing", which
         makes the point-mass UAV account for its size and track error.
         """
-        solid = self.elevation_m >= (alt_m - clearance_m)
+        solid = self.solid(alt_m, clearance_m)
         if margin_m <= 0 or not solid.any():
             return solid
-        # Distance from every free cell centre to the nearest solid cell centre.
-        dist = ndimage.distance_transform_edt(~solid, sampling=self.cell_m)
-        return dist <= margin_m
+        return self.clear_distance_m(alt_m, clearance_m) <= margin_m
+
+    def solid(self, alt_m: float, clearance_m: float) -> np.ndarray:
+        """Cells whose terrain reaches ``alt_m - clearance_m``, shape ``(ny, nx)`` bool."""
+        return self.elevation_m >= (alt_m - clearance_m)
+
+    def clear_distance_m(self, alt_m: float, clearance_m: float) -> np.ndarray:
+        """Distance (m, centre to centre) from every cell to the nearest solid
+        cell (:meth:`solid`), shape ``(ny, nx)``; 0 on solid cells, ``inf``
+        everywhere when nothing is solid.  The one distance transform behind
+        the planner's grown obstacles and ``validate``'s terrain clearance."""
+        solid = self.solid(alt_m, clearance_m)
+        if not solid.any():
+            return np.full(solid.shape, np.inf)
+        return ndimage.distance_transform_edt(~solid, sampling=self.cell_m)
 
 
 @dataclass(frozen=True)
@@ -261,3 +274,22 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
     if np.all(elev <= 0.0):
         warnings.warn(f"{path}: no land above sea level inside the ENU extent", TerrainWarning, stacklevel=2)
     return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path))
+
+
+def build_terrain(sc: ResolvedScenario) -> Terrain:
+    """The scenario's terrain on its ENU grid."""
+    spec = sc.doc.terrain
+    if isinstance(spec, SyntheticTerrainSpec):
+        return synthetic_terrain(
+            constants=SyntheticConstants(**spec.constants.model_dump()), side_m=spec.side_m,
+            cells=spec.cells, domain=spec.domain, sea_level=spec.sea_level,
+            height_scale_m=spec.height_scale_m,
+        )
+    assert isinstance(spec, GeoTiffTerrainSpec)
+    path = sc.geotiff_path()
+    if not path.is_file():
+        raise TerrainError(f"{sc.loaded.label}: terrain.path = {spec.path!r}: no such GeoTIFF file ({path})")
+    try:
+        return geotiff_terrain(path, sc.frame, cell_m=spec.cell_m, extent_m=spec.extent_m)
+    except TerrainError as exc:
+        raise TerrainError(f"{sc.loaded.label}: terrain.path: {exc}") from None

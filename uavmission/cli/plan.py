@@ -30,7 +30,8 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
     from ..errors import MissionError
     from ..planner.output import summary, write_plan_dir
     from ..planner.cost import CoordinationProblem
-    from ..planner.run import build_terrain, check_points, plan
+    from ..planner.run import check_points, plan
+    from ..terrain import build_terrain
     from ..scenario import load_scenario, resolve
 
     setup_logging(verbose, quiet)

@@ -88,7 +88,7 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
     Exit codes: 0 every check passes, 3 a check fails, 1 runtime error, 2 bad
     input.
     """
-    from ..planner.output import write_files_atomically
+    from ..atomic import write_files_atomically
     from ..validate import ReflyModel, Thresholds, format_table, validate_plan_dir
     from ..errors import ValidationInputError
 

@@ -26,7 +26,8 @@ from ..errors import InputError, PlanDirError
 from .formats import geojson_text, plan_text, waypoints_text
 from .items import Mission, MissionOptions, build_missions, profile
 from ..errors import MissionError
-from ..planner.output import PLAN_SCHEMA, write_files_atomically
+from ..atomic import write_files_atomically
+from ..planner.output import PLAN_SCHEMA
 from ..scenario import MissionSpec
 
 log = logging.getLogger(__name__)

@@ -12,16 +12,13 @@ import csv
 import io
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from .. import __version__
-from ..errors import OutputError
+from ..atomic import write_files_atomically
 from .run import Plan, mission_separation_m
 
 PLAN_SCHEMA = "uavmission.plan/1"
@@ -198,34 +195,3 @@ def _old_manifest(out_dir: Path) -> Any:
         return json.loads((out_dir / "plan.json").read_text(encoding="utf-8")).get("missions")
     except (OSError, ValueError, AttributeError):
         return None
-
-
-def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Render every file into a staging directory, then move them into ``out_dir``."""
-    out_dir = Path(out_dir)
-    parent = out_dir.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        if out_dir.exists() and not out_dir.is_dir():
-            raise OutputError(f"{out_dir}: exists and is not a directory")
-        stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
-    except OutputError:
-        raise
-    except OSError as exc:
-        raise OutputError(f"{out_dir}: cannot create the output directory: {exc}") from None
-    try:
-        for name, write in writers.items():
-            write(stage / name)
-        if not out_dir.exists():
-            os.rename(stage, out_dir)  # the whole directory appears at once
-        else:
-            for name in writers:
-                os.replace(stage / name, out_dir / name)
-            shutil.rmtree(stage, ignore_errors=True)
-    except OSError as exc:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise OutputError(f"{out_dir}: cannot write outputs: {exc}") from None
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    return [out_dir / name for name in writers]

@@ -12,32 +12,13 @@ import numpy as np
 
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
-from ..errors import InfeasiblePlanWarning, TerrainError
+from ..errors import InfeasiblePlanWarning
 from .refine import Refinement, time_on_target
-from ..scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
+from ..scenario import ResolvedScenario
 from .simulator import Timeline, min_separation_m, simulate
-from ..terrain import SyntheticConstants, Terrain, geotiff_terrain, synthetic_terrain
+from ..terrain import Terrain, build_terrain
 
 log = logging.getLogger(__name__)
-
-
-def build_terrain(sc: ResolvedScenario) -> Terrain:
-    """The scenario's terrain on its ENU grid."""
-    spec = sc.doc.terrain
-    if isinstance(spec, SyntheticTerrainSpec):
-        return synthetic_terrain(
-            constants=SyntheticConstants(**spec.constants.model_dump()), side_m=spec.side_m,
-            cells=spec.cells, domain=spec.domain, sea_level=spec.sea_level,
-            height_scale_m=spec.height_scale_m,
-        )
-    assert isinstance(spec, GeoTiffTerrainSpec)
-    path = sc.geotiff_path()
-    if not path.is_file():
-        raise TerrainError(f"{sc.loaded.label}: terrain.path = {spec.path!r}: no such GeoTIFF file ({path})")
-    try:
-        return geotiff_terrain(path, sc.frame, cell_m=spec.cell_m, extent_m=spec.extent_m)
-    except TerrainError as exc:
-        raise TerrainError(f"{sc.loaded.label}: terrain.path: {exc}") from None
 
 
 def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationProblem) -> None:

@@ -206,7 +206,7 @@ class ValidationPlan:
     def terrain(self):
         """The scenario's terrain, rebuilt (``planner.build_terrain``)."""
         from ..errors import TerrainError
-        from ..planner.run import build_terrain
+        from ..terrain import build_terrain
 
         sc = self.scenario()
         try:

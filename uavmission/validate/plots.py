@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
-from ..planner.output import write_files_atomically
+from ..atomic import write_files_atomically
 from ..planner.plots import SEA_RGB, _terrain_rgb, _uav_color
 
 if TYPE_CHECKING:  # pragma: no cover
