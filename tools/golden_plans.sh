@@ -2,7 +2,8 @@
 # Plans the paper cases 1-4 x seeds 0-2 and exports them for every vehicle profile into DIR,
 # then prints one sha256 per file, so two trees can be compared bit for bit:
 #   tools/golden_plans.sh /tmp/before > before.txt; ...; tools/golden_plans.sh /tmp/after > after.txt
-# plan.json records the scenario's absolute path, so run both from the same checkout path.
+# plan.json records the scenario's absolute path, so run both from the same checkout path; its
+# summary.optimizer_s (wall time) is left out of the hash.
 set -euo pipefail
 out=${1:?usage: golden_plans.sh DIR}
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -15,4 +16,11 @@ for c in 1 2 3 4; do
     done
   done
 done
-cd "$out" && find . -type f ! -name '*.png' | sort | xargs sha256sum
+cd "$out"
+for f in $(find . -type f ! -name '*.png' | sort); do
+  if [ "$(basename "$f")" = plan.json ]; then
+    printf '%s  %s\n' "$(python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["summary"].pop("optimizer_s",None); print(json.dumps(d,sort_keys=True))' "$f" | sha256sum | cut -d' ' -f1)" "$f"
+  else
+    sha256sum "$f"
+  fi
+done

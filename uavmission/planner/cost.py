@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
+from ..flight import Flight, ramp_times_s
 from ..scenario import ResolvedScenario
 from ..terrain import Terrain
 
@@ -53,20 +54,19 @@ class Paths:
     def length_m(self) -> np.ndarray:
         return self.leg_length_m.sum(axis=1)
 
+    def flights(self) -> list[Flight]:
+        """Each UAV's :class:`~uavmission.flight.Flight` (the ramp law)."""
+        return [Flight.ramp(self.waypoints_m[j], self.speeds_m_s[j],
+                            timing=(self.leg_length_m[j], self.leg_duration_s[j], self.t_s[j]))
+                for j in range(self.speeds_m_s.shape[0])]
+
 
 def paths_from_waypoints(waypoints_m: np.ndarray, speeds_m_s: np.ndarray) -> Paths:
-    """Leg timing of given waypoints/speeds, as the simulator flies them."""
+    """Leg timing of waypoints ``(n_uav, n_wp, 2)`` and speeds ``(n_uav, n_wp)``, by the flight model."""
     wp = np.ascontiguousarray(waypoints_m, dtype=np.float64)
     v = np.ascontiguousarray(speeds_m_s, dtype=np.float64)
-    n_uav, n_wp = v.shape
-    seg_len = np.empty((n_uav, n_wp - 1))
-    seg_dur = np.empty_like(seg_len)
-    seg_acc = np.empty_like(seg_len)
-    t_start = np.empty_like(seg_len)
-    arrival = np.empty(n_uav)
-    _kernels.leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
-    t = np.concatenate([t_start, arrival[:, None]], axis=1)
-    return Paths(wp, v, t, seg_len, seg_dur)
+    L, T, t = ramp_times_s(wp, v)
+    return Paths(wp, v, t, L, T)
 
 
 class CoordinationProblem:

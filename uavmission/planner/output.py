@@ -8,8 +8,6 @@ atomically (``os.replace``).  Nothing half-written is left behind.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from pathlib import Path
@@ -22,7 +20,6 @@ from ..atomic import write_files_atomically
 from .run import Plan, mission_separation_m
 
 PLAN_SCHEMA = "uavmission.plan/1"
-TIMELINE_COLUMNS = ("t_s", "uav", "east_m", "north_m", "lat_deg", "lon_deg", "alt_m", "speed_m_s")
 
 
 def _f(x: float, nd: int = 6) -> float | None:
@@ -139,18 +136,7 @@ def plan_document(plan: Plan) -> dict[str, Any]:
 
 def timeline_csv(plan: Plan) -> str:
     """``timeline.csv`` text: one row per UAV per time step (and at arrival)."""
-    tl = plan.timeline
-    sc = plan.scenario
-    lat, lon = sc.frame.horizontal_to_geodetic(tl.east_m, tl.north_m)
-    alt = sc.alt_m[tl.uav]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(TIMELINE_COLUMNS)
-    names = tl.names
-    for i in range(len(tl)):
-        w.writerow((f"{tl.t_s[i]:.3f}", names[tl.uav[i]], f"{tl.east_m[i]:.3f}", f"{tl.north_m[i]:.3f}",
-                    f"{lat[i]:.9f}", f"{lon[i]:.9f}", f"{alt[i]:.2f}", f"{tl.speed_m_s[i]:.4f}"))
-    return buf.getvalue()
+    return plan.timeline.with_geodetic(plan.scenario.frame, plan.scenario.alt_m).csv_text()
 
 
 def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, missions: bool = True) -> list[Path]:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..flight import ramp_durations_s
 from .cost import CoordinationProblem
 
 
@@ -37,7 +38,7 @@ class Refinement:
 
 def _arrival(L: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Arrival times: ``L (..., n_leg)``, ``v (..., n_leg + 1)`` → ``(...)``."""
-    return (2.0 * L / (v[..., :-1] + v[..., 1:])).sum(axis=-1)
+    return ramp_durations_s(L, v).sum(axis=-1)
 
 
 def _speeds(c, alpha, vmin, vmax):

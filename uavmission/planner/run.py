@@ -77,7 +77,8 @@ class Plan:
 
     @property
     def min_separation_m(self) -> float:
-        return min_separation_m(self.timeline, self.scenario.target_m, self.scenario.terminal_radius_m)
+        return min_separation_m(self.timeline, self.scenario.target_m, self.scenario.terminal_radius_m,
+                                self.problem.dt_s)
 
     @property
     def approach_deg(self) -> np.ndarray:
@@ -96,7 +97,7 @@ def mission_separation_m(problem: CoordinationProblem, x: np.ndarray) -> float:
     missions command) instead of the planned linear speed ramp."""
     tl = simulate(problem.decode(x), problem.dt_s, tuple(str(j) for j in range(problem.n_uav)),
                   mission_speeds=True)
-    return min_separation_m(tl, problem.target, problem.terminal_radius_m)
+    return min_separation_m(tl, problem.target, problem.terminal_radius_m, problem.dt_s)
 
 
 def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50):
