@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple
 
 import pytest
 
-from uavmission.planner.output import write_plan_dir
+from uavmission.pipeline import write_plan_dir
 from uavmission.planner.run import plan
 from uavmission.terrain import build_terrain
 from uavmission.scenario import load_scenario, resolve

@@ -170,7 +170,7 @@ def test_f4_agrees_with_the_timeline(case):
     for x, t in zip(X, T):
         tl = simulate(P.decode(x), P.dt_s, ("a", "b", "c"))
         bad_t = set()
-        for ps in pair_separations(tl, P.target, P.terminal_radius_m):
+        for ps in pair_separations(tl, P.target, P.terminal_radius_m, P.dt_s):
             bad_t |= set(np.round(ps.t_s[(ps.distance_m < P.d_safe_m) & ~ps.exempt], 6))
         assert t[3] == len(bad_t)
         nonzero += t[3] > 0

@@ -20,27 +20,18 @@ from uavmission.cli.main import cli
 from uavmission.missions.export import export_plan_dir
 from uavmission.missions.formats import read_plan, read_waypoints
 from uavmission.frame import EnuFrame, GeoPoint
-from uavmission.missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM,
-                                NAV_WAYPOINT, PROFILES, as_float32, deg_to_e7, e7_to_deg)
-from uavmission.planner.output import write_plan_dir
+from uavmission.missions.items import DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM, NAV_WAYPOINT, as_float32, deg_to_e7, e7_to_deg
+from uavmission.missions.profiles import PROFILES
+from uavmission.pipeline import write_plan_dir
 from uavmission.planner.run import plan
 from uavmission.scenario import load_scenario, resolve
 
 CASES = (1, 2, 3, 4)
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
-
-@pytest.fixture(scope="module")
-def paper_plans(tmp_path_factory):
-    """Each paper case planned at its own settings (seed 0), written with its
-    missions (arduplane, the scenario default)."""
-    out = {}
-    for c in CASES:
-        sc = resolve(load_scenario(f"missions/paper-case{c}.toml"))
-        p = plan(sc)
-        d = tmp_path_factory.mktemp(f"case{c}")
-        write_plan_dir(p, d, images=False)
-        out[c] = (p, d)
-    return out
+# paper_plans (conftest.py): each paper case planned at its own settings
+# (seed 0), written with its missions (arduplane, the scenario default);
+# ``p, d = paper_plans[case]``.
 
 
 @pytest.fixture(scope="module")
@@ -67,15 +58,16 @@ def mavsdk_system():
 
 
 def mission_of(plan_dir: Path, uav: str) -> list:
-    from uavmission.missions.export import read_plan_json
-    from uavmission.missions.items import MissionOptions, build_missions, profile
+    from uavmission.missions.build import build_missions
+    from uavmission.missions.profiles import MissionOptions, profile
+    from uavmission.plandir import load_plan_doc
 
-    doc = read_plan_json(plan_dir)
-    man = doc["missions"]
-    opts = MissionOptions(profile=profile(man["profile"]["name"]).with_overrides(
-        speed_min_m_s=man["profile"]["speed_min_m_s"], speed_max_m_s=man["profile"]["speed_max_m_s"]),
-        alt_frame=man["alt_frame"], end_action=man["end_action"], takeoff=man["takeoff"],
-        target_layer_m=man["target_layer_m"])
+    doc = load_plan_doc(plan_dir)
+    man = doc.missions
+    opts = MissionOptions(profile=profile(man.profile.name).with_overrides(
+        speed_min_m_s=man.profile.speed_min_m_s, speed_max_m_s=man.profile.speed_max_m_s),
+        alt_frame=man.alt_frame, end_action=man.end_action, takeoff=man.takeoff,
+        target_layer_m=man.target_layer_m)
     return {m.uav: m for m in build_missions(doc, opts)}[uav]
 
 
@@ -309,10 +301,10 @@ def test_reexport_replaces_files_and_drops_formats_not_asked_for(paper_plans, tm
     ("bad-json", "not valid JSON"),
     ("schema", "expected 'uavmission.plan/1'"),
     ("edited-time", "the plan was edited or damaged"),
-    ("bad-home-alt", "home_alt_m = 'abc' is not a finite number"),
-    ("bad-target", "target needs numeric lat_deg and lon_deg"),
+    ("bad-home-alt", "uavs[0].home_alt_m = 'abc': expected a finite number"),
+    ("bad-target", "target.lat_deg = 'x': expected a finite number"),
     ("bad-mission-key", "scenario.resolved.mission.target_layer_m"),
-    ("path-in-name", "name = '../evil'"),
+    ("path-in-name", "uavs[1].name = '../evil'"),
     ("duplicate-name", "name 'uav1' repeats uavs[0]"),
 ])
 def test_a_missing_or_damaged_plan_directory_exits_2(paper_plans, tmp_path, damage, message):
@@ -396,7 +388,7 @@ def test_takeoff_comes_first_and_shifts_the_coordinated_start(paper_plans, tmp_p
 
 @pytest.mark.filterwarnings("ignore::uavmission.errors.InfeasiblePlanWarning")
 def test_layers_at_the_target_stay_apart_when_uavs_fly_at_different_altitudes(tmp_path):
-    text = Path("missions/paper-case1.toml").read_text()
+    text = (MISSIONS / "paper-case1.toml").read_text()
     text = text.replace('name = "uav1"', 'name = "uav1"\nalt_m = 100.0', 1).replace(
         'name = "uav2"', 'name = "uav2"\nalt_m = 80.0', 1)
     assert text.count("alt_m = 100.0") == 1 and text.count("alt_m = 80.0") == 1
@@ -428,7 +420,7 @@ def test_scenario_overrides_belong_to_the_scenario_vehicle(tmp_path, case1_text)
     (lambda items: items[2]["params"].__setitem__(4, 95.0), "latitude 95.0 is not valid"),
 ])
 def test_a_plan_file_with_a_bad_position_is_refused(paper_plans, tmp_path, edit, message):
-    from uavmission.missions.formats import MissionFileError
+    from uavmission.errors import MissionFileError
 
     _, d = paper_plans[1]
     doc = json.loads((d / "uav1.plan").read_text())
@@ -440,7 +432,7 @@ def test_a_plan_file_with_a_bad_position_is_refused(paper_plans, tmp_path, edit,
 
 
 def test_a_waypoints_file_with_nan_position_is_refused(paper_plans, tmp_path):
-    from uavmission.missions.formats import MissionFileError
+    from uavmission.errors import MissionFileError
 
     _, d = paper_plans[1]
     lines = (d / "uav1.waypoints").read_text().splitlines()
@@ -453,18 +445,15 @@ def test_a_waypoints_file_with_nan_position_is_refused(paper_plans, tmp_path):
         read_waypoints(path)
 
 
-SHARED_MISSIONS = Path(__file__).resolve().parents[2] / "shared" / "data" / "missions"
-
-
-@pytest.mark.skipif(not SHARED_MISSIONS.is_dir(), reason=f"shared mission files not found at {SHARED_MISSIONS}")
-def test_real_mission_files_from_qgc_and_mission_planner_are_read():
+def test_real_mission_files_from_qgc_and_mission_planner_are_read(shared_data):
     """Files QGroundControl, Mission Planner and ArduPilot wrote: the simple
     ones parse item for item as pymavlink reads them; a survey (complex
     item) is refused with a message that says so."""
-    from uavmission.missions.formats import MissionFileError
+    from uavmission.errors import MissionFileError
 
-    plans = sorted(SHARED_MISSIONS.rglob("*.plan"))
-    wpls = [p for p in SHARED_MISSIONS.rglob("*") if p.suffix in (".waypoints", ".txt")]
+    shared_missions = shared_data("missions")  # ../shared/data/missions
+    plans = sorted(shared_missions.rglob("*.plan"))
+    wpls = [p for p in shared_missions.rglob("*") if p.suffix in (".waypoints", ".txt")]
     assert plans and wpls
     for p in wpls:
         mf = read_waypoints(p)

@@ -35,7 +35,7 @@ from uavmission.errors import ConnectionStringError, LinkTimeout, SerialDeviceEr
 from uavmission.link.mission_protocol import mission_result_message
 from uavmission.link.transport import Link, Match
 from uavmission.missions.items import first_difference
-from uavmission.planner.output import write_plan_dir
+from uavmission.pipeline import write_plan_dir
 from uavmission.planner.run import plan
 from uavmission.scenario import load_scenario, resolve
 
@@ -80,24 +80,13 @@ def mavsdk_autopilots(urls: list[str], first_sysid: int = 1):
         yield [stack.enter_context(MavsdkAutopilot(first_sysid + k, url)) for k, url in enumerate(urls)]
 
 
-@pytest.fixture(scope="module")
-def paper_plans(tmp_path_factory) -> dict[int, Path]:
-    """Plan directories of the four paper cases (full runs, ~1 s each)."""
-    out = {}
-    for k in (1, 2, 3, 4):
-        sc = resolve(load_scenario(MISSIONS / f"paper-case{k}.toml"))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            p = plan(sc)
-        d = tmp_path_factory.mktemp(f"paper-case{k}") / "plan"
-        write_plan_dir(p, d, images=False)
-        out[k] = d
-    return out
+# paper_plans (conftest.py): the four paper cases planned once per session
+# (full runs, ~1 s each); ``paper_plans[k].dir`` is a plan directory.
 
 
 @pytest.fixture
 def case1(paper_plans) -> Path:
-    return paper_plans[1]
+    return paper_plans[1].dir
 
 
 def udp_trio():
@@ -115,7 +104,7 @@ def test_paper_cases_land_on_three_autopilots_over_one_link(paper_plans):
     so does what each MAVSDK autopilot stored."""
     port = free_udp_port()
     with mavsdk_autopilots([f"udpout://{LOCAL}:{port}"] * 3) as peers:
-        for k, plan_dir in paper_plans.items():  # the k-th upload to each vehicle
+        for k, (_, plan_dir) in paper_plans.items():  # the k-th upload to each vehicle
             r = invoke("upload", plan_dir, "--connect", f"udpin:{LOCAL}:{port}", "--json")
             assert_exit(r, 0)
             out = as_json(r)
@@ -472,8 +461,8 @@ def test_start_sets_the_first_coordinated_item_and_starts_all_together(case1):
 def test_start_refuses_when_a_vehicle_holds_another_mission(paper_plans):
     trio, connect = udp_trio()
     with trio as peers:
-        assert_exit(invoke("upload", paper_plans[1], *connect, "-q"), 0)
-        r = invoke("start", paper_plans[2], *connect, "--json")
+        assert_exit(invoke("upload", paper_plans[1].dir, *connect, "-q"), 0)
+        r = invoke("start", paper_plans[2].dir, *connect, "--json")
         assert_exit(r, 1)
         out = as_json(r)
         assert not out["commanded"]
@@ -539,7 +528,7 @@ def test_plan_dir_without_missions_is_exit_2(paper_plans, tmp_path):
     r = invoke("upload", tmp_path / "nothing-here", "--connect", "udpout:127.0.0.1:14550")
     assert_exit(r, 2)
     assert "no such plan directory" in r.stderr
-    r = invoke("upload", paper_plans[1], "--connect", "udpout:127.0.0.1:14550", "--only", "uav9")
+    r = invoke("upload", paper_plans[1].dir, "--connect", "udpout:127.0.0.1:14550", "--only", "uav9")
     assert_exit(r, 2)
     assert "--only uav9: no such UAV" in r.stderr and "uav1 (sysid 1)" in r.stderr
 
@@ -816,7 +805,7 @@ def test_manifest_files_not_an_object_is_exit_2(case1, tmp_path):
     (d / "plan.json").write_text(json.dumps(doc))
     r = invoke("upload", d, "--connect", "udpout:127.0.0.1:14550")
     assert_exit(r, 2)
-    assert "files = 'uav2.plan'; must be an object" in r.stderr
+    assert "missions.uavs[1].files = 'uav2.plan': expected an object" in r.stderr
 
 
 def test_a_bad_mission_in_a_row_is_bad_input(case1):

@@ -104,7 +104,7 @@ def test_acceptance_all_seeds(paper_plans, case):
         assert p.feasible, label
         assert_clear_of_terrain(p)
         assert p.terms[3] == 0.0, label
-        sep = min_separation_m(p.timeline, p.scenario.target_m, p.scenario.terminal_radius_m)
+        sep = min_separation_m(p.timeline, p.scenario.target_m, p.scenario.terminal_radius_m, p.problem.dt_s)
         assert sep >= d_safe, f"{label}: {sep:.0f} m < d_safe outside the terminal zone"
         assert p.arrival_spread_pct < 1.0, f"{label}: arrival spread {p.arrival_spread_pct:.2f} %"
         if case in (1, 2, 3):

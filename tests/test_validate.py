@@ -20,16 +20,15 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uavmission.cli.main import cli
-from uavmission.planner.output import TIMELINE_COLUMNS, write_plan_dir
+from uavmission.flight import TIMELINE_COLUMNS
+from uavmission.pipeline import write_plan_dir
 from uavmission.planner.run import plan as run_plan
 from uavmission.scenario import load_scenario, resolve
-from uavmission.validate import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning,
-                                 MissionFilesDifferWarning, ReflyModel, Thresholds, TimelineFileError,
-                                 TrackGapWarning, load_plan, read_flight_log, refly_plan, validate_plan_dir)
+from uavmission.validate import ReflyModel, Thresholds, load_plan, read_flight_log, refly_plan, validate_plan_dir
+from uavmission.errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, MissionFilesDifferWarning, TimelineFileError, TrackGapWarning
 
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "missions"
-LOGS = REPO.parent / "shared" / "data" / "logs"
 REAL_LOGS = ("flight.tlog", "flight_logs.tlog", "vtol.tlog", "test.BIN", "sample_px4_events.ulg")
 ISLAND = (-4000.0, -500.0)  # on the big western island of the paper's terrain (see test_cli.py)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -49,25 +48,15 @@ def assert_input_error(r: Result, *fragments: str) -> str:
     return r.stderr
 
 
-@pytest.fixture(scope="session")
-def paper_plans(tmp_path_factory) -> dict[int, Path]:
-    """Plan directories of the paper's four cases (their own seeds), with missions."""
-    root = tmp_path_factory.mktemp("paper")
-    out = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for case in (1, 2, 3, 4):
-            sc = resolve(load_scenario(MISSIONS / f"paper-case{case}.toml"))
-            write_plan_dir(run_plan(sc), root / f"case{case}", images=False)
-            out[case] = root / f"case{case}"
-    return out
+# paper_plans (conftest.py): the paper's four cases (their own seeds), planned
+# once per session; ``paper_plans[case].dir`` is the plan directory, with missions.
 
 
 @pytest.fixture
 def case1(paper_plans, tmp_path) -> Path:
     """A copy of paper case 1's plan directory, free to edit."""
     dst = tmp_path / "case1"
-    shutil.copytree(paper_plans[1], dst)
+    shutil.copytree(paper_plans[1].dir, dst)
     return dst
 
 
@@ -193,7 +182,7 @@ def case1_tlog(case1, tmp_path) -> Path:
 
 @pytest.mark.parametrize("case", [1, 2, 3, 4])
 def test_unmodified_paper_missions_pass(paper_plans, case):
-    r = invoke(paper_plans[case], "--json", "--no-plot")
+    r = invoke(paper_plans[case].dir, "--json", "--no-plot")
     doc = json_report(r)
     assert [c for c in doc["failed"]] == []
     assert r.exit_code == 0, r.output
@@ -207,7 +196,7 @@ def test_unmodified_paper_missions_pass(paper_plans, case):
 @pytest.mark.parametrize("case", [1, 2, 3, 4])
 def test_plans_pass_against_their_own_timeline(paper_plans, case):
     """timeline.csv checked as a recorded timeline: the plan against itself."""
-    plan_dir = paper_plans[case]
+    plan_dir = paper_plans[case].dir
     report = validate_plan_dir(plan_dir, timeline=plan_dir / "timeline.csv")
     assert report.passed, [c.message for c in report.failures]
     doc = json.loads((plan_dir / "plan.json").read_text())
@@ -695,10 +684,8 @@ def test_cut_off_log_without_positions_keeps_the_cut_off_warning(case1, tmp_path
 # ------------------------------------------------------------ the real logs
 
 @pytest.mark.parametrize("name", REAL_LOGS)
-def test_real_logs_are_read_without_crashing(case1, name):
-    path = LOGS / name
-    if not path.is_file():
-        pytest.skip(f"{path} is not there")
+def test_real_logs_are_read_without_crashing(case1, shared_data, name):
+    path = shared_data("logs", name)
     r = invoke(case1, "--log", path, "--no-plot")
     if name.endswith(".ulg"):
         assert_input_error(r, str(path), "ULog", "not supported")
@@ -708,10 +695,8 @@ def test_real_logs_are_read_without_crashing(case1, name):
         assert "uav2 (sysid 2) not in the log" in err
 
 
-def test_real_tlog_positions_agree_with_pymavlink():
-    path = LOGS / "flight_logs.tlog"
-    if not path.is_file():
-        pytest.skip(f"{path} is not there")
+def test_real_tlog_positions_agree_with_pymavlink(shared_data):
+    path = shared_data("logs", "flight_logs.tlog")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LogDamagedWarning)  # it holds non-MAVLink bytes too
         flog = read_flight_log(path)
@@ -725,10 +710,8 @@ def test_real_tlog_positions_agree_with_pymavlink():
     assert set(flog.systems[1].current_seq) >= set(range(0, 9))
 
 
-def test_real_dataflash_log_is_read():
-    path = LOGS / "test.BIN"
-    if not path.is_file():
-        pytest.skip(f"{path} is not there")
+def test_real_dataflash_log_is_read(shared_data):
+    path = shared_data("logs", "test.BIN")
     flog = read_flight_log(path)
     assert flog.kind == "dataflash" and list(flog.systems) == [1]  # SYSID_THISMAV = 1
     s = flog.systems[1]
@@ -738,12 +721,10 @@ def test_real_dataflash_log_is_read():
 
 @pytest.mark.filterwarnings("ignore::uavmission.validate.LogDamagedWarning")  # it holds non-MAVLink bytes
 @pytest.mark.filterwarnings("ignore::uavmission.validate.LogClockWarning")  # asserted below
-def test_real_tlog_partial_match(tmp_path):
+def test_real_tlog_partial_match(tmp_path, shared_data):
     """A plan placed where the rover of flight_logs.tlog drove: its system 1
     is uav1 of the plan, uav2 and uav3 are not in the log."""
-    path = LOGS / "flight_logs.tlog"
-    if not path.is_file():
-        pytest.skip(f"{path} is not there")
+    path = shared_data("logs", "flight_logs.tlog")
     from uavmission.frame import EnuFrame, GeoPoint
 
     rover = EnuFrame(GeoPoint(40.0717074, -105.2298786))  # where MISSION_CURRENT reaches item 2
@@ -824,13 +805,13 @@ def test_csv_with_a_byte_order_mark_is_read(case1, tmp_path):
 
 
 @pytest.mark.parametrize("where, value, fragments", [
-    (("missions", "uavs", 0, "home", "alt_m"), "abc", ("missions.uavs[0]: home: alt_m = 'abc'",)),
+    (("missions", "uavs", 0, "home", "alt_m"), "abc", ("missions.uavs[0].home.alt_m = 'abc'",)),
     (("uavs", 1, "home_alt_m"), "abc", None),  # only read when the manifest has no home altitude
     (("dt_s",), "abc", ("dt_s = 'abc'",)),
     (("dt_s",), 0, ("dt_s = 0", "> 0")),
-    (("scenario", "resolved", "flight", "margin_m"), "abc", ("scenario.resolved.flight: margin_m = 'abc'",)),
+    (("scenario", "resolved", "flight", "margin_m"), "abc", ("scenario.resolved.flight.margin_m = 'abc'",)),
     (("scenario", "resolved", "flight", "vertical_clearance_m"), [1], ("vertical_clearance_m = [1]",)),
-    (("missions", "target_layer_m"), "20", ("missions: target_layer_m = '20'",)),
+    (("missions", "target_layer_m"), "20", ("missions.target_layer_m = '20'",)),
 ])
 def test_damaged_plan_json_value_names_the_key(case1, where, value, fragments):
     doc = json.loads((case1 / "plan.json").read_text())
@@ -840,7 +821,7 @@ def test_damaged_plan_json_value_names_the_key(case1, where, value, fragments):
     d[where[-1]] = value
     if where == ("uavs", 1, "home_alt_m"):
         doc["missions"]["uavs"][1]["home"].pop("alt_m")
-        fragments = ("uavs ('uav2'): home_alt_m = 'abc'",)
+        fragments = ("uavs[1].home_alt_m = 'abc'",)
     (case1 / "plan.json").write_text(json.dumps(doc))
     assert_input_error(invoke(case1, "--no-plot"), str(case1 / "plan.json"), *fragments, "expected")
 
@@ -862,7 +843,7 @@ def test_altitude_check_follows_the_exporters_layers_with_per_uav_altitudes(tmp_
     highest altitude up (export); the altitude check expects exactly that."""
     from uavmission.scenario import parse_scenario
 
-    text = Path("missions/paper-case1.toml").read_text()
+    text = (MISSIONS / "paper-case1.toml").read_text()
     text = text.replace('name = "uav1"', 'name = "uav1"\nalt_m = 100.0', 1).replace(
         'name = "uav2"', 'name = "uav2"\nalt_m = 80.0', 1)
     sc = resolve(parse_scenario(text, "alts.toml"))

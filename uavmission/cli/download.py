@@ -21,7 +21,7 @@ def profile_for(info, name: str | None):
     """The vehicle profile to write the file with: ``--profile``, else the heartbeat's autopilot and type."""
     from ..errors import SelectionError
     from ..mavenums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, MAV_TYPE_FIXED_WING
-    from ..missions.items import PROFILES, profile
+    from ..missions.profiles import PROFILES, profile
 
     if name is not None:
         return profile(name)
@@ -115,7 +115,8 @@ def download_cmd(connect, signing_key, timeout_s, item_timeout_s, retries, attem
     from ..errors import MissionFileError
     from ..link.mission_protocol import download_mission
     from ..link.transport import LinkGroup
-    from ..missions.items import Mission, profile
+    from ..missions.items import Mission
+    from ..missions.profiles import profile
 
     setup_logging(verbose, quiet)
     if output.suffix not in (".plan", ".waypoints"):

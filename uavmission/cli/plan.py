@@ -28,7 +28,8 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
     from tqdm import tqdm
 
     from ..errors import MissionError
-    from ..planner.output import summary, write_plan_dir
+    from ..pipeline import write_plan_dir
+    from ..planner.output import summary
     from ..planner.cost import CoordinationProblem
     from ..planner.run import check_points, plan
     from ..terrain import build_terrain

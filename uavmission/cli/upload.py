@@ -46,7 +46,7 @@ def link_options(func):
 def parse_link_args(connect, signing_key):
     """Endpoints and signing key, checked before anything is opened (bad input: exit 2)."""
     from ..link.signing import parse_signing_key
-    from ..link.transport import parse_connection
+    from ..link.endpoints import parse_connection
 
     endpoints = [parse_connection(c) for c in connect]
     key = parse_signing_key(signing_key) if signing_key is not None else None
@@ -101,7 +101,8 @@ def signing_summary(links) -> dict | None:
 @click.option("--only", multiple=True, metavar="UAV",
               help="Upload only these UAVs (names or system ids; repeat or comma-separate).")
 @click.option("--backend", type=click.Choice(["pymavlink", "mavsdk"]), default="pymavlink", show_default=True,
-              help="The MAVLink implementation to upload with.")
+              help="The MAVLink implementation to upload with (mavsdk needs the optional extra: "
+                   "pip install 'uavmission[mavsdk]').")
 @click.option("--clear", is_flag=True, help="Clear each vehicle's mission (MISSION_CLEAR_ALL) before the upload.")
 @output_options(json_help="Print the result as JSON on stdout instead of the table.", quiet_help="No progress bars, only errors.")
 @handle_errors
@@ -122,6 +123,10 @@ def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retrie
     if backend == "mavsdk" and key is not None:
         raise SigningKeyError("--signing-key is not available with --backend mavsdk (its Python binding has no "
                               "MAVLink 2 signing); use the default --backend pymavlink")
+    if backend == "mavsdk":
+        from ..link.mavsdk_backend import require_mavsdk
+
+        require_mavsdk()  # an optional extra: a clear error (exit 2), not an ImportError
     bars = ProgressBars([m.name for m in missions], disable=quiet)
     signing = None
     try:

@@ -158,6 +158,8 @@ class Flight:
         T, v_in, acc, tr_all, vcr = (np.empty(n) for _ in range(5))
         for k in range(n):
             vc = float(vc_all[k])
+            if a_lim == np.inf:
+                v = vc  # an instant change: the leg starts at its own speed
             s = 1.0 if vc > v else -1.0
             tr = 0.0 if a_lim == np.inf else abs(vc - v) / a_lim
             dr = 0.5 * (v + vc) * tr

@@ -1,5 +1,10 @@
 """MAVLink link: upload, download and verify missions, and start the team together.
 
+* :mod:`~uavmission.link.endpoints` — ``--connect`` strings
+  (:class:`~uavmission.link.endpoints.Endpoint`) and serial-port detection.
+* :mod:`~uavmission.link.heartbeat` — this ground station's HEARTBEAT and
+  identity, and which HEARTBEATs are vehicles'
+  (:class:`~uavmission.link.heartbeat.VehicleInfo`).
 * :mod:`~uavmission.link.transport` — the one adapter around pymavlink
   (connections, discovery by HEARTBEAT, :class:`~uavmission.link.transport.Vehicle`).
 * :mod:`~uavmission.link.mission_protocol` — the mission protocol (upload,
@@ -17,4 +22,5 @@ from ..errors import (AckLost, CommandRejected, ConnectionStringError, FleetErro
 from .fleet import FleetResult, StartResult, UavMission, load_plan_missions, start_fleet, upload_fleet  # noqa: F401
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission  # noqa: F401
 from .signing import SigningKey, parse_signing_key, passphrase_to_key  # noqa: F401
-from .transport import Endpoint, Link, LinkGroup, Match, Vehicle, parse_connection  # noqa: F401
+from .endpoints import Endpoint, parse_connection  # noqa: F401
+from .transport import Link, LinkGroup, Match, Vehicle  # noqa: F401

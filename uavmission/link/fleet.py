@@ -53,10 +53,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import InputError, UavMissionError
+from ..errors import InputError, PlanDirError, UavMissionError
 from ..mavenums import (MAV_CMD_DO_SET_MISSION_CURRENT, MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED,
                         MAV_RESULT_IN_PROGRESS, enum_name)
 from ..missions.formats import read_mission_file
+from ..plandir import load_plan_doc
 from ..missions.items import MissionItem, first_difference
 from ..errors import AckLost, CommandRejected, LinkTimeout, SelectionError, VerificationError
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission
@@ -91,52 +92,24 @@ class UavMission:
 
 def load_plan_missions(plan_dir: str | Path, *, only: Sequence[str] | None = None) -> list[UavMission]:
     """The missions of ``plan_dir`` (``only``: UAV names or system ids)."""
-    from ..missions.export import read_plan_json  # here: export pulls in the optimiser (numba)
-    from ..errors import PlanDirError
-
     plan_dir = Path(plan_dir)
-    doc = read_plan_json(plan_dir)
     where = plan_dir / "plan.json"
-    man = doc.get("missions")
-    if not isinstance(man, dict) or not isinstance(man.get("uavs"), list) or not man["uavs"]:
-        raise PlanDirError(f"{where}: the plan has no missions (no 'missions' manifest); make them with "
-                           f"`uavmission export {plan_dir}`")
+    man = load_plan_doc(plan_dir).require_missions(plan_dir)
     out: list[UavMission] = []
-    for j, u in enumerate(man["uavs"]):
-        w = f"{where}: missions.uavs[{j}]"
-        if not isinstance(u, dict):
-            raise PlanDirError(f"{w}: must be an object")
-        name, sysid = u.get("name"), u.get("sysid")
-        if not isinstance(name, str) or not name:
-            raise PlanDirError(f"{w}: 'name' must be the UAV's name")
-        if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 255:
-            raise PlanDirError(f"{w} ({name}): sysid = {sysid!r}; allowed is an integer 1..255")
-        autopilot = u.get("autopilot")
-        if autopilot not in ("ardupilot", "px4"):
-            raise PlanDirError(f"{w} ({name}): autopilot = {autopilot!r}; allowed are 'ardupilot', 'px4'")
-        files = u.get("files") or {}
-        if not isinstance(files, dict):
-            raise PlanDirError(f"{w} ({name}): files = {files!r}; must be an object naming the mission files "
-                               f"(e.g. {{\"plan\": \"{name}.plan\"}}); re-run `uavmission export {plan_dir}`")
-        fname = files.get("plan") or files.get("waypoints")
-        if not isinstance(fname, str) or not fname:
-            raise PlanDirError(f"{w} ({name}): no mission file (files.plan or files.waypoints); export the "
-                               f"plan or waypoints format with `uavmission export {plan_dir}`")
-        mf = read_mission_file(plan_dir / fname, autopilot=autopilot)
-        n = u.get("items")
-        if n != len(mf.items):
-            raise PlanDirError(f"{plan_dir / fname}: {len(mf.items)} items, but the manifest says {n!r} for "
-                               f"{name}; the files and plan.json disagree (re-run `uavmission export {plan_dir}`)")
-        start = u.get("start_seq")
-        if isinstance(start, bool) or not isinstance(start, int) or not 0 <= start < len(mf.items):
-            raise PlanDirError(f"{w} ({name}): start_seq = {start!r}; allowed is an item 0..{len(mf.items) - 1}")
-        out.append(UavMission(name, sysid, autopilot, str(u.get("profile", "")), mf.items, start, plan_dir / fname))
-    seen: dict[int, str] = {}
-    for m in out:
-        if m.sysid in seen:
-            raise PlanDirError(f"{where}: {seen[m.sysid]} and {m.name} both have sysid {m.sysid}; each vehicle "
-                               f"needs its own system id")
-        seen[m.sysid] = m.name
+    for j, u in enumerate(man.uavs):
+        fname = u.files.get("plan") or u.files.get("waypoints")
+        if not fname:
+            raise PlanDirError(f"{where}: missions.uavs[{j}] ({u.name}): no mission file (files.plan or "
+                               f"files.waypoints); export the plan or waypoints format with "
+                               f"`uavmission export {plan_dir}`")
+        mf = read_mission_file(plan_dir / fname, autopilot=u.autopilot)
+        if u.items != len(mf.items):
+            raise PlanDirError(f"{plan_dir / fname}: {len(mf.items)} items, but the manifest says {u.items!r} for "
+                               f"{u.name}; the files and plan.json disagree (re-run `uavmission export {plan_dir}`)")
+        if u.start_seq >= len(mf.items):
+            raise PlanDirError(f"{where}: missions.uavs[{j}] ({u.name}): start_seq = {u.start_seq!r}; allowed is an "
+                               f"item 0..{len(mf.items) - 1}")
+        out.append(UavMission(u.name, u.sysid, u.autopilot, u.profile, mf.items, u.start_seq, plan_dir / fname))
     if only:
         wanted = [w.strip() for o in only for w in str(o).split(",") if w.strip()]
         known = {m.name: m for m in out} | {str(m.sysid): m for m in out}

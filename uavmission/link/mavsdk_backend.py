@@ -19,6 +19,11 @@ sends the vehicle MISSION_ACK(OPERATION_CANCELLED)) before the command ends.
 The MAVSDK Python binding exposes no MAVLink 2 signing, so ``--signing-key``
 is refused with this backend.  MAVSDK's own log lines are routed to the
 ``uavmission.link.mavsdk`` logger.
+
+``mavsdk`` is an optional dependency (``pip install 'uavmission[mavsdk]'``):
+it is imported here only, inside the functions that use it, so that the
+rest of uavmission works without it; :func:`require_mavsdk` turns its
+absence into a clear input error (exit code 2) instead of an ImportError.
 """
 
 from __future__ import annotations
@@ -33,7 +38,8 @@ from ..missions.items import MissionItem, e7_to_deg, first_difference
 from ..errors import LinkCancelled, LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
 from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult, run_all
 from .mission_protocol import ProtocolTiming
-from .transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, Endpoint
+from .endpoints import Endpoint
+from .heartbeat import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 
 log = logging.getLogger(__name__)
 mavsdk_log = logging.getLogger("uavmission.link.mavsdk")
@@ -56,6 +62,20 @@ RESULT_MESSAGES = {
     "PROTOCOL_ERROR": "broke the mission protocol",
     "INT_MESSAGES_NOT_SUPPORTED": "does not support MISSION_ITEM_INT",
 }
+
+MAVSDK_MISSING = ("--backend mavsdk needs the optional mavsdk package (MAVSDK's Python binding, 4.1 or later), "
+                  "which is not installed: install it with pip install 'uavmission[mavsdk]', or use the default "
+                  "--backend pymavlink")
+
+
+def require_mavsdk() -> None:
+    """Raise :class:`~uavmission.errors.InputError` (exit code 2) naming the
+    ``uavmission[mavsdk]`` extra if the ``mavsdk`` package cannot be imported."""
+    try:
+        import mavsdk  # noqa: F401
+    except ImportError as exc:
+        raise InputError(f"{MAVSDK_MISSING} ({exc})") from None
+
 
 def _mavsdk_log_handler(level, message, file, line) -> bool:
     mavsdk_log.debug("%s: %s", level.name, message)
@@ -105,6 +125,7 @@ class MavsdkGroundStation:
         self._reason = "cancelled"
 
     def __enter__(self) -> "MavsdkGroundStation":
+        require_mavsdk()
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 
         _route_mavsdk_log()
@@ -252,6 +273,7 @@ def upload_fleet_mavsdk(endpoints: Sequence[Endpoint], missions: Sequence[UavMis
                         discover_timeout_s: float = DISCOVER_TIMEOUT_S, progress: FleetProgress | None = None,
                         source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> FleetResult:
     """:func:`uavmission.link.fleet.upload_fleet` through MAVSDK."""
+    require_mavsdk()
     if not missions:
         return FleetResult(())
     with MavsdkGroundStation(endpoints, source_system=source_system, source_component=source_component) as gs:

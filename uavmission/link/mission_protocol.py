@@ -57,8 +57,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
-from typing import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
 
 from ..mavenums import (MAV_MISSION_ACCEPTED, MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_TYPE_FENCE,
                         MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY, enum_name)
@@ -276,118 +276,186 @@ def upload_mission(vehicle: Vehicle, items: Sequence[MissionItem], *, timing: Pr
                                          vehicle, mission_type), timing, "upload", vehicle.sysid)
 
 
+# Replies of the vehicle during an upload.
+_UPLOAD_REPLIES = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+
+
 def _upload_once(vehicle: Vehicle, items: list[MissionItem], timing: ProtocolTiming, mission_type: int,
                  progress: ProgressFn | None) -> TransferStats:
-    n = len(items)
-    sysid, tname = vehicle.sysid, MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
-    t0 = time.monotonic()
+    """One upload transfer: MISSION_COUNT, then one :meth:`_Upload.on_reply`
+    or :meth:`_Upload.on_timeout` step per wait until the final MISSION_ACK."""
+    up = _Upload(vehicle, items, timing, mission_type, progress)
     vehicle.drain()
-    count_msg = vehicle.mav.mission_count_encode(sysid, vehicle.compid, n, mission_type)
-    vehicle.send(count_msg)
-    log.debug("vehicle %d: MISSION_COUNT %d (%s)", sysid, n, tname)
-    highest = -1  # highest item requested (and sent) so far; what a timeout resends
-    tries = resends = repeats = 0
-    item_sent_at = t0  # when items[highest] was last sent on a new request
-    item_resends = 0  # resends of items[highest] since then
-    out_of_sequence = 0  # MAV_MISSION_INVALID_SEQUENCE NACKs: a duplicate or late item, not fatal
-    types = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+    up.count_msg = vehicle.mav.mission_count_encode(up.sysid, vehicle.compid, up.n, mission_type)
+    vehicle.send(up.count_msg)
+    log.debug("vehicle %d: MISSION_COUNT %d (%s)", up.sysid, up.n,
+              MISSION_TYPE_NAMES.get(mission_type, str(mission_type)))
     where = lambda m: _type_of(m) == mission_type  # noqa: E731
-    deadline = t0 + timing.worst_case_s(n)
     if progress:
-        progress(0, n)
+        progress(0, up.n)
     while True:
-        if time.monotonic() > deadline:
-            # Progress without end: the vehicle keeps asking for items it was sent.
-            raise LinkTimeout(f"vehicle {sysid}: the upload of {n} items did not finish within "
-                              f"{timing.worst_case_s(n):.1f} s ({repeats} repeated requests answered, the highest "
-                              f"item requested was {highest}) on {vehicle.link.name}",
-                              sysid=sysid, awaited="the end of the upload", timeout_s=timing.worst_case_s(n))
-        if highest < 0:
-            wait_s = timing.timeout_s
-            awaited = "MISSION_REQUEST_INT for item 0" if n else "MISSION_ACK"
-        else:
-            # Resend the item after item_timeout_s (the specification), at
-            # most `retries` times; then only wait for the vehicle's own
-            # re-requests (endless resends keep MAVSDK from re-requesting),
-            # upload_item_wait_s after the item in all.
-            left = item_sent_at + timing.upload_item_wait_s - time.monotonic()
-            wait_s = max(0.0, min(timing.item_timeout_s, left) if item_resends < timing.retries else left)
-            awaited = (f"MISSION_ACK after the last item ({n - 1})" if highest == n - 1
-                       else f"MISSION_REQUEST_INT for item {highest + 1}")
+        up.check_deadline()
+        wait_s, awaited = up.next_wait()
         try:
-            msg = vehicle.recv(Match(types, where, awaited), wait_s)
+            msg = vehicle.recv(Match(_UPLOAD_REPLIES, where, awaited), wait_s)
         except LinkTimeout as exc:
-            if highest >= 0 and time.monotonic() < item_sent_at + timing.upload_item_wait_s:
-                if item_resends < timing.retries:
-                    item_resends += 1
-                    resends += 1
-                    log.debug("%s; resending item %d", exc, highest)
-                    vehicle.send(item_message(vehicle, items[highest], mission_type))
-                continue
-            tries += 1
-            total = time.monotonic() - t0
-            if highest < 0 and tries <= timing.retries:
-                log.debug("%s; resending MISSION_COUNT", exc)
-                vehicle.send(count_msg)
-                resends += 1
-                continue
-            if highest < 0:
-                text = (f"vehicle {sysid}: no {awaited} within {wait_s:g} s, {timing.retries + 1} times "
-                        f"({timing.retries} resends of MISSION_COUNT; {total:.1f} s in all)")
-            else:
-                text = (f"vehicle {sysid}: no {awaited} within {timing.upload_item_wait_s:g} s of item {highest} "
-                        f"({item_resends} resends of it; {total:.1f} s into the upload)")
-            text += f" on {vehicle.link.name}{vehicle.link.signing_hint()}"
-            if out_of_sequence:
-                text += f"; before that it answered {out_of_sequence} times: " + mission_result_message(13, sysid)
-            cls = AckLost if (n and highest == n - 1) else LinkTimeout
-            raise cls(text, sysid=sysid, awaited=awaited, timeout_s=total) from None
-        mtype = msg.get_type()
-        if mtype == "MISSION_ACK":
-            if msg.type == MAV_MISSION_ACCEPTED:
-                if n == 0 or highest == n - 1:
-                    if progress:
-                        progress(n, n)
-                    return TransferStats(n, time.monotonic() - t0, resends, repeats)
-                log.debug("vehicle %d: MISSION_ACK ACCEPTED before item %d was requested: stale, ignored",
-                          sysid, n - 1)
-                continue
-            if n and highest == n - 1 and item_resends > 0:
-                # We resent the last item because its ACK did not come: a
-                # vehicle that had finished may answer the stray copy with an
-                # error.  Whether the mission landed only a download can tell.
-                raise AckLost(f"vehicle {sysid}: after the last item ({n - 1}) was resent it answered "
-                              f"{mission_result_name(msg.type)}; its ACCEPTED may have been lost",
-                              sysid=sysid, awaited="MISSION_ACK", timeout_s=time.monotonic() - t0)
-            if msg.type == 13 and highest >= 0:
-                # A duplicated or late item reached the vehicle; it asks again for what it needs.
-                out_of_sequence += 1
-                log.debug("vehicle %d: MAV_MISSION_INVALID_SEQUENCE (a duplicate item); waiting on", sysid)
-                continue
-            raise MissionTransferError(
-                mission_result_message(msg.type, sysid, n_items=n, items=items, seq=highest if highest >= 0 else None),
-                sysid=sysid, result=msg.type, result_name=mission_result_name(msg.type))
-        seq = msg.seq
-        if not 0 <= seq < n:
-            vehicle.send(vehicle.mav.mission_ack_encode(sysid, vehicle.compid, MAV_MISSION_OPERATION_CANCELLED,
-                                                        mission_type))
-            raise MissionProtocolError(
-                f"vehicle {sysid} requested item {seq} ({mtype}), but the mission has {n} items "
-                f"(0..{n - 1}); the upload was cancelled", sysid=sysid)
-        if seq <= highest:
-            repeats += 1
-            log.debug("vehicle %d: item %d requested again (%s)", sysid, seq, mtype)
-            if seq == highest:  # the vehicle is there and its own timer restarted: so does ours
-                item_sent_at, item_resends = time.monotonic(), 0
+            up.on_timeout(exc, wait_s, awaited)
+            continue
+        stats = up.on_reply(msg)
+        if stats is not None:
+            return stats
+
+
+@dataclass
+class _Upload:
+    """The state of one upload transfer, GCS side, and its steps."""
+
+    vehicle: Vehicle
+    items: list[MissionItem]
+    timing: ProtocolTiming
+    mission_type: int
+    progress: ProgressFn | None
+    t0: float = field(default_factory=time.monotonic)
+    count_msg: Any = None  # the MISSION_COUNT sent (and resent)
+    highest: int = -1  # highest item requested (and sent) so far; what a timeout resends
+    tries: int = 0  # timeouts without progress
+    resends: int = 0
+    repeats: int = 0  # repeated requests answered
+    item_sent_at: float = 0.0  # when items[highest] was last sent on a new request
+    item_resends: int = 0  # resends of items[highest] since then
+    out_of_sequence: int = 0  # MAV_MISSION_INVALID_SEQUENCE NACKs: a duplicate or late item, not fatal
+    deadline: float = field(init=False)  # the end of the worst case of one transfer
+
+    def __post_init__(self):
+        self.item_sent_at = self.t0
+        self.deadline = self.t0 + self.timing.worst_case_s(self.n)
+
+    @property
+    def n(self) -> int:
+        return len(self.items)
+
+    @property
+    def sysid(self) -> int:
+        return self.vehicle.sysid
+
+    def _send_item(self, seq: int) -> None:
+        self.vehicle.send(item_message(self.vehicle, self.items[seq], self.mission_type))
+
+    def check_deadline(self) -> None:
+        """Progress without end (the vehicle keeps asking for items it was
+        sent) ends at the worst case of a transfer."""
+        if time.monotonic() > self.deadline:
+            worst = self.timing.worst_case_s(self.n)
+            raise LinkTimeout(f"vehicle {self.sysid}: the upload of {self.n} items did not finish within "
+                              f"{worst:.1f} s ({self.repeats} repeated requests answered, the highest "
+                              f"item requested was {self.highest}) on {self.vehicle.link.name}",
+                              sysid=self.sysid, awaited="the end of the upload", timeout_s=worst)
+
+    def next_wait(self) -> tuple[float, str]:
+        """How long to wait for the next reply, and what it is."""
+        t, n = self.timing, self.n
+        if self.highest < 0:
+            return t.timeout_s, ("MISSION_REQUEST_INT for item 0" if n else "MISSION_ACK")
+        # Resend the item after item_timeout_s (the specification), at most
+        # `retries` times; then only wait for the vehicle's own re-requests
+        # (endless resends keep MAVSDK from re-requesting), upload_item_wait_s
+        # after the item in all.
+        left = self.item_sent_at + t.upload_item_wait_s - time.monotonic()
+        wait_s = max(0.0, min(t.item_timeout_s, left) if self.item_resends < t.retries else left)
+        awaited = (f"MISSION_ACK after the last item ({n - 1})" if self.highest == n - 1
+                   else f"MISSION_REQUEST_INT for item {self.highest + 1}")
+        return wait_s, awaited
+
+    def on_timeout(self, exc: LinkTimeout, wait_s: float, awaited: str) -> None:
+        """No reply in ``wait_s``: resend the item or MISSION_COUNT, or give up."""
+        t = self.timing
+        if self.highest >= 0 and time.monotonic() < self.item_sent_at + t.upload_item_wait_s:
+            if self.item_resends < t.retries:
+                self.item_resends += 1
+                self.resends += 1
+                log.debug("%s; resending item %d", exc, self.highest)
+                self._send_item(self.highest)
+            return
+        self.tries += 1
+        total = time.monotonic() - self.t0
+        if self.highest < 0 and self.tries <= t.retries:
+            log.debug("%s; resending MISSION_COUNT", exc)
+            self.vehicle.send(self.count_msg)
+            self.resends += 1
+            return
+        raise self._gave_up(awaited, wait_s, total) from None
+
+    def _gave_up(self, awaited: str, wait_s: float, total: float) -> LinkTimeout:
+        t, sysid, n = self.timing, self.sysid, self.n
+        if self.highest < 0:
+            text = (f"vehicle {sysid}: no {awaited} within {wait_s:g} s, {t.retries + 1} times "
+                    f"({t.retries} resends of MISSION_COUNT; {total:.1f} s in all)")
         else:
-            if seq > highest + 1:
-                log.debug("vehicle %d: item %d requested after item %d", sysid, seq, highest)
-            highest = seq
-            tries = 0
-            item_sent_at, item_resends = time.monotonic(), 0
-            if progress:
-                progress(seq, n)
-        vehicle.send(item_message(vehicle, items[seq], mission_type))
+            text = (f"vehicle {sysid}: no {awaited} within {t.upload_item_wait_s:g} s of item {self.highest} "
+                    f"({self.item_resends} resends of it; {total:.1f} s into the upload)")
+        text += f" on {self.vehicle.link.name}{self.vehicle.link.signing_hint()}"
+        if self.out_of_sequence:
+            text += f"; before that it answered {self.out_of_sequence} times: " + mission_result_message(13, sysid)
+        cls = AckLost if (n and self.highest == n - 1) else LinkTimeout
+        return cls(text, sysid=sysid, awaited=awaited, timeout_s=total)
+
+    def on_reply(self, msg) -> TransferStats | None:
+        """A request or MISSION_ACK from the vehicle; the stats once the upload is accepted."""
+        if msg.get_type() == "MISSION_ACK":
+            return self._on_ack(msg)
+        self._on_request(msg)
+        return None
+
+    def _on_ack(self, msg) -> TransferStats | None:
+        sysid, n = self.sysid, self.n
+        if msg.type == MAV_MISSION_ACCEPTED:
+            if n == 0 or self.highest == n - 1:
+                if self.progress:
+                    self.progress(n, n)
+                return TransferStats(n, time.monotonic() - self.t0, self.resends, self.repeats)
+            log.debug("vehicle %d: MISSION_ACK ACCEPTED before item %d was requested: stale, ignored",
+                      sysid, n - 1)
+            return None
+        if n and self.highest == n - 1 and self.item_resends > 0:
+            # We resent the last item because its ACK did not come: a
+            # vehicle that had finished may answer the stray copy with an
+            # error.  Whether the mission landed only a download can tell.
+            raise AckLost(f"vehicle {sysid}: after the last item ({n - 1}) was resent it answered "
+                          f"{mission_result_name(msg.type)}; its ACCEPTED may have been lost",
+                          sysid=sysid, awaited="MISSION_ACK", timeout_s=time.monotonic() - self.t0)
+        if msg.type == 13 and self.highest >= 0:
+            # A duplicated or late item reached the vehicle; it asks again for what it needs.
+            self.out_of_sequence += 1
+            log.debug("vehicle %d: MAV_MISSION_INVALID_SEQUENCE (a duplicate item); waiting on", sysid)
+            return None
+        raise MissionTransferError(
+            mission_result_message(msg.type, sysid, n_items=n, items=self.items,
+                                   seq=self.highest if self.highest >= 0 else None),
+            sysid=sysid, result=msg.type, result_name=mission_result_name(msg.type))
+
+    def _on_request(self, msg) -> None:
+        """A MISSION_REQUEST_INT (or legacy MISSION_REQUEST): send the item asked for."""
+        sysid, n, seq = self.sysid, self.n, msg.seq
+        if not 0 <= seq < n:
+            self.vehicle.send(self.vehicle.mav.mission_ack_encode(sysid, self.vehicle.compid,
+                                                                  MAV_MISSION_OPERATION_CANCELLED, self.mission_type))
+            raise MissionProtocolError(
+                f"vehicle {sysid} requested item {seq} ({msg.get_type()}), but the mission has {n} items "
+                f"(0..{n - 1}); the upload was cancelled", sysid=sysid)
+        if seq <= self.highest:
+            self.repeats += 1
+            log.debug("vehicle %d: item %d requested again (%s)", sysid, seq, msg.get_type())
+            if seq == self.highest:  # the vehicle is there and its own timer restarted: so does ours
+                self.item_sent_at, self.item_resends = time.monotonic(), 0
+        else:
+            if seq > self.highest + 1:
+                log.debug("vehicle %d: item %d requested after item %d", sysid, seq, self.highest)
+            self.highest = seq
+            self.tries = 0
+            self.item_sent_at, self.item_resends = time.monotonic(), 0
+            if self.progress:
+                self.progress(seq, n)
+        self._send_item(seq)
 
 
 # ----------------------------------------------------------------- download

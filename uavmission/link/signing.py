@@ -16,12 +16,29 @@ With a key, every outgoing message is signed (pymavlink's signing, link id
 per link, timestamps in 10 µs since 2015-01-01 as the specification asks),
 and an incoming message that is unsigned, carries a wrong signature, or an
 old timestamp (a replay) is rejected and counted, each kind on its own.
-The signature is checked before the timestamp is believed: pymavlink's own
-check stores a stream's timestamp before verifying the signature, so one
-corrupt or forged message with a far-future timestamp would lock the real
-vehicle out; the link uses its own check instead.  As MAVProxy does, the
-unsigned RADIO and RADIO_STATUS messages that SiK telemetry radios insert
-themselves are let through.
+As MAVProxy does, the unsigned RADIO and RADIO_STATUS messages that SiK
+telemetry radios insert themselves are let through.
+
+The work-around: the signature is checked before the timestamp is believed.
+pymavlink's own check, ``MAVLink.check_signature`` in the generated dialect
+modules (``pymavlink/dialects/v20/ardupilotmega.py``, from the template in
+``pymavlink/generator/mavgen_python.py``; checked in pymavlink 2.4.40 and 2.4.50),
+stores the frame's timestamp as its stream's last one
+(``self.signing.stream_timestamps[(link_id, srcSystem, srcComponent)] =
+timestamp``) *before* it compares the HMAC-SHA-256 signature, and keeps it
+when the signature is wrong.  One corrupt or forged frame with a far-future
+timestamp and the vehicle's system and component id therefore makes every
+later, correctly signed frame of the real vehicle fail the check
+``timestamp <= stream_timestamps[stream_key]`` ("old timestamp"): the vehicle
+is locked out until the forged timestamp has passed.
+:meth:`LinkSigning.install` puts :meth:`LinkSigning.check_signature` in its
+place on the link's own ``MAVLink`` object (``MAVLink.decode`` calls
+``self.check_signature(msgbuf, srcSystem, srcComponent)``, so an instance
+attribute takes precedence), which moves a stream's timestamp on only for a
+correctly signed frame.  The rest of pymavlink's signing is used as it is:
+``MAVLink.decode`` counts a failed check in ``signing.badsig_count`` and then
+asks ``signing.allow_unsigned_callback`` (here :meth:`LinkSigning._allow_unsigned`,
+which tells the rejections apart by that count) whether to accept the frame.
 """
 
 from __future__ import annotations
@@ -139,7 +156,9 @@ class LinkSigning:
 
     def install(self, mav) -> None:
         """Sign outgoing messages of ``mav`` and check incoming ones (with
-        :meth:`check_signature` in place of pymavlink's, on this object only)."""
+        :meth:`check_signature` in place of pymavlink's
+        ``MAVLink.check_signature``, on this object only: see the module
+        docstring for the pymavlink behaviour it works around)."""
         s = mav.signing
         s.secret_key = self.key.key
         s.sign_outgoing = True
@@ -156,7 +175,10 @@ class LinkSigning:
         Only a correctly signed message may move a stream's timestamp on
         (and the link's own); one that is signed correctly but not newer than
         its stream's last one (or, for a new stream, more than a minute older
-        than the link's clock) is a replay."""
+        than the link's clock) is a replay.  The timestamp rules are
+        pymavlink's (``MAVLink.check_signature`` in
+        ``pymavlink/dialects/v20/ardupilotmega.py``); only the order differs:
+        pymavlink stores the timestamp before it verifies the signature."""
         s = mav.signing
         h = hashlib.sha256()
         h.update(s.secret_key)

@@ -1,17 +1,20 @@
 """The MAVLink transport: one small adapter around pymavlink's ``mavlink_connection``.
 
 A :class:`Link` is one connection (``udpin:``, ``udpout:``, ``tcp:``,
-``tcpin:`` or a serial device) speaking MAVLink 2 as a ground station
+``tcpin:`` or a serial device: an :class:`~uavmission.link.endpoints.Endpoint`,
+parsed from the ``--connect`` string by
+:func:`~uavmission.link.endpoints.parse_connection`) speaking MAVLink 2 as a ground station
 (system 255, component 190 = MAV_COMP_ID_MISSIONPLANNER by default).  It
 owns two threads: a reader that parses every message and hands it to the
 vehicles listening on the link, and a heartbeat sender (1 Hz), so that
-vehicles see a live GCS.  Vehicles are discovered by their HEARTBEAT and
+vehicles see a live GCS.  Vehicles are discovered by their HEARTBEAT
+(:mod:`~uavmission.link.heartbeat` tells vehicles from other senders) and
 addressed by system id: :meth:`LinkGroup.vehicle` waits until a system id
 shows up on any of several links.
 
 A :class:`Vehicle` is the handle the protocols use: :meth:`Vehicle.send`
 and :meth:`Vehicle.recv`, which waits for a message matching a
-:class:`Match` and raises :class:`~uavmission.link.errors.LinkTimeout`
+:class:`Match` and raises :class:`~uavmission.errors.LinkTimeout`
 (never returns None) saying what was awaited from which system id.
 
 No global state: pymavlink selects its dialect and MAVLink version through
@@ -23,134 +26,21 @@ instead; all clocks are ``time.monotonic()``.
 from __future__ import annotations
 
 import copy
-import glob
 import logging
-import os
-import re
 import select
-import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
-from ..errors import (ConnectionStringError, LinkCancelled, LinkError, LinkTimeout, SerialDeviceError,
-                     VehicleNotFound)
-from ..mavenums import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_GENERIC, MAV_AUTOPILOT_INVALID,
-                        MAV_AUTOPILOT_PX4, MAV_COMP_ID_GIMBAL, MAV_COMP_ID_MISSIONPLANNER, MAV_STATE_ACTIVE,
-                        MAV_TYPE_ADSB, MAV_TYPE_ANTENNA_TRACKER, MAV_TYPE_CAMERA, MAV_TYPE_CHARGING_STATION,
-                        MAV_TYPE_GCS, MAV_TYPE_GIMBAL, MAV_TYPE_ONBOARD_CONTROLLER)
+from ..errors import ConnectionStringError, LinkCancelled, LinkError, LinkTimeout, VehicleNotFound
+from .endpoints import Endpoint, parse_connection
+from .heartbeat import (GCS_COMPONENT_ID, GCS_SYSTEM_ID, HEARTBEAT_PERIOD_S, VehicleInfo, gcs_heartbeat,
+                        is_vehicle_heartbeat)
 from .signing import LinkSigning, SigningKey, SigningStats
 
 log = logging.getLogger(__name__)
-
-GCS_SYSTEM_ID = 255
-GCS_COMPONENT_ID = MAV_COMP_ID_MISSIONPLANNER
-DEFAULT_BAUD = 57600  # SiK telemetry radios
-HEARTBEAT_PERIOD_S = 1.0
-# Not vehicles, though they send HEARTBEATs (pymavlink's probably_vehicle_heartbeat and more).
-NOT_VEHICLE_TYPES = frozenset({MAV_TYPE_ANTENNA_TRACKER, MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER, MAV_TYPE_GIMBAL,
-                               MAV_TYPE_ADSB, MAV_TYPE_CAMERA, MAV_TYPE_CHARGING_STATION})
-AUTOPILOT_NAMES = {MAV_AUTOPILOT_GENERIC: "generic", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV_AUTOPILOT_PX4: "px4"}
-
-CONNECTION_FORMS = ("udpin:HOST:PORT (listen)", "udpout:HOST:PORT (send to)", "tcp:HOST:PORT (connect)",
-                    "tcpin:HOST:PORT (listen)", "a serial device with an optional baud rate, "
-                    "/dev/ttyUSB0:57600 or COM3:57600")
-_SERIAL_RE = re.compile(r"(?P<dev>/dev/[^,:]+|COM\d+)(?:[:,](?P<baud>\S+))?$", re.IGNORECASE)
-
-
-@dataclass(frozen=True)
-class Endpoint:
-    """A parsed ``--connect`` string."""
-
-    text: str
-    kind: str  # "udpin", "udpout", "tcp", "tcpin", "serial"
-    host: str | None = None
-    port: int | None = None
-    device: str | None = None
-    baud: int | None = None
-
-    @property
-    def pymavlink_device(self) -> str:
-        """The device string for ``mavutil.mavlink_connection``."""
-        if self.kind == "serial":
-            return str(self.device)
-        return f"{self.kind}:{self.host}:{self.port}"
-
-    @property
-    def mavsdk_url(self) -> str:
-        """The same connection as a MAVSDK connection URL."""
-        if self.kind == "serial":
-            return f"serial://{self.device}:{self.baud}"
-        scheme = {"udpin": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpin": "tcpin"}[self.kind]
-        return f"{scheme}://{self.host}:{self.port}"
-
-    def __str__(self) -> str:
-        return self.text
-
-
-def parse_connection(text: str) -> Endpoint:
-    """Parse a connection string the way pymavlink (and MAVProxy) write them.
-
-    ``udp:`` is accepted as pymavlink's old spelling of ``udpin:``.  A serial
-    device without a baud rate runs at 57600 baud.  A serial device that does
-    not exist raises :class:`SerialDeviceError`.
-    """
-    s = (text or "").strip()
-    allowed = "; ".join(CONNECTION_FORMS)
-    m = re.fullmatch(r"(?P<kind>udpin|udpout|udp|tcp|tcpin):(?P<host>[^:]*):(?P<port>[^:]*)", s)
-    if m:
-        kind = "udpin" if m["kind"] == "udp" else m["kind"]
-        host, port_s = m["host"], m["port"]
-        if not host:
-            raise ConnectionStringError(f"--connect {text!r}: the host is missing (e.g. {kind}:127.0.0.1:14550)")
-        if not port_s.isdigit() or not 1 <= int(port_s) <= 65535:
-            raise ConnectionStringError(f"--connect {text!r}: port {port_s!r} is not a number 1..65535")
-        return Endpoint(s, kind, host=host, port=int(port_s))
-    m = _SERIAL_RE.fullmatch(s)
-    if m:
-        baud_s = m["baud"]
-        if baud_s is not None and (not baud_s.isdigit() or int(baud_s) <= 0):
-            raise ConnectionStringError(f"--connect {text!r}: baud rate {baud_s!r} is not a positive integer")
-        dev = m["dev"]
-        if not dev.startswith("/dev/") and not _com_port_exists(dev):
-            raise SerialDeviceError(f"--connect {text!r}: no serial port {dev.upper()} "
-                                    f"({_com_ports_present()}; is the radio or autopilot plugged in?)")
-        if dev.startswith("/dev/") and not os.path.exists(dev):
-            present = sorted(glob.glob("/dev/ttyUSB*") + glob.glob("/dev/ttyACM*") + glob.glob("/dev/serial/by-id/*"))
-            raise SerialDeviceError(f"--connect {text!r}: no serial device {dev} "
-                                    f"({'present: ' + ', '.join(present) if present else 'no USB serial device is present'};"
-                                    f" is the radio or autopilot plugged in?)")
-        return Endpoint(s, "serial", device=dev, baud=int(baud_s) if baud_s else DEFAULT_BAUD)
-    hint = ""
-    if re.fullmatch(r"[\w.-]+:\d+", s):
-        hint = f" (say udpin:{s} to listen or udpout:{s} to send)"
-    raise ConnectionStringError(f"--connect {text!r}: unknown connection string{hint}; allowed are {allowed}")
-
-
-def _com_port_exists(dev: str) -> bool:
-    """Whether a Windows COMx port exists (never on other systems)."""
-    if sys.platform != "win32":
-        return False
-    try:
-        from serial.tools import list_ports
-    except ImportError:  # no pyserial: let opening the port tell
-        return True
-    return any(p.device.upper() == dev.upper() for p in list_ports.comports())
-
-
-def _com_ports_present() -> str:
-    if sys.platform != "win32":
-        return "COM ports exist only on Windows; here serial devices are /dev/tty*"
-    try:
-        from serial.tools import list_ports
-
-        names = sorted(p.device for p in list_ports.comports())
-    except ImportError:
-        names = []
-    return "present: " + ", ".join(names) if names else "no serial port is present"
-
 
 def fresh(error: BaseException) -> BaseException:
     """A copy of ``error`` to raise in one more thread (an exception instance
@@ -177,21 +67,6 @@ class Match:
 
     def describe(self) -> str:
         return self.what or " or ".join(self.types)
-
-
-@dataclass(frozen=True)
-class VehicleInfo:
-    """A vehicle as its HEARTBEAT describes it."""
-
-    sysid: int
-    compid: int
-    autopilot: int  # MAV_AUTOPILOT
-    mav_type: int  # MAV_TYPE
-    link: str  # the connection string it was heard on
-
-    @property
-    def autopilot_name(self) -> str:
-        return AUTOPILOT_NAMES.get(self.autopilot, f"MAV_AUTOPILOT {self.autopilot}")
 
 
 class _Inbox:
@@ -399,7 +274,7 @@ class Link:
                 raise LinkError(f"{self.name}: cannot send {msg.get_type()}: {exc}") from None
 
     def _send_heartbeat(self) -> None:
-        self.send(self.mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE))
+        self.send(gcs_heartbeat(self.mav))
 
     def _heartbeat_loop(self) -> None:
         while not self._stop.wait(self.heartbeat_period_s):
@@ -473,8 +348,7 @@ class Link:
                 i.offer(msg)
 
     def _note_heartbeat(self, msg, sysid: int, compid: int) -> None:
-        if (msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type in NOT_VEHICLE_TYPES
-                or compid == MAV_COMP_ID_GIMBAL):
+        if not is_vehicle_heartbeat(msg, compid):
             return  # another ground station, a gimbal, a camera, a companion computer, a radio...
         found = False
         with self._lock:
@@ -593,12 +467,7 @@ class Vehicle:
     def recv(self, match: Match, timeout_s: float):
         """The next message from this vehicle matching ``match``; raises
         :class:`LinkTimeout` naming the vehicle and what was awaited."""
-        got = self._inbox.get(match, time.monotonic() + max(0.0, timeout_s))
-        if got is None:
-            raise LinkTimeout(f"vehicle {self.sysid}: no {match.describe()} within {timeout_s:g} s on "
-                              f"{self.link.name}{self.link.signing_hint()}",
-                              sysid=self.sysid, awaited=match.describe(), timeout_s=timeout_s)
-        return got[1]
+        return self.recv_timed(match, timeout_s)[1]
 
     def recv_timed(self, match: Match, timeout_s: float):
         """Like :meth:`recv`, with the message's arrival time (monotonic)."""

@@ -1,98 +1,49 @@
 """Export: a plan directory's ``plan.json`` → per-UAV mission files and a manifest.
 
-:func:`export_plan_dir` reads ``plan.json`` (written by ``uavmission plan``),
-checks it against the simulator, builds one :class:`~uavmission.mission.Mission`
-per UAV and writes, atomically (staging directory + rename):
+:func:`export_plan_dir` reads the plan through :mod:`uavmission.plandir`,
+checks its times against the flight model, builds one
+:class:`~uavmission.missions.items.Mission` per UAV and writes, atomically
+(staging directory + rename):
 
 * ``<uav>.plan`` (QGroundControl), ``<uav>.waypoints`` (Mission Planner,
   MAVProxy), ``mission.geojson`` — as the ``formats`` ask;
-* ``plan.json`` again, with its ``missions`` manifest: per UAV its files,
-  system id, vehicle profile, planned start and arrival times and the
-  sequence number of its first coordinated item.
+* ``plan.json`` again, with its ``missions`` manifest
+  (:class:`~uavmission.plandir.Manifest`): per UAV its files, system id,
+  vehicle profile, planned start and arrival times and the sequence number
+  of its first coordinated item.
+
+:func:`write_plan_dir` is the same for a new plan: ``plan.json``, the
+planner's own files and the missions in one atomic write.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Callable, Iterable
 
-import numpy as np
-from pydantic import ValidationError
-
-from ..planner.cost import paths_from_waypoints
-from ..errors import InputError, PlanDirError
-from .formats import geojson_text, plan_text, waypoints_text
-from .items import Mission, MissionOptions, build_missions, profile
-from ..errors import MissionError
 from ..atomic import write_files_atomically
-from ..planner.output import PLAN_SCHEMA
+from ..errors import MissionError, PlanDirError
+from ..plandir import Manifest, ManifestUav, PlanDocument, load_plan_doc, plan_json_text
 from ..scenario import MissionSpec
+from .formats import geojson_text, plan_text, waypoints_text
+from .items import Mission
+from .profiles import MissionOptions, profile
+from .build import build_missions
 
 log = logging.getLogger(__name__)
 
 FORMATS = ("plan", "waypoints", "geojson")
-MANIFEST_SCHEMA = "uavmission.missions/1"
+Writer = Callable[[Path], None]
 
 
-def read_plan_json(plan_dir: str | Path) -> dict[str, Any]:
-    """``plan_dir/plan.json`` as a dict, with a clear error if it is not one."""
-    plan_dir = Path(plan_dir)
-    path = plan_dir / "plan.json"
-    if not plan_dir.is_dir():
-        raise PlanDirError(f"{plan_dir}: no such plan directory (make one with `uavmission plan -o {plan_dir}`)")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PlanDirError(f"{path}: missing; {plan_dir} is not a plan directory "
-                           f"(make one with `uavmission plan -o {plan_dir}`)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanDirError(f"{path}: cannot read: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise PlanDirError(f"{path}: damaged, not valid JSON (line {exc.lineno}, column {exc.colno}: "
-                           f"{exc.msg})") from None
-    if not isinstance(doc, dict) or doc.get("schema") != PLAN_SCHEMA:
-        got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
-        raise PlanDirError(f"{path}: schema is {got!r}, expected {PLAN_SCHEMA!r} (a plan.json of uavmission plan)")
-    for key in ("uavs", "target", "frame", "scenario"):
-        if key not in doc:
-            raise PlanDirError(f"{path}: damaged, key {key!r} is missing")
-    return doc
-
-
-def check_against_simulator(doc: dict[str, Any], where: str = "plan.json", tol_s: float = 1e-3) -> None:
-    """Re-time every UAV's waypoints with the simulator's leg model and
-    compare with the recorded ``t_s``: a hand-edited or damaged plan whose
-    times no longer follow from its points and speeds is refused."""
-    for j, u in enumerate(doc["uavs"]):
-        try:
-            pts = u["waypoints"]
-            wp = np.array([[[float(p["east_m"]), float(p["north_m"])] for p in pts]])
-            v = np.array([[float(p["speed_m_s"]) for p in pts]])
-            t = np.array([float(p["t_s"]) for p in pts])
-        except (KeyError, TypeError, ValueError):
-            raise PlanDirError(f"{where}: uavs[{j}]: every waypoint needs numeric east_m, north_m, speed_m_s "
-                               f"and t_s") from None
-        if wp.shape[1] < 2 or np.any(v <= 0) or not np.all(np.isfinite(wp)) or not np.all(np.isfinite(t)):
-            raise PlanDirError(f"{where}: uavs[{j}] ({u.get('name')!r}): needs at least 2 waypoints with finite "
-                               f"positions and positive speeds")
-        sim = paths_from_waypoints(wp, v).t_s[0]
-        k = int(np.argmax(np.abs(sim - t)))
-        if abs(sim[k] - t[k]) > tol_s:
-            raise PlanDirError(
-                f"{where}: uavs[{j}] ({u.get('name')!r}) waypoint {k}: t_s = {t[k]:.3f} s but the simulator "
-                f"reaches it at {sim[k]:.3f} s from the points and speeds; the plan was edited or damaged "
-                f"(re-run `uavmission plan`)")
-
-
-def options_from(doc: dict[str, Any], *, vehicle: str | None = None, alt_frame: str | None = None,
+def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: str | None = None,
                  end_action: str | None = None, takeoff: bool | None = None, target_layer_m: float | None = None,
                  speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
                  acceptance_radius_m: float | None = None, loiter_radius_m: float | None = None) -> MissionOptions:
     """Mission options: the scenario's ``[mission]`` section (as resolved in
     ``plan.json``), with each given keyword replacing its value."""
-    m = _scenario_mission(doc)
+    m: MissionSpec = doc.scenario.resolved.mission
     # The scenario's limits and radii describe the scenario's vehicle; with
     # another --vehicle its firmware defaults apply unless given again.
     same_vehicle = vehicle is None or vehicle == m.profile
@@ -116,21 +67,10 @@ def options_from(doc: dict[str, Any], *, vehicle: str | None = None, alt_frame: 
                           target_layer_m=float(pick(target_layer_m, "target_layer_m")))
 
 
-def _scenario_mission(doc: dict[str, Any]) -> MissionSpec:
-    """The ``[mission]`` section recorded in ``plan.json`` (defaults if absent), validated."""
-    raw = ((doc.get("scenario") or {}).get("resolved") or {}).get("mission")
-    try:
-        return MissionSpec.model_validate(raw or {})
-    except ValidationError as exc:
-        e = exc.errors()[0]
-        key = ".".join(str(x) for x in e["loc"])
-        raise PlanDirError(f"plan.json: scenario.resolved.mission.{key}: {e['msg']} "
-                           f"(got {e.get('input')!r})") from None
-
-
-def formats_from(doc: dict[str, Any], formats: Iterable[str] | None = None) -> list[str]:
+def formats_from(doc: PlanDocument, formats: Iterable[str] | None = None) -> list[str]:
+    """The formats to write: ``formats``, else the scenario's, each once."""
     if formats is None:
-        formats = _scenario_mission(doc).formats
+        formats = doc.scenario.resolved.mission.formats
     out = []
     for f in formats:
         f = f.strip()
@@ -143,44 +83,34 @@ def formats_from(doc: dict[str, Any], formats: Iterable[str] | None = None) -> l
     return out
 
 
-def manifest(doc: dict[str, Any], missions: list[Mission], options: MissionOptions,
-             formats: list[str]) -> dict[str, Any]:
+def manifest(missions: list[Mission], options: MissionOptions, formats: list[str]) -> Manifest:
     """The ``missions`` entry of ``plan.json``."""
     uavs = []
     for m in missions:
-        files = {}
-        if "plan" in formats:
-            files["plan"] = f"{m.uav}.plan"
-        if "waypoints" in formats:
-            files["waypoints"] = f"{m.uav}.waypoints"
-        uavs.append({
-            "name": m.uav, "sysid": m.sysid, "profile": m.profile.name, "autopilot": m.profile.autopilot,
-            "alt_frame": m.alt_frame,
-            "files": files, "items": len(m.items), "start_seq": m.start_seq,
-            "planned_start_s": m.start_s, "planned_arrival_s": round(m.arrival_s, 6),
-            "home": {"lat_deg": m.home_lat_deg, "lon_deg": m.home_lon_deg, "alt_m": m.home_alt_m},
-            "leg_speeds_m_s": [round(v, 6) for v in m.leg_speeds_m_s],
-        })
+        files = {fmt: f"{m.uav}.{fmt}" for fmt in ("plan", "waypoints") if fmt in formats}
+        uavs.append(ManifestUav(
+            name=m.uav, sysid=m.sysid, profile=m.profile.name, autopilot=m.profile.autopilot, alt_frame=m.alt_frame,
+            files=files, items=len(m.items), start_seq=m.start_seq, planned_start_s=m.start_s,
+            planned_arrival_s=round(m.arrival_s, 6),
+            home={"lat_deg": m.home_lat_deg, "lon_deg": m.home_lon_deg, "alt_m": m.home_alt_m},
+            leg_speeds_m_s=[round(v, 6) for v in m.leg_speeds_m_s]))
     p = options.profile
-    return {
-        "schema": MANIFEST_SCHEMA,
-        "profile": {"name": p.name, "autopilot": p.autopilot, "speed_type": p.speed_type,
-                    "speed_min_m_s": p.speed_min_m_s, "speed_max_m_s": p.speed_max_m_s,
-                    "acceptance_radius_m": p.acceptance_radius_m, "loiter_radius_m": p.loiter_radius_m},
-        "alt_frame": options.alt_frame, "end_action": options.end_action, "takeoff": options.takeoff,
-        "target_layer_m": options.target_layer_m, "formats": formats,
-        "geojson": "mission.geojson" if "geojson" in formats else None,
-        "uavs": uavs,
-    }
+    return Manifest(
+        profile={"name": p.name, "autopilot": p.autopilot, "speed_type": p.speed_type,
+                 "speed_min_m_s": p.speed_min_m_s, "speed_max_m_s": p.speed_max_m_s,
+                 "acceptance_radius_m": p.acceptance_radius_m, "loiter_radius_m": p.loiter_radius_m},
+        alt_frame=options.alt_frame, end_action=options.end_action, takeoff=options.takeoff,
+        target_layer_m=options.target_layer_m, formats=formats,
+        geojson="mission.geojson" if "geojson" in formats else None, uavs=uavs)
 
 
-def mission_writers(doc: dict[str, Any], options: MissionOptions,
-                    formats: list[str]) -> tuple[list[Mission], dict[str, Callable[[Path], None]], dict]:
+def mission_writers(doc: PlanDocument, options: MissionOptions,
+                    formats: list[str]) -> tuple[list[Mission], dict[str, Writer], Manifest]:
     """Build the missions and the writers of their files (nothing written yet)."""
     missions = build_missions(doc, options)
-    writers: dict[str, Callable[[Path], None]] = {}
+    writers: dict[str, Writer] = {}
 
-    def text_writer(text: str) -> Callable[[Path], None]:
+    def text_writer(text: str) -> Writer:
         return lambda p: p.write_text(text, encoding="utf-8")
 
     for m in missions:
@@ -189,13 +119,34 @@ def mission_writers(doc: dict[str, Any], options: MissionOptions,
         if "waypoints" in formats:
             writers[f"{m.uav}.waypoints"] = text_writer(waypoints_text(m))
     if "geojson" in formats:
-        t = doc.get("target")
-        try:
-            target = (float(t["lat_deg"]), float(t["lon_deg"]))
-        except (KeyError, TypeError, ValueError):
-            raise PlanDirError("plan.json: target needs numeric lat_deg and lon_deg") from None
-        writers["mission.geojson"] = text_writer(geojson_text(missions, target))
-    return missions, writers, manifest(doc, missions, options, formats)
+        writers["mission.geojson"] = text_writer(geojson_text(missions, (doc.target.lat_deg, doc.target.lon_deg)))
+    return missions, writers, manifest(missions, options, formats)
+
+
+def _old_manifest(out_dir: Path) -> Manifest | None:
+    """The manifest already in ``out_dir`` (None if there is no readable one)."""
+    try:
+        return load_plan_doc(out_dir).missions
+    except PlanDirError:
+        return None
+
+
+def remove_stale(out_dir: Path, old: Manifest | None, keep: set[str]) -> None:
+    """Mission files of a previous export that this one did not rewrite."""
+    for n in [] if old is None else old.file_names():
+        if n not in keep and n.endswith((".plan", ".waypoints", ".geojson")):
+            try:
+                (out_dir / n).unlink()
+            except FileNotFoundError:
+                pass
+
+
+def _write(out_dir: Path, doc: PlanDocument, writers: dict[str, Writer], old: Manifest | None) -> list[Path]:
+    text = plan_json_text(doc)
+    writers = {**writers, "plan.json": lambda p: p.write_text(text, encoding="utf-8")}
+    written = write_files_atomically(out_dir, writers)
+    remove_stale(out_dir, old, set(writers))
+    return written
 
 
 def export_plan_dir(plan_dir: str | Path, out_dir: str | Path | None = None, *,
@@ -204,32 +155,39 @@ def export_plan_dir(plan_dir: str | Path, out_dir: str | Path | None = None, *,
     ``plan_dir``) and update the manifest in ``out_dir/plan.json``."""
     plan_dir = Path(plan_dir)
     out_dir = plan_dir if out_dir is None else Path(out_dir)
-    doc = read_plan_json(plan_dir)
-    check_against_simulator(doc, str(plan_dir / "plan.json"))
+    doc = load_plan_doc(plan_dir)
+    doc.check_times(str(plan_dir / "plan.json"))
     options = options_from(doc, **option_overrides)
     fmts = formats_from(doc, formats)
     missions, writers, man = mission_writers(doc, options, fmts)
-    old = doc.get("missions") if out_dir.resolve() == plan_dir.resolve() else None
-    doc["missions"] = man
-    writers["plan.json"] = lambda p: p.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-    written = write_files_atomically(out_dir, writers)
-    remove_stale(out_dir, old, set(writers))
+    old = doc.missions if out_dir.resolve() == plan_dir.resolve() else None
+    written = _write(out_dir, doc.with_missions(man), writers, old)
     for m in missions:
         log.info("%s: %d items for %s (first coordinated item %d)", m.uav, len(m.items), m.profile.name,
                  m.start_seq)
     return missions, written
 
 
-def remove_stale(out_dir: Path, old_manifest: Any, keep: set[str]) -> None:
-    """Mission files of a previous export that this one did not rewrite."""
-    if not isinstance(old_manifest, dict):
-        return
-    names = [old_manifest.get("geojson")]
-    for u in old_manifest.get("uavs") or []:
-        names += list(((u or {}).get("files") or {}).values())
-    for n in names:
-        if isinstance(n, str) and n not in keep and "/" not in n and n.endswith((".plan", ".waypoints", ".geojson")):
-            try:
-                (out_dir / n).unlink()
-            except FileNotFoundError:
-                pass
+def write_plan_dir(doc: PlanDocument, out_dir: str | Path, files: dict[str, Writer], *,
+                   missions: bool = True) -> list[Path]:
+    """Write a new plan: ``plan.json``, the planner's ``files`` (name →
+    writer) and, with ``missions``, the missions of the scenario's
+    ``[mission]`` section, in one atomic write into ``out_dir``.  If the
+    missions cannot be built (a speed outside the vehicle's limits) the rest
+    is written and :class:`~uavmission.errors.MissionError` raised."""
+    out_dir = Path(out_dir)
+    writers = dict(files)
+    mission_error = None
+    man = None
+    if missions:
+        try:
+            _, mission_files, man = mission_writers(doc, options_from(doc), formats_from(doc))
+            writers.update(mission_files)
+        except MissionError as exc:
+            mission_error = exc
+    # Mission files of an earlier run that this one does not rewrite are stale.
+    written = _write(out_dir, doc.with_missions(man), writers, _old_manifest(out_dir))
+    if mission_error is not None:
+        raise MissionError(f"the plan was written to {out_dir}, its missions were not: {mission_error}; "
+                           f"fix that and run `uavmission export {out_dir}`")
+    return written

@@ -23,8 +23,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError, MissionFileError
-from .items import (AUTOPILOT_ARDUPILOTMEGA, AUTOPILOT_PX4, FRAME_MISSION, Mission, MissionItem)
+from ..errors import MissionFileError
+from .profiles import AUTOPILOT_ARDUPILOTMEGA, AUTOPILOT_PX4
+from .items import FRAME_MISSION, Mission, MissionItem
 
 WPL_HEADER = "QGC WPL 110"
 

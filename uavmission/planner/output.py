@@ -1,9 +1,5 @@
-"""Plan outputs: ``plan.json``, ``timeline.csv``, the PNGs, and atomic writes.
-
-:func:`write_plan_dir` renders every file into a staging directory next to
-the output directory, then moves them in place: a new output directory
-appears whole (one rename), an existing one has each file replaced
-atomically (``os.replace``).  Nothing half-written is left behind.
+"""The planner's outputs: the ``plan.json`` document (:class:`~uavmission.plandir.PlanDocument`),
+``timeline.csv``, the PNGs, and the summary ``uavmission plan --json`` prints.
 """
 
 from __future__ import annotations
@@ -16,10 +12,9 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import __version__
-from ..atomic import write_files_atomically
+from ..plandir import PLAN_SCHEMA, PlanDocument
 from .run import Plan, mission_separation_m
 
-PLAN_SCHEMA = "uavmission.plan/1"
 
 
 def _f(x: float, nd: int = 6) -> float | None:
@@ -68,8 +63,8 @@ def _spread_pct(a: np.ndarray) -> float:
     return float(100.0 * (a.max() - a.min()) / a.max())
 
 
-def plan_document(plan: Plan) -> dict[str, Any]:
-    """Everything ``plan.json`` holds (see README, "Outputs")."""
+def plan_document(plan: Plan) -> PlanDocument:
+    """Everything ``plan.json`` holds (see :mod:`uavmission.plandir`)."""
     sc = plan.scenario
     frame = sc.frame
     o = frame.origin
@@ -105,7 +100,7 @@ def plan_document(plan: Plan) -> dict[str, Any]:
             "approach_deg": _f(plan.approach_deg[j], 3),
             "waypoints": points,
         })
-    return {
+    return PlanDocument.model_validate({
         "schema": PLAN_SCHEMA,
         "generator": f"uavmission {__version__}",
         "scenario": {
@@ -131,7 +126,7 @@ def plan_document(plan: Plan) -> dict[str, Any]:
             "worst": [float(v) for v in plan.result.worst_history],
             "first_feasible_generation": plan.result.first_feasible_generation,
         },
-    }
+    })
 
 
 def timeline_csv(plan: Plan) -> str:
@@ -139,45 +134,17 @@ def timeline_csv(plan: Plan) -> str:
     return plan.timeline.with_geodetic(plan.scenario.frame, plan.scenario.alt_m).csv_text()
 
 
-def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, missions: bool = True) -> list[Path]:
-    """Write ``plan.json``, ``timeline.csv``, (``images``) the PNGs and
-    (``missions``) the mission files of the scenario's ``[mission]`` section
-    into ``out_dir``.  If the missions cannot be built (a speed outside the
-    vehicle's limits) the rest is written and :class:`MissionError` raised."""
-    from . import plots
+def plan_files(plan: Plan, *, images: bool = True) -> tuple[PlanDocument, dict[str, Callable[[Path], None]]]:
+    """``plan.json``'s document and the writers of the planner's other files:
+    ``timeline.csv`` and (``images``) ``map.png`` and ``convergence.png``
+    (nothing is written yet; :func:`uavmission.pipeline.write_plan_dir` writes them
+    with the missions, atomically)."""
+    from . import plots  # matplotlib: only when images are written
 
-    from ..missions.export import mission_writers, options_from, formats_from
-    from ..errors import MissionError
-
-    doc = plan_document(plan)
-    writers: dict[str, Callable[[Path], None]] = {}
-    mission_error = None
-    if missions:
-        try:
-            _, mission_files, doc["missions"] = mission_writers(doc, options_from(doc), formats_from(doc))
-            writers.update(mission_files)
-        except MissionError as exc:
-            mission_error = exc
-            doc["missions"] = None
-    writers["plan.json"] = lambda p: p.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-    writers["timeline.csv"] = lambda p: p.write_text(timeline_csv(plan), encoding="utf-8")
+    writers: dict[str, Callable[[Path], None]] = {
+        "timeline.csv": lambda p: p.write_text(timeline_csv(plan), encoding="utf-8")}
     if images:
         writers["map.png"] = lambda p: plots.plot_map(plan, p)
         writers["convergence.png"] = lambda p: plots.plot_convergence(
             plan.result, p, title=f"{plan.scenario.name}: convergence (seed {plan.seed})")
-    old = _old_manifest(Path(out_dir))
-    written = write_files_atomically(Path(out_dir), writers)
-    # Mission files of an earlier run that this one did not rewrite are stale.
-    from ..missions.export import remove_stale
-    remove_stale(Path(out_dir), old, set(writers))
-    if mission_error is not None:
-        raise MissionError(f"the plan was written to {out_dir}, its missions were not: {mission_error}; "
-                           f"fix that and run `uavmission export {out_dir}`")
-    return written
-
-
-def _old_manifest(out_dir: Path) -> Any:
-    try:
-        return json.loads((out_dir / "plan.json").read_text(encoding="utf-8")).get("missions")
-    except (OSError, ValueError, AttributeError):
-        return None
+    return plan_document(plan), writers

@@ -33,9 +33,9 @@ The library logs and warns (:class:`ValidationWarning` subclasses); it never
 prints.  See ``docs/validate.md``.
 
 The modules, each importing only those above it (and the private
-``_util``, helpers shared by ``logs``, ``checks`` and ``report``):
+``_util``, helpers shared by ``logs``, ``uav_checks`` and ``report``; the
+errors and warnings are in :mod:`uavmission.errors`):
 
-* :mod:`~uavmission.validate.errors`: the errors and warnings;
 * :mod:`~uavmission.validate.plan`: :func:`load_plan`, the plan
   (:class:`ValidationPlan`, :class:`PlannedUav`), :class:`Thresholds` and
   :class:`ReflyModel`;
@@ -45,8 +45,13 @@ The modules, each importing only those above it (and the private
   :func:`refly_plan`;
 * :mod:`~uavmission.validate.logs`: :func:`read_flight_log`,
   :func:`log_timeline`;
-* :mod:`~uavmission.validate.checks`: :func:`check_flight` and the
-  report's classes;
+* :mod:`~uavmission.validate.results`: the report's classes
+  (:class:`ValidationReport`, :class:`UavReport`, :class:`CheckResult`,
+  :class:`Where`, :class:`PairSeparation`);
+* :mod:`~uavmission.validate.uav_checks`: the checks of one UAV, one
+  function each;
+* :mod:`~uavmission.validate.checks`: :func:`check_flight`, the fleet's
+  checks, :func:`pair_separations`, :func:`planned_timeline`;
 * :mod:`~uavmission.validate.report`: :func:`validate_plan_dir`,
   :func:`format_table`.
 
@@ -55,14 +60,14 @@ The names of ``__all__`` are importable from ``uavmission.validate`` itself.
 
 from __future__ import annotations
 
-from .checks import (CHECKS, CheckResult, PairSeparation, UavReport, ValidationReport, Where, check_flight,
-                     pair_separations, planned_timeline)
+from .checks import check_flight, pair_separations, planned_timeline
 from ..errors import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, MissionFilesDifferWarning,
                      TimelineFileError, TrackGapWarning, ValidationInputError, ValidationWarning)
 from .logs import Alignment, FlightLog, LogSystem, log_timeline, read_flight_log
 from .plan import PlannedUav, ReflyModel, Thresholds, ValidationPlan, load_plan
 from .refly import MissionLegs, mission_legs, refly_plan
 from .report import format_table, validate_plan_dir
+from .results import CHECKS, CheckResult, PairSeparation, UavReport, ValidationReport, Where
 from .timeline import FlightTimeline, read_timeline_csv
 
 __all__ = [

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pyproj
 
-from ._util import _polyline_distance, _utc
+from ._util import _polyline_distance, _utc, project_to_segments
 from ..errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, ValidationInputError
 from .plan import PlannedUav, ValidationPlan
 from .timeline import FlightTimeline
@@ -131,29 +131,42 @@ class _SystemRows:
                          c[:, 1].astype(np.int64), r[:, 0], r[:, 1].astype(np.int64))
 
 
-def _read_tlog(path: Path) -> FlightLog:
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+class _TlogScan:
+    """One pass over a tlog's bytes ``data``: frames each MAVLink 1 or 2
+    packet after its 8-byte big-endian microsecond timestamp, decodes the
+    wanted ones (GLOBAL_POSITION_INT, MISSION_CURRENT,
+    MISSION_ITEM_REACHED) into ``rows`` per system id and skips damaged
+    parts (``damaged``: (first byte, end byte, last good log time)) to the
+    next packet with a good CRC; ``stopped`` says where a cut-off end
+    stopped it."""
 
-    data = path.read_bytes()
-    size = len(data)
-    mav = mavlink.MAVLink(None)
-    mav.robust_parsing = True
-    mmap = mavlink.mavlink_map
-    crc = mavlink.x25crc
-    GPI, MC, MIR = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
-                    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED)
-    wanted = {GPI, MC, MIR}
-    rows: dict[int, _SystemRows] = {}
-    seen: dict[int, int] = {}
-    n_msg = 0
-    last_t: float | None = None
-    first_t: float | None = None
-    damaged: list[tuple[int, int, float | None]] = []
-    stopped = None
+    def __init__(self, path: Path, data: bytes):
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-    def frame_at(ofs: int, check_crc: bool):
+        self.path = path
+        self.data = data
+        self.size = len(data)
+        self.mav = mavlink.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.mmap = mavlink.mavlink_map
+        self.crc = mavlink.x25crc
+        self.sig_len = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+        self.GPI, self.MC, self.MIR = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                       mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                       mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED)
+        self.wanted = {self.GPI, self.MC, self.MIR}
+        self.rows: dict[int, _SystemRows] = {}
+        self.seen: dict[int, int] = {}
+        self.n_msg = 0
+        self.last_t: float | None = None
+        self.first_t: float | None = None
+        self.damaged: list[tuple[int, int, float | None]] = []
+        self.stopped: str | None = None
+
+    def frame_at(self, ofs: int, check_crc: bool):
         """(total length, sysid, compid, msgid, header len, payload len); "short" for a
         packet cut off by the end of the data; None where no packet is framed."""
+        data, size = self.data, self.size
         if ofs + 8 + 8 > size:
             return None
         marker = data[ofs + 8]
@@ -170,82 +183,99 @@ def _read_tlog(path: Path) -> FlightLog:
             hdr = 10
             sysid, compid = data[ofs + 13], data[ofs + 14]
             msgid = data[ofs + 15] | (data[ofs + 16] << 8) | (data[ofs + 17] << 16)
-            total = hdr + plen + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if flags & 0x01 else 0)
+            total = hdr + plen + 2 + (self.sig_len if flags & 0x01 else 0)
             if flags & ~0x01:
                 return None  # unknown incompatibility flags: not a packet
         else:
             return None
         if ofs + 8 + total > size:
             return "short"
-        if check_crc or msgid in wanted:
-            m = mmap.get(msgid)
+        if check_crc or msgid in self.wanted:
+            m = self.mmap.get(msgid)
             if m is None:
                 if check_crc:
                     return None
             else:
                 p0 = ofs + 8
-                c = crc(data[p0 + 1:p0 + hdr + plen])
+                c = self.crc(data[p0 + 1:p0 + hdr + plen])
                 c.accumulate(bytes((m.crc_extra,)))
                 if c.crc != (data[p0 + hdr + plen] | (data[p0 + hdr + plen + 1] << 8)):
                     return None
         return total, sysid, compid, msgid, hdr, plen
 
-    def plausible(t: float) -> bool:
-        return last_t is None or abs(t - last_t) <= 86400.0
+    def plausible(self, t: float) -> bool:
+        return self.last_t is None or abs(t - self.last_t) <= 86400.0
 
-    ofs = 0
-    while ofs < size:
-        fr = frame_at(ofs, check_crc=False)
-        t = struct.unpack_from(">Q", data, ofs)[0] * 1e-6 if ofs + 8 <= size else None
-        if fr == "short" or (fr is None and ofs + 8 + 8 > size):
-            stopped = (f"the log is cut off at byte {size}: the message at byte {ofs} is incomplete "
-                       f"({size - ofs} of its bytes are there); read up to log time "
-                       f"{_utc(last_t) if last_t is not None else 'start'}")
-            break
-        if fr is None or t is None or not plausible(t):
-            # Damaged: find the next offset that frames a packet with a good CRC.
-            start = ofs
-            ofs += 1
-            found = False
-            while ofs + 16 <= size:
-                nxt = [x for x in (data.find(b"\xfe", ofs + 8), data.find(b"\xfd", ofs + 8)) if x >= 0]
-                if not nxt:
-                    break
-                ofs = min(nxt) - 8
-                fr2 = frame_at(ofs, check_crc=True)
-                if isinstance(fr2, tuple) and plausible(struct.unpack_from(">Q", data, ofs)[0] * 1e-6):
-                    found = True
-                    break
-                ofs += 1
-            end = ofs if found else size
-            damaged.append((start, end, last_t))
-            if not found:
+    def run(self) -> None:
+        data, size = self.data, self.size
+        ofs = 0
+        while ofs < size:
+            fr = self.frame_at(ofs, check_crc=False)
+            t = struct.unpack_from(">Q", data, ofs)[0] * 1e-6 if ofs + 8 <= size else None
+            if fr == "short" or (fr is None and ofs + 8 + 8 > size):
+                self.stopped = (f"the log is cut off at byte {size}: the message at byte {ofs} is incomplete "
+                                f"({size - ofs} of its bytes are there); read up to log time "
+                                f"{_utc(self.last_t) if self.last_t is not None else 'start'}")
+                return
+            if fr is None or t is None or not self.plausible(t):
+                # Damaged: skip to the next packet with a good CRC.
+                end, found = self.resync(ofs)
+                self.damaged.append((ofs, end, self.last_t))
+                if not found:
+                    return
+                ofs = end
+                continue
+            self.take(ofs, t, fr)
+            ofs += 8 + fr[0]
+
+    def resync(self, start: int) -> tuple[int, bool]:
+        """Damage at ``start``: the next offset that frames a packet with a
+        good CRC and a plausible time, and True; else the end and False."""
+        data, size = self.data, self.size
+        ofs = start + 1
+        while ofs + 16 <= size:
+            nxt = [x for x in (data.find(b"\xfe", ofs + 8), data.find(b"\xfd", ofs + 8)) if x >= 0]
+            if not nxt:
                 break
-            continue
+            ofs = min(nxt) - 8
+            fr = self.frame_at(ofs, check_crc=True)
+            if isinstance(fr, tuple) and self.plausible(struct.unpack_from(">Q", data, ofs)[0] * 1e-6):
+                return ofs, True
+            ofs += 1
+        return size, False
+
+    def take(self, ofs: int, t: float, fr: tuple) -> None:
+        """Count the packet framed at ``ofs`` (``fr``, log time ``t``) and keep it if wanted."""
         total, sysid, compid, msgid, hdr, plen = fr
-        n_msg += 1
-        seen[sysid] = seen.get(sysid, 0) + 1
-        if first_t is None:
-            first_t = t
-        last_t = t
-        if msgid in wanted:
-            try:
-                msg = mav.decode(bytearray(data[ofs + 8:ofs + 8 + total]))
-            except Exception as exc:  # pymavlink raises MAVError, struct.error …
-                damaged.append((ofs, ofs + 8 + total, last_t))
-                log.debug("%s: byte %d: %s", path, ofs, exc)
-            else:
-                r = rows.setdefault(sysid, _SystemRows())
-                if msgid == GPI:
-                    if msg.lat != 0 or msg.lon != 0:  # 0, 0: no position yet
-                        r.pos.setdefault(compid, []).append(
-                            (t, msg.time_boot_ms * 1e-3, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                             math.hypot(msg.vx, msg.vy) * 1e-2))
-                elif msgid == MC:
-                    r.cur.append((t, int(msg.seq)))
-                else:
-                    r.reached.append((t, int(msg.seq)))
-        ofs += 8 + total
+        self.n_msg += 1
+        self.seen[sysid] = self.seen.get(sysid, 0) + 1
+        if self.first_t is None:
+            self.first_t = t
+        self.last_t = t
+        if msgid not in self.wanted:
+            return
+        try:
+            msg = self.mav.decode(bytearray(self.data[ofs + 8:ofs + 8 + total]))
+        except Exception as exc:  # pymavlink raises MAVError, struct.error …
+            self.damaged.append((ofs, ofs + 8 + total, self.last_t))
+            log.debug("%s: byte %d: %s", self.path, ofs, exc)
+            return
+        r = self.rows.setdefault(sysid, _SystemRows())
+        if msgid == self.GPI:
+            if msg.lat != 0 or msg.lon != 0:  # 0, 0: no position yet
+                r.pos.setdefault(compid, []).append(
+                    (t, msg.time_boot_ms * 1e-3, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                     math.hypot(msg.vx, msg.vy) * 1e-2))
+        elif msgid == self.MC:
+            r.cur.append((t, int(msg.seq)))
+        else:
+            r.reached.append((t, int(msg.seq)))
+
+
+def _read_tlog(path: Path) -> FlightLog:
+    scan = _TlogScan(path, path.read_bytes())
+    scan.run()
+    damaged, first_t, last_t, stopped = scan.damaged, scan.first_t, scan.last_t, scan.stopped
     bad = sum(b - a for a, b, _ in damaged)
     for a, b, t in damaged[:5]:
         when = "before the first message" if t is None else f"after log time {_utc(t)}" + (
@@ -259,9 +289,10 @@ def _read_tlog(path: Path) -> FlightLog:
         if first_t is not None and last_t is not None:
             stopped += f" ({last_t - first_t:.1f} s into the log)"
         warnings.warn(f"{path}: {stopped}", LogDamagedWarning, stacklevel=3)
-    systems = {s: ls for s, r in rows.items() if (ls := r.build(s)) is not None}
-    log.info("%s: %d MAVLink messages, systems %s, positions of %s", path, n_msg, sorted(seen), sorted(systems))
-    return FlightLog(path, "tlog", systems, seen, n_msg, bad, stopped)
+    systems = {s: ls for s, r in scan.rows.items() if (ls := r.build(s)) is not None}
+    log.info("%s: %d MAVLink messages, systems %s, positions of %s", path, scan.n_msg, sorted(scan.seen),
+             sorted(systems))
+    return FlightLog(path, "tlog", systems, scan.seen, scan.n_msg, bad, stopped)
 
 
 def _read_dataflash(path: Path) -> FlightLog:
@@ -355,10 +386,7 @@ def _closest_pass(t: np.ndarray, e: np.ndarray, n: np.ndarray, p: np.ndarray, lo
     if sel.size < 2:
         return None
     a, b = int(sel[0]), int(sel[-1])
-    ax, ay, dx, dy = e[a:b], n[a:b], np.diff(e[a:b + 1]), np.diff(n[a:b + 1])
-    ll = np.maximum(dx * dx + dy * dy, 1e-12)
-    f = np.clip(((p[0] - ax) * dx + (p[1] - ay) * dy) / ll, 0.0, 1.0)
-    d = np.hypot(ax + f * dx - p[0], ay + f * dy - p[1])
+    f, d = project_to_segments(p[0], p[1], e[a:b], n[a:b], e[a + 1:b + 1], n[a + 1:b + 1])
     j = int(np.argmin(d))
     if d[j] > radius:
         return None
@@ -409,6 +437,80 @@ def _start_event(u: PlannedUav, ls: LogSystem, e: np.ndarray, n: np.ndarray, rad
     return "start point", float(ls.t_log_s[i0])
 
 
+def _match_systems(plan: ValidationPlan, flog: FlightLog, match_radius_m: float):
+    """The log's systems that are the plan's UAVs: ``{j: (system, east,
+    north)}`` (east/north ``(n,)`` in the plan's frame), and a note for each
+    UAV left out (each also a :class:`LogMatchWarning`)."""
+    matched: dict[int, tuple[LogSystem, np.ndarray, np.ndarray]] = {}
+    notes = []
+    for j, u in enumerate(plan.uavs):
+        ls = flog.systems.get(u.sysid)
+        if ls is None:
+            # stacklevel: _match_systems, log_timeline, its caller.
+            warnings.warn(f"{flog.path}: {u.name} (system id {u.sysid}) is not in the log"
+                          + ("" if u.sysid not in flog.seen else " with a position"), LogMatchWarning, stacklevel=3)
+            notes.append(f"{u.name} (sysid {u.sysid}) not in the log")
+            continue
+        # Far away (another continent): the great-circle distance, not ENU.
+        o = plan.frame.origin
+        _, _, dist_o = _GEOD.inv(np.full(ls.lat_deg.size, o.lon_deg), np.full(ls.lat_deg.size, o.lat_deg),
+                                 ls.lon_deg, ls.lat_deg)
+        reach = float(np.hypot(u.waypoints_m[:, 0], u.waypoints_m[:, 1]).max())  # the path's farthest point
+        if dist_o.min() > reach + match_radius_m + 10_000.0:
+            i = int(np.argmin(dist_o))
+            dmin = float(dist_o[i]) - reach  # a lower bound of the distance to the path
+            e = n = None
+        else:
+            e, n = plan.frame.horizontal_to_enu(ls.lat_deg, ls.lon_deg)
+            d, _ = _polyline_distance(e, n, u.waypoints_m)
+            i = int(np.argmin(d))
+            dmin = float(d[i])
+        if dmin > match_radius_m:
+            far = f"{dmin / 1000:.0f} km" if dmin >= 10_000 else f"{dmin:.0f} m"
+            msg = (f"system id {u.sysid} of the log is not {u.name} of this plan: its track comes no closer than "
+                   f"{far} to {u.name}'s planned path (nearest at lat {ls.lat_deg[i]:.5f}, lon {ls.lon_deg[i]:.5f}; "
+                   f"a match needs {match_radius_m:g} m)")
+            warnings.warn(f"{flog.path}: {msg}; left out", LogMatchWarning, stacklevel=3)
+            notes.append(msg)
+            continue
+        matched[j] = (ls, e, n)
+    return matched, notes
+
+
+def _warn_clock_rates(plan: ValidationPlan, flog: FlightLog, matched: dict, clock: str) -> None:
+    """A :class:`LogClockWarning` for each UAV whose vehicle clock runs
+    more than 10 % off the log clock (SITL speed-up) when times are on the
+    log clock."""
+    for j, (ls, _, _) in matched.items():
+        span_log = ls.t_log_s[-1] - ls.t_log_s[0]
+        span_boot = ls.t_boot_s[-1] - ls.t_boot_s[0]
+        if clock == "log" and span_log > 10.0 and abs(span_boot / span_log - 1.0) > 0.1:
+            warnings.warn(f"{flog.path}: {plan.uavs[j].name}: the vehicle clock runs {span_boot / span_log:.2f}x the "
+                          f"log clock (SITL speed-up?); times are on the log clock, use clock 'boot' "
+                          f"(--clock boot) to validate on the vehicle's", LogClockWarning, stacklevel=3)
+
+
+def _aligned_tracks(plan: ValidationPlan, flog: FlightLog, matched: dict, events: dict, clock: str,
+                    t0: float | None) -> list[dict[str, np.ndarray] | None]:
+    """Per UAV of the plan its track (columns ``(n,)``, time since the
+    coordinated start, sorted), None when not matched (or, on the boot
+    clock, without a start event: a :class:`LogMatchWarning`)."""
+    tracks: list[dict[str, np.ndarray] | None] = [None] * len(plan.uavs)
+    for j, (ls, e, n) in matched.items():
+        if clock == "log":
+            t = ls.t_log_s - t0
+        else:
+            if j not in events:
+                warnings.warn(f"{flog.path}: {plan.uavs[j].name}: no start event on its own clock; left out",
+                              LogMatchWarning, stacklevel=3)
+                continue
+            t = ls.t_boot_s - events[j][1]
+        order = np.argsort(t, kind="stable")
+        tracks[j] = dict(t_s=t[order], east_m=e[order], north_m=n[order], lat_deg=ls.lat_deg[order],
+                         lon_deg=ls.lon_deg[order], alt_m=ls.alt_m[order], speed_m_s=ls.speed_m_s[order])
+    return tracks
+
+
 def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                  match_radius_m: float = 1000.0, reach_radius_m: float = 100.0) -> tuple[FlightTimeline, Alignment]:
     """Match a log's systems to the plan's UAVs and align them in time.
@@ -438,49 +540,12 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
     """
     if clock not in ("log", "boot"):
         raise ValidationInputError(f"clock {clock!r}: allowed are log, boot")
-    matched: dict[int, tuple[LogSystem, np.ndarray, np.ndarray]] = {}
-    notes = []
-    for j, u in enumerate(plan.uavs):
-        ls = flog.systems.get(u.sysid)
-        if ls is None:
-            warnings.warn(f"{flog.path}: {u.name} (system id {u.sysid}) is not in the log"
-                          + ("" if u.sysid not in flog.seen else " with a position"), LogMatchWarning, stacklevel=2)
-            notes.append(f"{u.name} (sysid {u.sysid}) not in the log")
-            continue
-        # Far away (another continent): the great-circle distance, not ENU.
-        o = plan.frame.origin
-        _, _, dist_o = _GEOD.inv(np.full(ls.lat_deg.size, o.lon_deg), np.full(ls.lat_deg.size, o.lat_deg),
-                                 ls.lon_deg, ls.lat_deg)
-        reach = float(np.hypot(u.waypoints_m[:, 0], u.waypoints_m[:, 1]).max())  # the path's farthest point
-        if dist_o.min() > reach + match_radius_m + 10_000.0:
-            i = int(np.argmin(dist_o))
-            dmin = float(dist_o[i]) - reach  # a lower bound of the distance to the path
-            e = n = None
-        else:
-            e, n = plan.frame.horizontal_to_enu(ls.lat_deg, ls.lon_deg)
-            d, _ = _polyline_distance(e, n, u.waypoints_m)
-            i = int(np.argmin(d))
-            dmin = float(d[i])
-        if dmin > match_radius_m:
-            far = f"{dmin / 1000:.0f} km" if dmin >= 10_000 else f"{dmin:.0f} m"
-            msg = (f"system id {u.sysid} of the log is not {u.name} of this plan: its track comes no closer than "
-                   f"{far} to {u.name}'s planned path (nearest at lat {ls.lat_deg[i]:.5f}, lon {ls.lon_deg[i]:.5f}; "
-                   f"a match needs {match_radius_m:g} m)")
-            warnings.warn(f"{flog.path}: {msg}; left out", LogMatchWarning, stacklevel=2)
-            notes.append(msg)
-            continue
-        matched[j] = (ls, e, n)
+    matched, notes = _match_systems(plan, flog, match_radius_m)
     if not matched:
         plan_ids = ", ".join(f"{u.name} (sysid {u.sysid})" for u in plan.uavs)
         raise FlightLogError(f"{flog.path}: no UAV of this plan in the log; the plan's UAVs are {plan_ids}; "
                              + "; ".join(notes))
-    for j, (ls, _, _) in matched.items():
-        span_log = ls.t_log_s[-1] - ls.t_log_s[0]
-        span_boot = ls.t_boot_s[-1] - ls.t_boot_s[0]
-        if clock == "log" and span_log > 10.0 and abs(span_boot / span_log - 1.0) > 0.1:
-            warnings.warn(f"{flog.path}: {plan.uavs[j].name}: the vehicle clock runs {span_boot / span_log:.2f}x the "
-                          f"log clock (SITL speed-up?); times are on the log clock, use clock 'boot' "
-                          f"(--clock boot) to validate on the vehicle's", LogClockWarning, stacklevel=2)
+    _warn_clock_rates(plan, flog, matched, clock)
     events = {}
     for j, (ls, e, n) in matched.items():
         ev = _start_event(plan.uavs[j], ls, e, n, reach_radius_m)
@@ -493,18 +558,6 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                              f"coordinated item (from the manifest's start_seq to the target) and no pass within "
                              f"{reach_radius_m:g} m of the start point before waypoint 1")
     t0 = min(t for _, t in events.values()) if clock == "log" else None
-    tracks: list[dict[str, np.ndarray] | None] = [None] * len(plan.uavs)
-    for j, (ls, e, n) in matched.items():
-        if clock == "log":
-            t = ls.t_log_s - t0
-        else:
-            if j not in events:
-                warnings.warn(f"{flog.path}: {plan.uavs[j].name}: no start event on its own clock; left out",
-                              LogMatchWarning, stacklevel=2)
-                continue
-            t = ls.t_boot_s - events[j][1]
-        order = np.argsort(t, kind="stable")
-        tracks[j] = dict(t_s=t[order], east_m=e[order], north_m=n[order], lat_deg=ls.lat_deg[order],
-                         lon_deg=ls.lon_deg[order], alt_m=ls.alt_m[order], speed_m_s=ls.speed_m_s[order])
+    tracks = _aligned_tracks(plan, flog, matched, events, clock, t0)
     align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())))
     return FlightTimeline.from_tracks(plan.names, tracks, plan.frame), align

@@ -15,15 +15,13 @@ import math
 import warnings
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from ..missions.export import read_plan_json
-from ..errors import PlanDirError
-from ..frame import EnuFrame, GeoPoint
-from ..missions.items import PROFILES, VehicleProfile
-from ..errors import ValidationInputError, ValidationWarning
+from ..errors import PlanDirError, TerrainError, ValidationInputError, ValidationWarning
+from ..frame import EnuFrame
+from ..missions.profiles import PROFILES, VehicleProfile
+from ..plandir import Manifest, ManifestUav, PlanDocument, load_plan_doc
 
 __all__ = ["Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan"]
 
@@ -161,7 +159,7 @@ class ValidationPlan:
     """What validation needs of a plan directory (see :func:`load_plan`)."""
 
     plan_dir: Path
-    doc: dict
+    doc: PlanDocument
     name: str
     frame: EnuFrame
     uavs: tuple[PlannedUav, ...]
@@ -187,25 +185,18 @@ class ValidationPlan:
         return tuple(u.name for u in self.uavs)
 
     def scenario(self):
-        """The resolved scenario rebuilt from ``plan.json``'s ``scenario.resolved``."""
-        from pydantic import ValidationError
-
-        from ..scenario import LoadedScenario, Scenario, resolve
+        """The resolved scenario recorded in ``plan.json`` (``scenario.resolved``)."""
+        from ..scenario import LoadedScenario, resolve
 
         where = f"{self.plan_dir / 'plan.json'}: scenario.resolved"
-        try:
-            sdoc = Scenario.model_validate(self.doc["scenario"]["resolved"])
-        except (ValidationError, TypeError, KeyError) as exc:
-            raise PlanDirError(f"{where}: not a valid scenario ({exc})") from None
         path = self.scenario_file
-        if path is None:
-            f = (self.doc.get("scenario") or {}).get("file")
-            path = Path(f) if isinstance(f, str) else None
-        return resolve(LoadedScenario(sdoc, path, where if path is None else f"{where} (from {path})"))
+        if path is None and self.doc.scenario.file is not None:
+            path = Path(self.doc.scenario.file)
+        return resolve(LoadedScenario(self.doc.scenario.resolved, path,
+                                      where if path is None else f"{where} (from {path})"))
 
     def terrain(self):
-        """The scenario's terrain, rebuilt (``planner.build_terrain``)."""
-        from ..errors import TerrainError
+        """The scenario's terrain, rebuilt (:func:`uavmission.terrain.build_terrain`)."""
         from ..terrain import build_terrain
 
         sc = self.scenario()
@@ -214,40 +205,23 @@ class ValidationPlan:
         except TerrainError as exc:
             raise TerrainError(f"{exc}; a relative GeoTIFF path is read against the scenario file "
                                f"(plan.json scenario.file); give it with --scenario FILE") from None
-        rec = self.doc.get("terrain") or {}
-        shape = rec.get("shape")
-        if isinstance(shape, list) and tuple(shape) != tuple(terrain.shape):
+        shape = self.doc.terrain.shape
+        if tuple(shape) != tuple(terrain.shape):
             warnings.warn(f"{self.plan_dir / 'plan.json'}: the terrain was planned on a {shape[0]}x{shape[1]} grid, "
                           f"rebuilt it is {terrain.shape[0]}x{terrain.shape[1]}: the DEM changed?",
                           ValidationWarning, stacklevel=2)
         return terrain
 
 
-def _doc_num(d: Any, key: str, where: str, default: float | None = None, *, minimum: float | None = None,
-             positive: bool = False) -> float:
-    """``d[key]`` as a finite number (``default`` when the key is absent or
-    null, if one is given); ``minimum``/``positive`` bound it."""
-    v = d.get(key) if isinstance(d, dict) else None
-    if v is None and default is not None:
-        return float(default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise PlanDirError(f"{where}: {key} = {v!r}; expected a finite number")
-    if positive and v <= 0:
-        raise PlanDirError(f"{where}: {key} = {v!r}; expected a number > 0")
-    if minimum is not None and v < minimum:
-        raise PlanDirError(f"{where}: {key} = {v!r}; expected a number >= {minimum:g}")
-    return float(v)
-
-
-def _profile(name: Any, manifest: dict, where: str) -> VehicleProfile:
-    if name not in PROFILES:
-        raise PlanDirError(f"{where}: profile = {name!r}; known profiles: {', '.join(PROFILES)}")
-    prof = PROFILES[name]
-    p = manifest.get("profile")
-    if isinstance(p, dict) and p.get("name") == name:
+def _profile(mu: ManifestUav, manifest: Manifest, where: str) -> VehicleProfile:
+    if mu.profile not in PROFILES:
+        raise PlanDirError(f"{where}: profile = {mu.profile!r}; known profiles: {', '.join(PROFILES)}")
+    prof = PROFILES[mu.profile]
+    p = manifest.profile
+    if p.name == mu.profile:
         # The manifest records the limits the missions were built with (overrides included).
-        changed = {k: p[k] for k in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m", "loiter_radius_m")
-                   if isinstance(p.get(k), (int, float)) and p[k] != getattr(prof, k)}
+        changed = {k: getattr(p, k) for k in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m",
+                                              "loiter_radius_m") if getattr(p, k) != getattr(prof, k)}
         if changed:
             prof = prof.with_overrides(**changed)
     return prof
@@ -255,7 +229,8 @@ def _profile(name: Any, manifest: dict, where: str) -> VehicleProfile:
 
 def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
               scenario_file: str | Path | None = None) -> ValidationPlan:
-    """Read ``plan_dir/plan.json`` and its ``missions`` manifest.
+    """Read ``plan_dir/plan.json`` and its ``missions`` manifest (through
+    :mod:`uavmission.plandir`).
 
     ``mission_format`` ("plan" or "waypoints") picks the mission file of
     each UAV; default its ``.plan`` when the manifest lists one, else its
@@ -263,73 +238,29 @@ def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
     relative GeoTIFF path is read from).
     """
     plan_dir = Path(plan_dir)
-    doc = read_plan_json(plan_dir)
-    pj = plan_dir / "plan.json"
     if mission_format not in (None, "plan", "waypoints"):
         raise ValidationInputError(f"mission format {mission_format!r}: allowed are plan, waypoints")
-    man = doc.get("missions")
-    if not isinstance(man, dict) or not isinstance(man.get("uavs"), list):
-        raise PlanDirError(f"{pj}: no 'missions' manifest; the missions were not exported "
-                           f"(run `uavmission export {plan_dir}`)")
-    frame_o = (doc.get("frame") or {}).get("origin")
-    frame = EnuFrame(GeoPoint(_doc_num(frame_o, "lat_deg", f"{pj}: frame.origin"),
-                              _doc_num(frame_o, "lon_deg", f"{pj}: frame.origin"),
-                              _doc_num(frame_o, "alt_m", f"{pj}: frame.origin")))
-    if not isinstance(doc["uavs"], list):
-        raise PlanDirError(f"{pj}: uavs must be a list of the plan's UAVs")
-    by_name = {u.get("name"): u for u in doc["uavs"] if isinstance(u, dict)}
+    doc = load_plan_doc(plan_dir)
+    pj = plan_dir / "plan.json"
+    man = doc.require_missions(plan_dir)
     uavs = []
-    for rank, mu in enumerate(man["uavs"]):
+    for rank, mu in enumerate(man.uavs):
         where = f"{pj}: missions.uavs[{rank}]"
-        if not isinstance(mu, dict):
-            raise PlanDirError(f"{where}: must be an object")
-        name = mu.get("name")
-        pu = by_name.get(name)
-        if pu is None:
-            raise PlanDirError(f"{where}: UAV {name!r} is not in plan.json 'uavs' "
-                               f"({', '.join(map(str, by_name))})")
-        sysid, start_seq = mu.get("sysid"), mu.get("start_seq")
-        if not isinstance(sysid, int) or not 1 <= sysid <= 255:
-            raise PlanDirError(f"{where}: sysid = {sysid!r}; allowed is an integer 1..255")
-        if not isinstance(start_seq, int) or start_seq < 1:
-            raise PlanDirError(f"{where}: start_seq = {start_seq!r}; expected the item number (>= 1) of the "
+        if mu.start_seq < 1:
+            raise PlanDirError(f"{where}: start_seq = {mu.start_seq!r}; expected the item number (>= 1) of the "
                                f"first leg's DO_CHANGE_SPEED")
-        files = mu.get("files") if isinstance(mu.get("files"), dict) else {}
-        fmt = mission_format or ("plan" if files.get("plan") else "waypoints")
-        fname = files.get(fmt)
-        if not isinstance(fname, str) or not fname:
-            raise PlanDirError(f"{where}: files.{fmt} is not listed (listed: {', '.join(files) or 'none'}); "
+        fmt = mission_format or ("plan" if mu.files.get("plan") else "waypoints")
+        fname = mu.files.get(fmt)
+        if not fname:
+            raise PlanDirError(f"{where}: files.{fmt} is not listed (listed: {', '.join(mu.files) or 'none'}); "
                                f"export that format with `uavmission export {plan_dir}`")
-        pts = pu.get("waypoints")
-        if not isinstance(pts, list) or len(pts) < 2:
-            raise PlanDirError(f"{pj}: uavs ({name!r}): 'waypoints' must list at least the start and the target")
-        wpw = f"{pj}: uavs ({name!r}) waypoint"
-        wp = np.array([[_doc_num(p, "east_m", f"{wpw} {i}"), _doc_num(p, "north_m", f"{wpw} {i}")]
-                       for i, p in enumerate(pts)])
-        t = np.array([_doc_num(p, "t_s", f"{wpw} {i}") for i, p in enumerate(pts)])
-        if np.any(np.diff(t) <= 0):
-            raise PlanDirError(f"{pj}: uavs ({name!r}): waypoint times t_s must increase along the path")
-        home = mu.get("home") if isinstance(mu.get("home"), dict) else {}
-        home_alt = (_doc_num(home, "alt_m", f"{where}: home") if home.get("alt_m") is not None
-                    else _doc_num(pu, "home_alt_m", f"{pj}: uavs ({name!r})", 0.0))
-        uavs.append(PlannedUav(rank, str(name), sysid, _profile(mu.get("profile"), man, where),
-                               plan_dir / fname, start_seq, _doc_num(pu, "alt_m", f"{pj}: uavs ({name!r})"),
-                               home_alt, wp, t))
-    if not uavs:
-        raise PlanDirError(f"{pj}: the missions manifest lists no UAV")
-    target = np.array([_doc_num(doc["target"], "east_m", f"{pj}: target"),
-                       _doc_num(doc["target"], "north_m", f"{pj}: target")])
-    sc = doc.get("scenario") if isinstance(doc.get("scenario"), dict) else {}
-    resolved = sc.get("resolved") if isinstance(sc.get("resolved"), dict) else {}
-    flight = resolved.get("flight") if isinstance(resolved.get("flight"), dict) else {}
-    fw = f"{pj}: scenario.resolved.flight"
+        pu = doc.uav(mu.name)
+        home_alt = mu.home.alt_m if mu.home.alt_m is not None else pu.home_alt_m
+        uavs.append(PlannedUav(rank, mu.name, mu.sysid, _profile(mu, man, where), plan_dir / fname, mu.start_seq,
+                               pu.alt_m, home_alt, pu.points_m, pu.t_s))
+    flight = doc.scenario.resolved.flight
     return ValidationPlan(
-        plan_dir=plan_dir, doc=doc, name=str(sc.get("name") or plan_dir.name),
-        frame=frame, uavs=tuple(uavs), target_m=target, d_safe_m=_doc_num(doc, "d_safe_m", str(pj)),
-        terminal_radius_m=_doc_num(doc, "terminal_radius_m", str(pj)),
-        dt_s=_doc_num(doc, "dt_s", str(pj), 1.0, positive=True),
-        margin_m=_doc_num(flight, "margin_m", fw, 0.0, minimum=0.0),
-        vertical_clearance_m=_doc_num(flight, "vertical_clearance_m", fw, 0.0, minimum=0.0),
-        scenario_file=None if scenario_file is None else Path(scenario_file),
-        # The exporter's default when an older manifest does not record it.
-        target_layer_m=_doc_num(man, "target_layer_m", f"{pj}: missions", 20.0, minimum=0.0))
+        plan_dir=plan_dir, doc=doc, name=doc.scenario.name or plan_dir.name, frame=doc.enu_frame(),
+        uavs=tuple(uavs), target_m=doc.target_m, d_safe_m=doc.d_safe_m, terminal_radius_m=doc.terminal_radius_m,
+        dt_s=doc.dt_s, margin_m=flight.margin_m, vertical_clearance_m=flight.vertical_clearance_m,
+        scenario_file=None if scenario_file is None else Path(scenario_file), target_layer_m=man.target_layer_m)

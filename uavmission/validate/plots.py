@@ -32,38 +32,43 @@ __all__ = ["plot_validation", "write_validation_png"]
 _PAIR_COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666")
 
 
-def _map(ax, report: "ValidationReport") -> list:
+def _terrain_layer(ax, report: "ValidationReport", handles: list) -> tuple[np.ndarray, np.ndarray]:
+    """The terrain and the grown obstacles at each UAV altitude; the map's
+    extent (lower left, upper right; infinite without terrain)."""
     plan = report.plan
     terrain = report.terrain
-    handles: list = []
     lo = np.array([np.inf, np.inf])
     hi = -lo
-    if terrain is not None:
-        w, s, e, n = terrain.extent_m
-        rgb, _ = _terrain_rgb(terrain.elevation_m, terrain.cell_m)
-        ax.imshow(rgb, origin="lower", extent=(w, e, s, n), interpolation="bilinear", zorder=0)
-        lo, hi = np.array([w, s]), np.array([e, n])
-        ny, nx = terrain.shape
-        ce = terrain.east0_m + (np.arange(nx) + 0.5) * terrain.cell_m
-        cn = terrain.north0_m + (np.arange(ny) + 0.5) * terrain.cell_m
-        done: set[float] = set()
-        styles = ("-", "--", ":", "-.")
-        for u in plan.uavs:
-            if u.alt_m in done:
-                continue
-            done.add(u.alt_m)
-            mask = terrain.obstacles(u.alt_m, plan.vertical_clearance_m, plan.margin_m)
-            if mask.any() and not mask.all():
-                ls = styles[(len(done) - 1) % len(styles)]
-                ax.contour(ce, cn, mask.astype(float), levels=[0.5], colors="#3a0000", linewidths=1.2,
-                           linestyles=ls, zorder=2)
-                handles.append(Line2D([], [], color="#3a0000", lw=1.2, ls=ls,
-                                      label=f"grown obstacles at {u.alt_m:.0f} m (margin {plan.margin_m:.0f} m)"))
-        handles.append(Patch(fc=SEA_RGB, ec="0.5", label="sea"))
-    r = report.thresholds.terminal_radius_m or 0.0
-    if r > 0:
-        ax.add_patch(Circle(tuple(plan.target_m), r, fill=False, ls=(0, (6, 4)), lw=1.4, ec="k", zorder=3))
-        handles.append(Line2D([], [], color="k", lw=1.4, ls=(0, (6, 4)), label=f"terminal zone (r = {r:.0f} m)"))
+    if terrain is None:
+        return lo, hi
+    w, s, e, n = terrain.extent_m
+    rgb, _ = _terrain_rgb(terrain.elevation_m, terrain.cell_m)
+    ax.imshow(rgb, origin="lower", extent=(w, e, s, n), interpolation="bilinear", zorder=0)
+    lo, hi = np.array([w, s]), np.array([e, n])
+    ny, nx = terrain.shape
+    ce = terrain.east0_m + (np.arange(nx) + 0.5) * terrain.cell_m
+    cn = terrain.north0_m + (np.arange(ny) + 0.5) * terrain.cell_m
+    done: set[float] = set()
+    styles = ("-", "--", ":", "-.")
+    for u in plan.uavs:
+        if u.alt_m in done:
+            continue
+        done.add(u.alt_m)
+        mask = terrain.obstacles(u.alt_m, plan.vertical_clearance_m, plan.margin_m)
+        if mask.any() and not mask.all():
+            ls = styles[(len(done) - 1) % len(styles)]
+            ax.contour(ce, cn, mask.astype(float), levels=[0.5], colors="#3a0000", linewidths=1.2,
+                       linestyles=ls, zorder=2)
+            handles.append(Line2D([], [], color="#3a0000", lw=1.2, ls=ls,
+                                  label=f"grown obstacles at {u.alt_m:.0f} m (margin {plan.margin_m:.0f} m)"))
+    handles.append(Patch(fc=SEA_RGB, ec="0.5", label="sea"))
+    return lo, hi
+
+
+def _paths_and_tracks(ax, report: "ValidationReport", lo, hi, handles: list) -> tuple[np.ndarray, np.ndarray]:
+    """Each UAV's planned path (dashed, waypoints, start square) and flown
+    track from the coordinated start on (solid); the extent grown to them."""
+    plan = report.plan
     for j, u in enumerate(plan.uavs):
         c = _uav_color(j)
         wp = u.waypoints_m
@@ -84,11 +89,14 @@ def _map(ax, report: "ValidationReport") -> list:
         lo = np.minimum(lo, wp.min(axis=0))
         hi = np.maximum(hi, wp.max(axis=0))
         handles.append(Line2D([], [], color=c, lw=1.8, label=label))
-    ax.plot(*plan.target_m, marker="*", ms=20, mfc="gold", mec="k", mew=1.2, ls="none", zorder=9)
-    # The worst point of each failed check.
+    return lo, hi
+
+
+def _failure_marks(ax, report: "ValidationReport", span: float) -> int:
+    """A cross at the worst point of each failed check (the first eight
+    labelled); the number of crosses."""
     shown = 0
     labelled: list[tuple[float, float]] = []
-    span = float(max(hi - lo)) if np.all(np.isfinite(lo)) else 1000.0
     for c in report.failures:
         wh = c.where
         if wh is None or wh.east_m is None or wh.north_m is None or c.check == "arrival_spread":
@@ -102,6 +110,20 @@ def _map(ax, report: "ValidationReport") -> list:
                         textcoords="offset points", fontsize=8.5, zorder=11,
                         bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#ff1a1a", lw=0.8, alpha=0.9))
         shown += 1
+    return shown
+
+
+def _map(ax, report: "ValidationReport") -> list:
+    plan = report.plan
+    handles: list = []
+    lo, hi = _terrain_layer(ax, report, handles)
+    r = report.thresholds.terminal_radius_m or 0.0
+    if r > 0:
+        ax.add_patch(Circle(tuple(plan.target_m), r, fill=False, ls=(0, (6, 4)), lw=1.4, ec="k", zorder=3))
+        handles.append(Line2D([], [], color="k", lw=1.4, ls=(0, (6, 4)), label=f"terminal zone (r = {r:.0f} m)"))
+    lo, hi = _paths_and_tracks(ax, report, lo, hi, handles)
+    ax.plot(*plan.target_m, marker="*", ms=20, mfc="gold", mec="k", mew=1.2, ls="none", zorder=9)
+    shown = _failure_marks(ax, report, float(max(hi - lo)) if np.all(np.isfinite(lo)) else 1000.0)
     handles[:0] = [
         Line2D([], [], color="0.3", lw=1.4, ls="--", dashes=(5, 3), label="planned path"),
         Line2D([], [], color="0.3", lw=1.8, label="flown track"),

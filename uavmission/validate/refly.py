@@ -23,6 +23,8 @@ import numpy as np
 
 from ..missions.formats import MissionFile, read_mission_file
 from ..errors import MissionFileError
+from ..flight import Flight
+from ..flight.turns import fly_turning
 from ..frame import EnuFrame
 from ..missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
                        first_difference)
@@ -164,8 +166,8 @@ def _speed_change(it, where: str) -> float | None:
 def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
     mf = read_mission_file(uav.mission_path, autopilot=uav.profile.autopilot)
     # The other rendering of the same mission, if the manifest lists it.
-    man = next(m for m in plan.doc["missions"]["uavs"] if m.get("name") == uav.name)
-    for fmt, fname in (man.get("files") or {}).items():
+    man = next(m for m in plan.doc.missions.uavs if m.name == uav.name)
+    for fmt, fname in man.files.items():
         other = plan.plan_dir / str(fname)
         if other == uav.mission_path or not other.is_file():
             continue
@@ -179,141 +181,6 @@ def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
             warnings.warn(f"{uav.name}: {uav.mission_path.name} and {other.name} hold different missions "
                           f"({diff}); validating {uav.mission_path.name}", MissionFilesDifferWarning, stacklevel=3)
     return mf
-
-
-def _refly_straight(legs: MissionLegs, accel: float | None, t_out: np.ndarray | None, dt_s: float):
-    """Exact point-mass flight along the polyline: per leg a speed ramp at
-    ``accel`` (instant if None) to the leg's speed, then constant."""
-    P = legs.points_m
-    L = np.hypot(*np.diff(P, axis=0).T)
-    v = float(legs.speeds_m_s[0])
-    t0 = 0.0
-    pieces = []  # per leg: (t_start, duration, v_in, v_cmd, ramp_time, sign, length, accel)
-    for k in range(legs.n_leg):
-        vc = float(legs.speeds_m_s[k])
-        a = math.inf if accel is None else accel
-        s = 1.0 if vc > v else -1.0
-        tr = 0.0 if a == math.inf else abs(vc - v) / a
-        dr = 0.5 * (v + vc) * tr
-        if dr <= L[k]:
-            T = tr + (L[k] - dr) / vc
-            v_out = vc
-        else:  # the leg ends during the ramp
-            disc = max(v * v + 2.0 * s * a * L[k], 0.0)
-            T = (math.sqrt(disc) - v) / (s * a)
-            tr = T
-            v_out = v + s * a * T
-        pieces.append((t0, T, v, vc, tr, s, L[k], a))
-        t0 += T
-        v = v_out
-    arrival = t0
-    if t_out is None:
-        n_steps = int(math.floor(arrival / dt_s))
-        t_out = np.arange(n_steps + 1) * dt_s
-        # The grid, each waypoint's exact time and the arrival.
-        t_out = np.unique(np.concatenate([t_out[t_out < arrival], [p[0] for p in pieces], [arrival]]))
-    e = np.empty(t_out.size)
-    n = np.empty(t_out.size)
-    alt = np.empty(t_out.size)
-    spd = np.empty(t_out.size)
-    starts = np.array([p[0] for p in pieces])
-    # A time on a waypoint belongs to the leg arriving there (its speed at the waypoint).
-    leg = np.clip(np.searchsorted(starts, t_out, side="left") - 1, 0, legs.n_leg - 1)
-    for k, (ts, T, vin, vc, tr, s, Lk, a) in enumerate(pieces):
-        sel = leg == k
-        if not sel.any():
-            continue
-        tau = np.clip(t_out[sel] - ts, 0.0, T)
-        acc = 0.0 if a == math.inf else s * a
-        ramp = tau < tr
-        dist = np.where(ramp, vin * tau + 0.5 * acc * tau * tau,
-                        (vin * tr + 0.5 * acc * tr * tr) + vc * (tau - tr))
-        frac = np.clip(dist / Lk, 0.0, 1.0) if Lk > 0 else np.zeros_like(tau)
-        e[sel] = P[k, 0] + frac * (P[k + 1, 0] - P[k, 0])
-        n[sel] = P[k, 1] + frac * (P[k + 1, 1] - P[k, 1])
-        alt[sel] = legs.alt_m[k] + frac * (legs.alt_m[k + 1] - legs.alt_m[k])
-        spd[sel] = np.where(tau <= tr, vin + acc * np.minimum(tau, tr), vc)  # at a ramp's end: its end speed
-    return dict(t_s=t_out, east_m=e, north_m=n, alt_m=alt, speed_m_s=spd), arrival
-
-
-def _wrap(a):
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _refly_turning(legs: MissionLegs, accel: float | None, radius: float, dt_s: float, substep_s: float):
-    """Point mass with a turn-rate limit ``v / radius`` tracking the legs."""
-    P = legs.points_m
-    d = np.diff(P, axis=0)
-    L = np.hypot(d[:, 0], d[:, 1])
-    u = d / np.where(L > 0, L, 1.0)[:, None]
-    heading_leg = np.arctan2(u[:, 1], u[:, 0])
-    switch = np.zeros(legs.n_leg)
-    for k in range(legs.n_leg - 1):
-        turn = abs(_wrap(heading_leg[k + 1] - heading_leg[k]))
-        switch[k] = max(float(legs.accept_m[k + 1]), radius * math.tan(min(turn, math.radians(170)) / 2.0))
-    h = dt_s / max(1, math.ceil(dt_s / substep_s))
-    per_out = int(round(dt_s / h))
-    p = P[0].astype(float).copy()
-    psi = float(heading_leg[0])
-    v = float(legs.speeds_m_s[0])
-    k = 0
-    t = 0.0
-    out = {c: [] for c in ("t_s", "east_m", "north_m", "alt_m", "speed_m_s")}
-
-    def along(k_, p_):
-        return float(np.dot(p_ - P[k_], u[k_]))
-
-    def alt_at(k_, p_):
-        f = min(max(along(k_, p_) / L[k_], 0.0), 1.0) if L[k_] > 0 else 1.0
-        return legs.alt_m[k_] + f * (legs.alt_m[k_ + 1] - legs.alt_m[k_])
-
-    def record(t_, p_, v_, k_):
-        out["t_s"].append(t_)
-        out["east_m"].append(p_[0])
-        out["north_m"].append(p_[1])
-        out["alt_m"].append(alt_at(k_, p_))
-        out["speed_m_s"].append(v_)
-
-    planned_len = float(L.sum())
-    max_steps = int(20.0 * planned_len / max(float(legs.speeds_m_s.min()), 0.1) / h) + 1000
-    arrival = None
-    step = 0
-    record(t, p, v, k)
-    while step < max_steps:
-        vc = float(legs.speeds_m_s[k])
-        if accel is None:
-            v = vc
-        else:
-            v += max(-accel * h, min(accel * h, vc - v))
-        s_along = along(k, p)
-        carrot = P[k] + u[k] * min(s_along + radius, L[k] + (radius if k < legs.n_leg - 1 else 0.0))
-        want = math.atan2(carrot[1] - p[1], carrot[0] - p[0])
-        dpsi = _wrap(want - psi)
-        lim = v * h / radius
-        psi += max(-lim, min(lim, dpsi))
-        p_new = p + v * h * np.array([math.cos(psi), math.sin(psi)])
-        last = k == legs.n_leg - 1
-        rem_new = L[k] - along(k, p_new)
-        if last and rem_new <= 0.0:
-            rem_old = L[k] - along(k, p)
-            f = rem_old / (rem_old - rem_new) if rem_old > rem_new else 1.0
-            p = p + f * (p_new - p)
-            arrival = t + f * h
-            break
-        p = p_new
-        t += h
-        step += 1
-        if not last and rem_new <= switch[k]:
-            k += 1
-        if step % per_out == 0:
-            record(step * h, p, v, k)
-    if arrival is None:
-        warnings.warn(f"{legs.path}: {legs.uav}: the re-fly with a turn radius of {radius:g} m did not reach the "
-                      f"target within {max_steps * h:.0f} s; the timeline ends there", ValidationWarning,
-                      stacklevel=3)
-    else:
-        record(arrival, p, v, k)
-    return {c: np.array(vals, dtype=float) for c, vals in out.items()}, arrival
 
 
 def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[FlightTimeline, list[MissionLegs]]:
@@ -330,11 +197,19 @@ def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[
         legs = mission_legs(mf, u, plan.frame)
         all_legs.append(legs)
         if model.turn_radius_m is not None and u.profile.fixed_wing:
-            tr, arrival = _refly_turning(legs, model.accel_limit_m_s2, model.turn_radius_m, dt, model.substep_s)
+            tr, arrival = fly_turning(legs.points_m, legs.speeds_m_s, legs.accept_m, legs.alt_m, model.turn_radius_m,
+                                      dt, accel_limit_m_s2=model.accel_limit_m_s2, substep_s=model.substep_s)
+            if arrival is None:
+                warnings.warn(f"{legs.path}: {legs.uav}: the re-fly with a turn radius of {model.turn_radius_m:g} m "
+                              f"did not reach the target; the timeline ends where it stopped", ValidationWarning,
+                              stacklevel=2)
         else:
             if model.turn_radius_m is not None:
                 log.info("%s: %s is not a fixed-wing profile; the turn radius is not used", u.name, u.profile.name)
-            tr, arrival = _refly_straight(legs, model.accel_limit_m_s2, None, dt)
+            # The flight model's constant law: each leg at its DO_CHANGE_SPEED, entered at the acceleration limit.
+            flight = Flight.constant(legs.points_m, legs.speeds_m_s, accel_limit_m_s2=model.accel_limit_m_s2,
+                                     alt_m=legs.alt_m)
+            tr, arrival = flight.track(dt, waypoint_rows=True), flight.arrival_s
         log.info("%s: re-flown %s: %d legs, arrival %s s", u.name, legs.path.name, legs.n_leg,
                  "none" if arrival is None else f"{arrival:.2f}")
         tracks.append(tr)

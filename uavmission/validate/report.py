@@ -13,11 +13,12 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from ._util import _utc
-from .checks import ValidationReport, check_flight
+from .checks import check_flight
 from ..errors import ValidationInputError
 from .logs import log_timeline, read_flight_log
 from .plan import ReflyModel, Thresholds, load_plan
 from .refly import refly_plan
+from .results import ValidationReport
 from .timeline import read_timeline_csv
 
 __all__ = ["validate_plan_dir", "format_table"]

@@ -1,0 +1,108 @@
+"""Build the missions of a plan: one :class:`~.items.Mission` per UAV.
+
+Each leg's DO_CHANGE_SPEED is the flight model's mean leg speed (leg length
+/ planned leg duration, :func:`uavmission.flight.mean_leg_speeds`), so a
+vehicle holding it reaches every waypoint at the planned time.  The layout
+is described in :mod:`.items`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import MissionError
+from ..flight import mean_leg_speeds
+from ..plandir import PlanDocument, UavRecord
+from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH,
+                    NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, as_float32, deg_to_e7, e7_to_deg)
+from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
+
+__all__ = ["build_mission", "build_missions", "check_leg_speeds"]
+
+
+def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> None:
+    """Every leg speed ``(n_leg,)`` within the profile's limits, as float32 (what the autopilot receives)."""
+    for k, v in enumerate(speeds):
+        v32 = as_float32(v)
+        if v32 < as_float32(prof.speed_min_m_s) or v32 > as_float32(prof.speed_max_m_s):
+            side, lim, par = (("below", prof.speed_min_m_s, prof.speed_min_param) if v32 < prof.speed_min_m_s
+                              else ("above", prof.speed_max_m_s, prof.speed_max_param))
+            raise MissionError(
+                f"{uav} leg {k + 1} of {len(speeds)}: speed {v:.2f} m/s is {side} the {prof.name} limit {par} = {lim:g} m/s "
+                f"(allowed {prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s; override with "
+                f"--speed-min/--speed-max or [mission] speed_min_m_s/speed_max_m_s if the vehicle is set up so)")
+
+
+def _target_alt_m(u: UavRecord, rank: int, options: MissionOptions, layer_base_m: float | None) -> float:
+    if options.target_layer_m <= 0:
+        return u.alt_m
+    return (u.alt_m if layer_base_m is None else max(u.alt_m, layer_base_m)) + rank * options.target_layer_m
+
+
+def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_base_m: float | None = None) -> Mission:
+    """The mission of UAV ``u``, the ``rank``-th of its plan.
+
+    ``layer_base_m``: altitude (AMSL) of the lowest layer at the target (the
+    highest flight altitude of the team, so layers never coincide when UAVs
+    fly at different altitudes); UAV ``rank`` reaches the target at
+    ``layer_base_m + rank * target_layer_m``.  Default: its own altitude.
+    """
+    prof = options.profile
+    _, _, speeds = mean_leg_speeds(u.points_m, u.t_s)
+    check_leg_speeds(u.name, speeds, prof)
+    # On MAVLink's 1e-7 degree grid, so every rendering carries the same value.
+    lat = [e7_to_deg(deg_to_e7(p.lat_deg)) for p in u.waypoints]
+    lon = [e7_to_deg(deg_to_e7(p.lon_deg)) for p in u.waypoints]
+    t = [p.t_s for p in u.waypoints]
+    alt_amsl, home_alt = u.alt_m, u.home_alt_m
+    frame = ALT_FRAMES[options.alt_frame]
+
+    def z(a_amsl: float) -> float:
+        return a_amsl - home_alt if options.alt_frame == "rel" else a_amsl
+
+    # PX4 reads param 4 as a yaw to turn to; NaN keeps its heading mode.
+    yaw = math.nan if prof.autopilot == "px4" else 0.0
+    items: list[dict] = []
+    if prof.home_at_seq0:
+        items.append(dict(command=NAV_WAYPOINT, frame=FRAME_GLOBAL, lat_deg=lat[0], lon_deg=lon[0],
+                          alt_m=home_alt, kind="home", current=1))
+    if options.takeoff:
+        items.append(dict(command=NAV_TAKEOFF, frame=frame, param1=prof.takeoff_pitch_deg, param4=yaw,
+                          lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="takeoff"))
+    items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
+                      lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="start", leg=None, t_s=t[0]))
+    start_index = len(items)
+    n_leg = len(t) - 1
+    target_alt = _target_alt_m(u, rank, options, layer_base_m)
+    for k in range(n_leg):
+        items.append(dict(command=DO_CHANGE_SPEED, frame=FRAME_MISSION, param1=float(prof.speed_type),
+                          param2=float(speeds[k]), param3=-1.0, param4=0.0, kind="speed", leg=k, t_s=t[k]))
+        last = k == n_leg - 1
+        items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
+                          lat_deg=lat[k + 1], lon_deg=lon[k + 1], alt_m=z(target_alt if last else alt_amsl),
+                          kind="target" if last else "waypoint", leg=k, t_s=t[k + 1]))
+    if options.end_action == "loiter":
+        # Layered altitudes: UAVs arriving together stay apart vertically.
+        items.append(dict(command=NAV_LOITER_UNLIM, frame=frame, param3=prof.loiter_radius_m, param4=yaw,
+                          lat_deg=lat[-1], lon_deg=lon[-1], alt_m=z(target_alt), kind="loiter"))
+    elif options.end_action == "rtl":
+        items.append(dict(command=NAV_RETURN_TO_LAUNCH, frame=FRAME_MISSION, kind="rtl"))
+    # Floats as MAVLink carries them (float32), so every file and the upload
+    # hold the same values, and text renderings round-trip exactly.
+    for d in items:
+        for key in ("param1", "param2", "param3", "param4", "alt_m"):
+            if key in d and not math.isnan(d[key]):
+                d[key] = as_float32(d[key])
+    mitems = tuple(MissionItem(seq=i, **d) for i, d in enumerate(items))
+    return Mission(uav=u.name, sysid=u.sysid, profile=prof, alt_frame=options.alt_frame, home_lat_deg=lat[0],
+                   home_lon_deg=lon[0], home_alt_m=home_alt, items=mitems, start_seq=start_index,
+                   arrival_s=t[-1], start_s=t[0], leg_speeds_m_s=tuple(float(v) for v in speeds))
+
+
+def build_missions(doc: PlanDocument, options: MissionOptions) -> list[Mission]:
+    """Every UAV's mission of a plan (names and system ids are unique and
+    file-safe: :class:`~uavmission.plandir.PlanDocument` checks them)."""
+    base = max(u.alt_m for u in doc.uavs)
+    return [build_mission(u, j, options, layer_base_m=base) for j, u in enumerate(doc.uavs)]

@@ -1,0 +1,133 @@
+"""Vehicle profiles: how each autopilot family reads a mission.
+
+A :class:`VehicleProfile` holds what differs between ArduPlane, ArduCopter,
+PX4 fixed wing and PX4 multicopter: home at sequence 0, the DO_CHANGE_SPEED
+speed type, the firmware's speed limits and radii (their parameter defaults,
+overridable).  :class:`MissionOptions` are the export's choices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+from .. import mavenums as mav
+from ..errors import MissionError
+
+ALT_FRAMES = {"rel": mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, "amsl": mav.MAV_FRAME_GLOBAL}
+END_ACTIONS = ("loiter", "rtl", "none")
+AUTOPILOT_ARDUPILOTMEGA = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+AUTOPILOT_PX4 = mav.MAV_AUTOPILOT_PX4
+TYPE_FIXED_WING = mav.MAV_TYPE_FIXED_WING
+TYPE_QUADROTOR = mav.MAV_TYPE_QUADROTOR
+
+
+@dataclass(frozen=True)
+class VehicleProfile:
+    """How one autopilot family reads a mission.
+
+    Speed limits and radii default to the firmware's parameter defaults
+    (named in ``speed_min_param`` / ``speed_max_param``); override them with
+    :meth:`with_overrides` when the vehicle is configured otherwise.
+    """
+
+    name: str
+    autopilot: Literal["ardupilot", "px4"]
+    mav_autopilot: int
+    mav_type: int
+    speed_type: int  # DO_CHANGE_SPEED param1: 0 airspeed, 1 ground speed
+    speed_min_m_s: float
+    speed_max_m_s: float
+    speed_min_param: str
+    speed_max_param: str
+    acceptance_radius_m: float
+    loiter_radius_m: float
+    cruise_speed_m_s: float
+    hover_speed_m_s: float
+    takeoff_pitch_deg: float = 0.0
+
+    @property
+    def home_at_seq0(self) -> bool:
+        """ArduPilot keeps home as mission item 0 (and overwrites it)."""
+        return self.autopilot == "ardupilot"
+
+    @property
+    def fixed_wing(self) -> bool:
+        return self.mav_type == TYPE_FIXED_WING
+
+    def with_overrides(self, *, speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
+                       acceptance_radius_m: float | None = None,
+                       loiter_radius_m: float | None = None) -> "VehicleProfile":
+        changes: dict[str, Any] = {}
+        if speed_min_m_s is not None:
+            changes.update(speed_min_m_s=float(speed_min_m_s), speed_min_param="speed_min_m_s (override)")
+        if speed_max_m_s is not None:
+            changes.update(speed_max_m_s=float(speed_max_m_s), speed_max_param="speed_max_m_s (override)")
+        if acceptance_radius_m is not None:
+            changes["acceptance_radius_m"] = float(acceptance_radius_m)
+        if loiter_radius_m is not None:
+            changes["loiter_radius_m"] = float(loiter_radius_m)
+        prof = replace(self, **changes)
+        if prof.speed_min_m_s > prof.speed_max_m_s:
+            raise MissionError(f"vehicle profile {self.name}: speed_min_m_s = {prof.speed_min_m_s} is above "
+                               f"speed_max_m_s = {prof.speed_max_m_s}")
+        return prof
+
+
+PROFILES: dict[str, VehicleProfile] = {
+    # ArduPlane: DO_CHANGE_SPEED type 0 sets the target airspeed; a value
+    # outside AIRSPEED_MIN..AIRSPEED_MAX is ignored, not clamped, and type 1
+    # is only a minimum ground speed, so airspeed it is.  WP_RADIUS 90 m,
+    # WP_LOITER_RAD 60 m.
+    "arduplane": VehicleProfile(
+        "arduplane", "ardupilot", AUTOPILOT_ARDUPILOTMEGA, TYPE_FIXED_WING, speed_type=0,
+        speed_min_m_s=9.0, speed_max_m_s=22.0, speed_min_param="AIRSPEED_MIN", speed_max_param="AIRSPEED_MAX",
+        acceptance_radius_m=90.0, loiter_radius_m=60.0, cruise_speed_m_s=15.0, hover_speed_m_s=5.0,
+        takeoff_pitch_deg=15.0),
+    # ArduCopter: types 0 and 1 both set the horizontal speed; WPNAV_SPEED
+    # accepts 20..2000 cm/s; WPNAV_RADIUS 200 cm.
+    "arducopter": VehicleProfile(
+        "arducopter", "ardupilot", AUTOPILOT_ARDUPILOTMEGA, TYPE_QUADROTOR, speed_type=1,
+        speed_min_m_s=0.2, speed_max_m_s=20.0, speed_min_param="WPNAV_SPEED minimum (20 cm/s)",
+        speed_max_param="WPNAV_SPEED maximum (2000 cm/s)", acceptance_radius_m=2.0, loiter_radius_m=0.0,
+        cruise_speed_m_s=10.0, hover_speed_m_s=10.0),
+    # PX4 fixed wing: param 2 becomes the cruise airspeed, kept within
+    # FW_AIRSPD_MIN..FW_AIRSPD_MAX (10..20 m/s); NAV_ACC_RAD 10 m,
+    # NAV_LOITER_RAD 80 m.
+    "px4-fixedwing": VehicleProfile(
+        "px4-fixedwing", "px4", AUTOPILOT_PX4, TYPE_FIXED_WING, speed_type=0,
+        speed_min_m_s=10.0, speed_max_m_s=20.0, speed_min_param="FW_AIRSPD_MIN", speed_max_param="FW_AIRSPD_MAX",
+        acceptance_radius_m=10.0, loiter_radius_m=80.0, cruise_speed_m_s=15.0, hover_speed_m_s=5.0,
+        takeoff_pitch_deg=15.0),
+    # PX4 multicopter: param 2 becomes the cruise speed, limited by
+    # MPC_XY_VEL_MAX (12 m/s); NAV_ACC_RAD 10 m.
+    "px4-multicopter": VehicleProfile(
+        "px4-multicopter", "px4", AUTOPILOT_PX4, TYPE_QUADROTOR, speed_type=1,
+        speed_min_m_s=0.5, speed_max_m_s=12.0, speed_min_param="minimum cruise speed (0.5 m/s)",
+        speed_max_param="MPC_XY_VEL_MAX", acceptance_radius_m=10.0, loiter_radius_m=0.0,
+        cruise_speed_m_s=5.0, hover_speed_m_s=5.0),
+}
+
+
+def profile(name: str) -> VehicleProfile:
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise MissionError(f"unknown vehicle profile {name!r}; known profiles: {', '.join(PROFILES)}") from None
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    profile: VehicleProfile
+    alt_frame: Literal["rel", "amsl"] = "rel"
+    end_action: Literal["loiter", "rtl", "none"] = "loiter"
+    takeoff: bool = False
+    target_layer_m: float = 20.0
+
+    def __post_init__(self):
+        if self.alt_frame not in ALT_FRAMES:
+            raise MissionError(f"alt frame {self.alt_frame!r}: allowed are rel, amsl")
+        if self.end_action not in END_ACTIONS:
+            raise MissionError(f"end action {self.end_action!r}: allowed are {', '.join(END_ACTIONS)}")
+        if not (0.0 <= self.target_layer_m <= 500.0):
+            raise MissionError(f"target_layer_m = {self.target_layer_m}: allowed is 0 to 500 m")
