@@ -1,6 +1,6 @@
 """Lists what the layout rules of DESIGN.md forbid: modules over 600 lines and
-functions over 80 lines (unless a ``# long:`` comment on the line of the
-``def`` or right above it says why).  Exit 1 if any.
+functions over 80 lines (unless a ``# long:`` comment on the ``def`` line or in
+the comment block right above it says why).  Exit 1 if any.
 
     python tools/check_layout.py [--max-module 600] [--max-function 80]
 """
@@ -23,7 +23,10 @@ def long_functions(path: Path, limit: int) -> list[tuple[str, int, int]]:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             n = node.end_lineno - node.lineno + 1
             first = node.decorator_list[0].lineno if node.decorator_list else node.lineno
-            around = " ".join(lines[max(0, first - 2):node.lineno])
+            i = first - 2  # the comment block right above the def (or its decorators)
+            while i >= 0 and lines[i].lstrip().startswith("#"):
+                i -= 1
+            around = " ".join(lines[i + 1:node.lineno])
             if n > limit and "# long:" not in around:
                 out.append((node.name, node.lineno, n))
     return out

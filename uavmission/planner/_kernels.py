@@ -105,6 +105,219 @@ def _blocked(e, n, mask, east0, north0, cell):
 
 
 @njit(cache=True)
+def _f1_excess_length(seg_len, direct):
+    """f1, eqs. (2)-(4): non-dimensional excess length."""
+    n_uav, n_leg = seg_len.shape
+    f1 = 0.0
+    for j in range(n_uav):
+        total = 0.0
+        for k in range(n_leg):
+            total += seg_len[j, k]
+        f1 += total / direct[j] - 1.0
+    return f1
+
+
+@njit(cache=True)
+def _f2_obstacles(wp, seg_len, masks, east0, north0, cell, spacing, sample_penalty, path_penalty):
+    """f2: samples no farther apart than ``spacing`` along every leg."""
+    n_uav, n_leg = seg_len.shape
+    f2 = 0.0
+    for j in range(n_uav):
+        mask = masks[j]
+        hits = 0
+        if _blocked(wp[j, 0, 0], wp[j, 0, 1], mask, east0, north0, cell):
+            hits += 1
+        for k in range(n_leg):
+            m = int(math.ceil(seg_len[j, k] / spacing))
+            if m < 1:
+                m = 1
+            e0 = wp[j, k, 0]
+            n0 = wp[j, k, 1]
+            de = (wp[j, k + 1, 0] - e0) / m
+            dn = (wp[j, k + 1, 1] - n0) / m
+            for i in range(1, m + 1):
+                if _blocked(e0 + i * de, n0 + i * dn, mask, east0, north0, cell):
+                    hits += 1
+        if hits > 0:
+            f2 += sample_penalty * hits + path_penalty
+    return f2
+
+
+@njit(cache=True)
+def _f3_uniformity(wp, target, n_free, ang):
+    """f3, eqs. (5)-(9): azimuth of (last free waypoint - target), sorted
+    descending into ``ang (n_uav,)``, against the uniform spread."""
+    n_uav = wp.shape[0]
+    for j in range(n_uav):
+        a = math.atan2(wp[j, n_free, 1] - target[1], wp[j, n_free, 0] - target[0])
+        if a < 0.0:
+            a += TWO_PI
+        # insertion into descending order
+        i = j
+        while i > 0 and ang[i - 1] < a:
+            ang[i] = ang[i - 1]
+            i -= 1
+        ang[i] = a
+    opt_angle = TWO_PI / n_uav
+    f3 = 0.0
+    for j in range(n_uav):
+        nxt = ang[j + 1] if j + 1 < n_uav else ang[0] - TWO_PI
+        f3 += abs(opt_angle - (ang[j] - nxt))
+    return f3 / REF_ANGLE
+
+
+@njit(cache=True)
+def _f5_spread(arrival):
+    """f5, eq. (10): arrival spread; also returns the last arrival."""
+    n_uav = arrival.shape[0]
+    t_max = 0.0
+    for j in range(n_uav):
+        if arrival[j] > t_max:
+            t_max = arrival[j]
+    f5 = 0.0
+    for j in range(n_uav):
+        f5 += (t_max - arrival[j]) / t_max
+    return f5, t_max
+
+
+@njit(cache=True)
+def _second_last_arrival(arrival, t_max):
+    """The time from which fewer than two UAVs fly (f4 looks no further)."""
+    n_uav = arrival.shape[0]
+    second_last = 0.0
+    for j in range(n_uav):
+        if arrival[j] < t_max and arrival[j] > second_last:
+            second_last = arrival[j]
+    if n_uav > 1:
+        cnt = 0
+        for j in range(n_uav):
+            if arrival[j] == t_max:
+                cnt += 1
+        if cnt > 1:
+            second_last = t_max
+    return second_last
+
+
+# long: the hot loop of the cost; with its pair check in a function of its own the
+# cost runs about 30 % slower (measured against this form, tools/bench_cost.py).
+@njit(cache=True)
+def _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, target, d_safe, r_term, dt,
+                   pos, leg, vmax, next_check):
+    """f4: time steps with a pair of flying UAVs closer than d_safe, both
+    not inside the terminal zone.  A UAV leaves the check on arrival.
+
+    A pair more than d_safe apart cannot close in faster than the sum of the
+    two UAVs' top speeds, so it need not be looked at again before then;
+    this skips most steps without changing the count."""
+    n_uav, n_wp = v.shape
+    n_leg = n_wp - 1
+    second_last = _second_last_arrival(arrival, t_max)
+    for j in range(n_uav):
+        vmax_j = 0.0
+        for k in range(n_wp):
+            if v[j, k] > vmax_j:
+                vmax_j = v[j, k]
+        vmax[j] = vmax_j
+    n_pair = next_check.shape[0]
+    d_safe2 = d_safe * d_safe
+    r_term2 = r_term * r_term
+    for q in range(n_pair):
+        next_check[q] = 0.0
+    f4 = 0.0
+    step = 0
+    while True:
+        t = step * dt
+        if t >= second_last:
+            break
+        earliest = next_check[0]
+        for q in range(1, n_pair):
+            if next_check[q] < earliest:
+                earliest = next_check[q]
+        if earliest > t:
+            step = int(math.ceil(earliest / dt))
+            continue
+        for j in range(n_uav):
+            leg[j] = position_at(j, t, wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, pos[j])
+        bad = False
+        sure_until = -1.0
+        q = 0
+        for a_ in range(n_uav):
+            for b_ in range(a_ + 1, n_uav):
+                if next_check[q] <= t and (leg[a_] == n_leg or leg[b_] == n_leg):
+                    next_check[q] = math.inf  # arrived UAVs leave the check
+                elif next_check[q] <= t:
+                    de = pos[a_, 0] - pos[b_, 0]
+                    dn = pos[a_, 1] - pos[b_, 1]
+                    d2 = de * de + dn * dn
+                    if d2 < d_safe2:
+                        next_check[q] = t + dt
+                        ea = pos[a_, 0] - target[0]
+                        na = pos[a_, 1] - target[1]
+                        eb = pos[b_, 0] - target[0]
+                        nb = pos[b_, 1] - target[1]
+                        ra2 = ea * ea + na * na
+                        rb2 = eb * eb + nb * nb
+                        if ra2 < r_term2 or rb2 < r_term2:
+                            # Exempt: stays so while the inside UAV cannot
+                            # have left the zone; on its last leg it flies
+                            # straight in and never leaves before arriving.
+                            hold = 0.0
+                            if ra2 < r_term2:
+                                if leg[a_] == n_leg - 1:
+                                    hold = arrival[a_]
+                                else:
+                                    hold = t + 0.999 * (r_term - math.sqrt(ra2)) / vmax[a_]
+                            if rb2 < r_term2:
+                                if leg[b_] == n_leg - 1:
+                                    hb = arrival[b_]
+                                else:
+                                    hb = t + 0.999 * (r_term - math.sqrt(rb2)) / vmax[b_]
+                                if hb > hold:
+                                    hold = hb
+                            if hold > next_check[q]:
+                                next_check[q] = hold
+                        else:
+                            bad = True
+                            # The violation must last until the pair can have
+                            # opened to d_safe or one of them reached the zone.
+                            vsum = vmax[a_] + vmax[b_]
+                            w = (d_safe - math.sqrt(d2)) / vsum
+                            wa = (math.sqrt(ra2) - r_term) / vmax[a_]
+                            wb = (math.sqrt(rb2) - r_term) / vmax[b_]
+                            if wa < w:
+                                w = wa
+                            if wb < w:
+                                w = wb
+                            until = t + 0.999 * w
+                            # ...and only while both still fly.
+                            pair_end = arrival[a_] if arrival[a_] < arrival[b_] else arrival[b_]
+                            if until >= pair_end:
+                                until = pair_end - 1e-9
+                            if until > sure_until:
+                                sure_until = until
+                    else:
+                        gap = math.sqrt(d2) - d_safe
+                        # 0.999: stay clear of rounding at the boundary.
+                        next_check[q] = t + 0.999 * gap / (vmax[a_] + vmax[b_])
+                q += 1
+        if bad:
+            f4 += 1.0
+            # Steps up to sure_until (and before either UAV of that pair
+            # arrives) violate for certain: count them without looking.
+            last = int(math.floor(sure_until / dt))
+            limit = int(math.ceil(second_last / dt)) - 1
+            if last > limit:
+                last = limit
+            while last * dt >= second_last:
+                last -= 1
+            if last > step:
+                f4 += last - step
+                step = last
+        step += 1
+    return f4
+
+
+@njit(cache=True)
 def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, cell,
                      spacing, sample_penalty, path_penalty, d_safe, r_term, dt, out):
     """Cost terms ``out (pop, 5)`` = f1…f5 of eqs. (2)–(10) for every row of ``X``."""
@@ -124,193 +337,18 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
     pos = np.empty((n_uav, 2))
     leg = np.empty(n_uav, dtype=np.int64)
     vmax = np.empty(n_uav)
-    n_pair = max(1, n_uav * (n_uav - 1) // 2)
-    next_check = np.empty(n_pair)
+    next_check = np.empty(max(1, n_uav * (n_uav - 1) // 2))
     for j in range(n_uav):
         de = target[0] - starts[j, 0]
         dn = target[1] - starts[j, 1]
         direct[j] = math.sqrt(de * de + dn * dn)
-    d_safe2 = d_safe * d_safe
-    r_term2 = r_term * r_term
-    opt_angle = TWO_PI / n_uav
-
     for p in range(pop):
         decode_one(X[p], starts, target, v0, vf, n_free, wp, v)
         leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
-
-        # f1, eqs. (2)-(4): non-dimensional excess length.
-        f1 = 0.0
-        for j in range(n_uav):
-            total = 0.0
-            for k in range(n_leg):
-                total += seg_len[j, k]
-            f1 += total / direct[j] - 1.0
-
-        # f2: samples no farther apart than `spacing` along every leg.
-        f2 = 0.0
-        for j in range(n_uav):
-            mask = masks[j]
-            hits = 0
-            if _blocked(wp[j, 0, 0], wp[j, 0, 1], mask, east0, north0, cell):
-                hits += 1
-            for k in range(n_leg):
-                m = int(math.ceil(seg_len[j, k] / spacing))
-                if m < 1:
-                    m = 1
-                e0 = wp[j, k, 0]
-                n0 = wp[j, k, 1]
-                de = (wp[j, k + 1, 0] - e0) / m
-                dn = (wp[j, k + 1, 1] - n0) / m
-                for i in range(1, m + 1):
-                    if _blocked(e0 + i * de, n0 + i * dn, mask, east0, north0, cell):
-                        hits += 1
-            if hits > 0:
-                f2 += sample_penalty * hits + path_penalty
-
-        # f3, eqs. (5)-(9): azimuth of (last free waypoint - target), sorted descending.
-        for j in range(n_uav):
-            a = math.atan2(wp[j, n_free, 1] - target[1], wp[j, n_free, 0] - target[0])
-            if a < 0.0:
-                a += TWO_PI
-            # insertion into descending order
-            i = j
-            while i > 0 and ang[i - 1] < a:
-                ang[i] = ang[i - 1]
-                i -= 1
-            ang[i] = a
-        f3 = 0.0
-        for j in range(n_uav):
-            nxt = ang[j + 1] if j + 1 < n_uav else ang[0] - TWO_PI
-            f3 += abs(opt_angle - (ang[j] - nxt))
-        f3 /= REF_ANGLE
-
-        # f5, eq. (10): arrival spread.
-        t_max = 0.0
-        for j in range(n_uav):
-            if arrival[j] > t_max:
-                t_max = arrival[j]
-        f5 = 0.0
-        for j in range(n_uav):
-            f5 += (t_max - arrival[j]) / t_max
-
-        # f4: time steps with a pair of flying UAVs closer than d_safe, both
-        # not inside the terminal zone.  A UAV leaves the check on arrival.
-        second_last = 0.0
-        for j in range(n_uav):
-            if arrival[j] < t_max and arrival[j] > second_last:
-                second_last = arrival[j]
-        if n_uav > 1:
-            cnt = 0
-            for j in range(n_uav):
-                if arrival[j] == t_max:
-                    cnt += 1
-            if cnt > 1:
-                second_last = t_max
-        # A pair more than d_safe apart cannot close in faster than the sum
-        # of the two UAVs' top speeds, so it need not be looked at again
-        # before then; this skips most steps without changing the count.
-        for j in range(n_uav):
-            vmax_j = 0.0
-            for k in range(n_wp):
-                if v[j, k] > vmax_j:
-                    vmax_j = v[j, k]
-            vmax[j] = vmax_j
-        for q in range(n_pair):
-            next_check[q] = 0.0
-        f4 = 0.0
-        step = 0
-        while True:
-            t = step * dt
-            if t >= second_last:
-                break
-            earliest = next_check[0]
-            for q in range(1, n_pair):
-                if next_check[q] < earliest:
-                    earliest = next_check[q]
-            if earliest > t:
-                step = int(math.ceil(earliest / dt))
-                continue
-            for j in range(n_uav):
-                leg[j] = position_at(j, t, wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, pos[j])
-            bad = False
-            sure_until = -1.0
-            q = 0
-            for a_ in range(n_uav):
-                for b_ in range(a_ + 1, n_uav):
-                    if next_check[q] <= t and (leg[a_] == n_leg or leg[b_] == n_leg):
-                        next_check[q] = math.inf  # arrived UAVs leave the check
-                    elif next_check[q] <= t:
-                        de = pos[a_, 0] - pos[b_, 0]
-                        dn = pos[a_, 1] - pos[b_, 1]
-                        d2 = de * de + dn * dn
-                        if d2 < d_safe2:
-                            next_check[q] = t + dt
-                            ea = pos[a_, 0] - target[0]
-                            na = pos[a_, 1] - target[1]
-                            eb = pos[b_, 0] - target[0]
-                            nb = pos[b_, 1] - target[1]
-                            ra2 = ea * ea + na * na
-                            rb2 = eb * eb + nb * nb
-                            if ra2 < r_term2 or rb2 < r_term2:
-                                # Exempt: stays so while the inside UAV cannot
-                                # have left the zone; on its last leg it flies
-                                # straight in and never leaves before arriving.
-                                hold = 0.0
-                                if ra2 < r_term2:
-                                    if leg[a_] == n_leg - 1:
-                                        hold = arrival[a_]
-                                    else:
-                                        hold = t + 0.999 * (r_term - math.sqrt(ra2)) / vmax[a_]
-                                if rb2 < r_term2:
-                                    if leg[b_] == n_leg - 1:
-                                        hb = arrival[b_]
-                                    else:
-                                        hb = t + 0.999 * (r_term - math.sqrt(rb2)) / vmax[b_]
-                                    if hb > hold:
-                                        hold = hb
-                                if hold > next_check[q]:
-                                    next_check[q] = hold
-                            else:
-                                bad = True
-                                # The violation must last until the pair can have
-                                # opened to d_safe or one of them reached the zone.
-                                vsum = vmax[a_] + vmax[b_]
-                                w = (d_safe - math.sqrt(d2)) / vsum
-                                wa = (math.sqrt(ra2) - r_term) / vmax[a_]
-                                wb = (math.sqrt(rb2) - r_term) / vmax[b_]
-                                if wa < w:
-                                    w = wa
-                                if wb < w:
-                                    w = wb
-                                until = t + 0.999 * w
-                                # ...and only while both still fly.
-                                pair_end = arrival[a_] if arrival[a_] < arrival[b_] else arrival[b_]
-                                if until >= pair_end:
-                                    until = pair_end - 1e-9
-                                if until > sure_until:
-                                    sure_until = until
-                        else:
-                            gap = math.sqrt(d2) - d_safe
-                            # 0.999: stay clear of rounding at the boundary.
-                            next_check[q] = t + 0.999 * gap / (vmax[a_] + vmax[b_])
-                    q += 1
-            if bad:
-                f4 += 1.0
-                # Steps up to sure_until (and before either UAV of that pair
-                # arrives) violate for certain: count them without looking.
-                last = int(math.floor(sure_until / dt))
-                limit = int(math.ceil(second_last / dt)) - 1
-                if last > limit:
-                    last = limit
-                while last * dt >= second_last:
-                    last -= 1
-                if last > step:
-                    f4 += last - step
-                    step = last
-            step += 1
-
-        out[p, 0] = f1
-        out[p, 1] = f2
-        out[p, 2] = f3
-        out[p, 3] = f4
+        out[p, 0] = _f1_excess_length(seg_len, direct)
+        out[p, 1] = _f2_obstacles(wp, seg_len, masks, east0, north0, cell, spacing, sample_penalty, path_penalty)
+        out[p, 2] = _f3_uniformity(wp, target, n_free, ang)
+        f5, t_max = _f5_spread(arrival)
+        out[p, 3] = _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, target, d_safe,
+                                   r_term, dt, pos, leg, vmax, next_check)
         out[p, 4] = f5
