@@ -151,6 +151,11 @@ class FleetError(LinkError):
         self.result = result
 
 
+class BackendUnavailableError(InputError, ImportError):
+    """An optional backend is not installed (``--backend mavsdk`` without
+    the ``uavmission[mavsdk]`` extra); the message says what to install."""
+
+
 class FleetInputError(FleetError, InputError):
     """A vehicle failed because of bad input (e.g. a mission file with a bad
     item), not the link: exit code 2."""

@@ -179,6 +179,97 @@ def synthetic_terrain(*, constants: SyntheticConstants, side_m: float, cells: in
                    "synthetic eq. (20)")
 
 
+@dataclass(frozen=True, eq=False)
+class _Dem:
+    """Band 1 of a GeoTIFF DEM (nodata as NaN) and its georeferencing."""
+
+    elevation: np.ndarray  # (rows, cols) float64, NaN where nodata
+    crs: object  # pyproj.CRS
+    transform: object  # affine.Affine, pixel -> DEM CRS
+    bounds: object  # rasterio BoundingBox
+    res: tuple[float, float]
+
+
+def _read_dem(path: Path) -> _Dem:
+    """Open ``path`` with rasterio and read what :func:`geotiff_terrain` needs;
+    :class:`TerrainError` if it is unreadable, has no CRS or no band."""
+    import rasterio
+    from pyproj import CRS
+    from rasterio.errors import RasterioIOError
+
+    try:
+        ds = rasterio.open(path)
+    except RasterioIOError as exc:
+        raise TerrainError(f"{path}: cannot read GeoTIFF: {exc}") from None
+    with ds:
+        if ds.crs is None:
+            raise TerrainError(
+                f"{path}: the GeoTIFF has no CRS; a DEM needs one (EPSG code or WKT) "
+                "to be placed in the ENU frame (set it with e.g. `rio edit-info --crs EPSG:4326`)"
+            )
+        if ds.count < 1:
+            raise TerrainError(f"{path}: the GeoTIFF has no band")
+        band = ds.read(1, masked=True).astype(np.float64)
+        return _Dem(band.filled(np.nan), CRS.from_user_input(ds.crs.to_wkt()), ds.transform, ds.bounds, ds.res)
+
+
+def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None,
+                        extent_m: tuple[float, float, float, float] | None
+                        ) -> tuple[float, tuple[float, float, float, float]]:
+    """Fill in a missing ``cell_m`` / ``extent_m`` from the DEM's footprint in
+    ENU (a densified outline): the extent is its bounding box (parts outside
+    the DEM are sea), the cell its mean side over its pixel count."""
+    if extent_m is not None and cell_m is not None:
+        return cell_m, extent_m
+    bounds, res = dem.bounds, dem.res
+    t = np.linspace(0.0, 1.0, 101)
+    l, b, r, tp = bounds.left, bounds.bottom, bounds.right, bounds.top
+    xs = np.concatenate([l + (r - l) * t, np.full_like(t, r), r - (r - l) * t, np.full_like(t, l)])
+    ys = np.concatenate([np.full_like(t, b), b + (tp - b) * t, np.full_like(t, tp), tp - (tp - b) * t])
+    lon, lat = to_geo.transform(xs, ys)
+    e, n = frame.horizontal_to_enu(lat, lon)
+    q = len(t)
+    if extent_m is None:
+        extent_m = (float(e.min()), float(n.min()), float(e.max()), float(n.max()))
+    if cell_m is None:
+        # DEM resolution in metres: the footprint's mean side over its pixels.
+        ny_px = round((bounds.top - bounds.bottom) / res[1])
+        nx_px = round((bounds.right - bounds.left) / res[0])
+        side_e = np.hypot(np.diff(e[:q]), np.diff(n[:q])).sum()
+        side_n = np.hypot(np.diff(e[q:2 * q]), np.diff(n[q:2 * q])).sum()
+        cell_m = float(max(side_e / nx_px, side_n / ny_px))
+    return cell_m, extent_m
+
+
+def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float, cell_m: float,
+                  nx: int, ny: int) -> np.ndarray:
+    """Bilinear samples of the DEM at the centres of the ENU grid, shape
+    ``(ny, nx)``; nodata-weighted samples and points off the DEM are sea (0)."""
+    ce = west + (np.arange(nx) + 0.5) * cell_m
+    cn = south + (np.arange(ny) + 0.5) * cell_m
+    E, N = np.meshgrid(ce, cn)
+    lat, lon = frame.horizontal_to_geodetic(E.ravel(), N.ravel())
+    x, y = to_dem.transform(lon, lat, np.zeros_like(lat))[:2]
+    cols, rows = ~dem.transform @ (np.asarray(x), np.asarray(y))
+    ny_px, nx_px = dem.elevation.shape
+    # Pixel centres are at +0.5; map_coordinates indexes centres at integers.
+    rows = np.asarray(rows) - 0.5
+    cols = np.asarray(cols) - 0.5
+    inside = (rows >= -0.5) & (rows <= ny_px - 0.5) & (cols >= -0.5) & (cols <= nx_px - 0.5)
+    # Within the outer half pixel the edge pixel's value holds (no fade to sea).
+    rows = np.where(inside, np.clip(rows, 0.0, ny_px - 1.0), rows)
+    cols = np.where(inside, np.clip(cols, 0.0, nx_px - 1.0), cols)
+    nan = np.isnan(dem.elevation)
+    filled = np.where(nan, 0.0, dem.elevation)
+    elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
+    # A sample mostly weighted on nodata pixels counts as sea, as does
+    # anything outside the DEM.
+    nodata_weight = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
+                                            mode="constant", cval=1.0)
+    elev = np.where((nodata_weight > 0.5) | ~inside, 0.0, elev)
+    return np.maximum(elev, 0.0).reshape(ny, nx)
+
+
 def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
                     extent_m: tuple[float, float, float, float] | None = None) -> Terrain:
     """Read a GeoTIFF DEM in any CRS and resample it bilinearly onto an ENU grid.
@@ -197,80 +288,18 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
 
     Nodata, NaN, and cells outside the DEM count as sea (elevation 0).
     """
-    import rasterio
-    from pyproj import CRS, Transformer
-    from rasterio.errors import RasterioIOError
+    from pyproj import Transformer
 
-    try:
-        ds = rasterio.open(path)
-    except RasterioIOError as exc:
-        raise TerrainError(f"{path}: cannot read GeoTIFF: {exc}") from None
-    with ds:
-        if ds.crs is None:
-            raise TerrainError(
-                f"{path}: the GeoTIFF has no CRS; a DEM needs one (EPSG code or WKT) "
-                "to be placed in the ENU frame (set it with e.g. `rio edit-info --crs EPSG:4326`)"
-            )
-        if ds.count < 1:
-            raise TerrainError(f"{path}: the GeoTIFF has no band")
-        band = ds.read(1, masked=True).astype(np.float64)
-        dem = band.filled(np.nan)
-        dem_crs = CRS.from_user_input(ds.crs.to_wkt())
-        inv = ~ds.transform
-        bounds = ds.bounds
-        res = ds.res
-
-    to_dem = Transformer.from_crs("EPSG:4979", dem_crs, always_xy=True)
-    to_geo = Transformer.from_crs(dem_crs, "EPSG:4979", always_xy=True)
-
-    if extent_m is None or cell_m is None:
-        # The DEM footprint in ENU, from a densified outline.
-        t = np.linspace(0.0, 1.0, 101)
-        l, b, r, tp = bounds.left, bounds.bottom, bounds.right, bounds.top
-        xs = np.concatenate([l + (r - l) * t, np.full_like(t, r), r - (r - l) * t, np.full_like(t, l)])
-        ys = np.concatenate([np.full_like(t, b), b + (tp - b) * t, np.full_like(t, tp), tp - (tp - b) * t])
-        lon, lat = to_geo.transform(xs, ys)
-        e, n = frame.horizontal_to_enu(lat, lon)
-        q = len(t)
-        if extent_m is None:
-            # The footprint's bounding box in ENU; parts outside the DEM are sea.
-            extent_m = (float(e.min()), float(n.min()), float(e.max()), float(n.max()))
-        if cell_m is None:
-            # DEM resolution in metres: the outline's size over its pixel count.
-            # DEM resolution in metres: the footprint's mean side over its pixels.
-            ny_px = round((bounds.top - bounds.bottom) / res[1])
-            nx_px = round((bounds.right - bounds.left) / res[0])
-            side_e = np.hypot(np.diff(e[:q]), np.diff(n[:q])).sum()
-            side_n = np.hypot(np.diff(e[q:2 * q]), np.diff(n[q:2 * q])).sum()
-            cell_m = float(max(side_e / nx_px, side_n / ny_px))
+    dem = _read_dem(path)
+    to_dem = Transformer.from_crs("EPSG:4979", dem.crs, always_xy=True)
+    to_geo = Transformer.from_crs(dem.crs, "EPSG:4979", always_xy=True)
+    cell_m, extent_m = _dem_footprint_grid(dem, frame, to_geo, cell_m, extent_m)
     west, south, east, north = extent_m
     if not (east > west and north > south):
         raise TerrainError(f"{path}: the ENU extent {extent_m} is empty (is the ENU origin inside the DEM?)")
     nx = max(1, int(math.floor((east - west) / cell_m)))
     ny = max(1, int(math.floor((north - south) / cell_m)))
-    ce = west + (np.arange(nx) + 0.5) * cell_m
-    cn = south + (np.arange(ny) + 0.5) * cell_m
-    E, N = np.meshgrid(ce, cn)
-    lat, lon = frame.horizontal_to_geodetic(E.ravel(), N.ravel())
-    x, y = to_dem.transform(lon, lat, np.zeros_like(lat))[:2]
-    cols, rows = inv @ (np.asarray(x), np.asarray(y))
-    ny_px, nx_px = dem.shape
-    # Pixel centres are at +0.5; map_coordinates indexes centres at integers.
-    rows = np.asarray(rows) - 0.5
-    cols = np.asarray(cols) - 0.5
-    inside = (rows >= -0.5) & (rows <= ny_px - 0.5) & (cols >= -0.5) & (cols <= nx_px - 0.5)
-    # Within the outer half pixel the edge pixel's value holds (no fade to sea).
-    rows = np.where(inside, np.clip(rows, 0.0, ny_px - 1.0), rows)
-    cols = np.where(inside, np.clip(cols, 0.0, nx_px - 1.0), cols)
-    nan = np.isnan(dem)
-    filled = np.where(nan, 0.0, dem)
-    elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
-    # A sample mostly weighted on nodata pixels counts as sea, as does
-    # anything outside the DEM.
-    nodata_weight = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
-                                            mode="constant", cval=1.0)
-    elev = np.where((nodata_weight > 0.5) | ~inside, 0.0, elev)
-    elev = np.maximum(elev, 0.0).reshape(ny, nx)
+    elev = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
     if np.all(elev <= 0.0):
         warnings.warn(f"{path}: no land above sea level inside the ENU extent", TerrainWarning, stacklevel=2)
     return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path))

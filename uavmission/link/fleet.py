@@ -53,13 +53,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import InputError, PlanDirError, UavMissionError
+from ..errors import (
+    AckLost, CommandRejected, InputError, LinkTimeout, PlanDirError, SelectionError, UavMissionError,
+    VerificationError,
+)
 from ..mavenums import (MAV_CMD_DO_SET_MISSION_CURRENT, MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED,
                         MAV_RESULT_IN_PROGRESS, enum_name)
 from ..missions.formats import read_mission_file
 from ..plandir import load_plan_doc
 from ..missions.items import MissionItem, first_difference
-from ..errors import AckLost, CommandRejected, LinkTimeout, SelectionError, VerificationError
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission
 from .transport import LinkGroup, Match, Vehicle
 

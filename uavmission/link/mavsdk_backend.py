@@ -33,9 +33,11 @@ import threading
 import time
 from typing import Sequence
 
-from ..errors import InputError, UavMissionError
+from ..errors import (
+    BackendUnavailableError, InputError, LinkCancelled, LinkError, LinkTimeout, MissionTransferError, UavMissionError, VehicleNotFound,
+    VerificationError,
+)
 from ..missions.items import MissionItem, e7_to_deg, first_difference
-from ..errors import LinkCancelled, LinkError, LinkTimeout, MissionTransferError, VehicleNotFound, VerificationError
 from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult, run_all
 from .mission_protocol import ProtocolTiming
 from .endpoints import Endpoint
@@ -69,12 +71,12 @@ MAVSDK_MISSING = ("--backend mavsdk needs the optional mavsdk package (MAVSDK's 
 
 
 def require_mavsdk() -> None:
-    """Raise :class:`~uavmission.errors.InputError` (exit code 2) naming the
+    """Raise :class:`~uavmission.errors.BackendUnavailableError` (exit code 2) naming the
     ``uavmission[mavsdk]`` extra if the ``mavsdk`` package cannot be imported."""
     try:
         import mavsdk  # noqa: F401
     except ImportError as exc:
-        raise InputError(f"{MAVSDK_MISSING} ({exc})") from None
+        raise BackendUnavailableError(f"{MAVSDK_MISSING} ({exc})") from None
 
 
 def _mavsdk_log_handler(level, message, file, line) -> bool:

@@ -63,8 +63,7 @@ from typing import Any, Callable, Sequence
 from ..mavenums import (MAV_MISSION_ACCEPTED, MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_TYPE_FENCE,
                         MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY, enum_name)
 from ..missions.items import MissionItem, command_name, e7_to_deg
-from ..errors import MissionError
-from ..errors import AckLost, LinkTimeout, MissionProtocolError, MissionTransferError, TimingError
+from ..errors import AckLost, LinkTimeout, MissionError, MissionProtocolError, MissionTransferError, TimingError
 from .transport import Match, Vehicle
 
 log = logging.getLogger(__name__)

@@ -8,57 +8,117 @@ global backend, so it is safe in threads and in headless processes.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib import colors as mcolors
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
-from matplotlib.colors import LightSource
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Patch
 from matplotlib.ticker import MaxNLocator
 
+from ..plotstyle import (LAND_CMAP, OUTLINE_STYLES, cell_centres, draw_terrain, obstacle_outline, save_png,
+                         sea_patch, style_map_axes, terminal_zone, uav_color)
+
 if TYPE_CHECKING:  # pragma: no cover
+    from ..terrain import Terrain
     from .de import DEResult
     from .run import Plan
 
 __all__ = ["plot_map", "plot_convergence"]
 
-SEA_RGB = np.array(mcolors.to_rgb("#a9cfe8"))
-_LAND_CMAP = mcolors.LinearSegmentedColormap.from_list(
-    "land", ["#e8dfb0", "#b5c98a", "#7aa35a", "#9c8552", "#c9b9a6", "#f4f1ec"])
-_UAV_COLORS = ("#d62728", "#1f4fd6", "#ff7f0e", "#9400d3", "#008b8b", "#e377c2",
-               "#5a3d1e", "#000000", "#6b8e00", "#17becf")
+
+def _terrain_layer(fig: Figure, ax, terrain: "Terrain") -> None:
+    """The hill-shaded terrain and, when there is land, its elevation colour bar."""
+    top = draw_terrain(ax, terrain)
+    if top > 0.0:
+        sm = ScalarMappable(norm=mcolors.Normalize(0.0, top), cmap=LAND_CMAP)
+        cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.01, aspect=30)
+        cb.set_label("land elevation (m above sea level)")
 
 
-def _uav_color(j: int) -> str:
-    return _UAV_COLORS[j % len(_UAV_COLORS)]
+def _obstacle_outlines(ax, plan: "Plan", handles: list) -> None:
+    """The grown obstacle outline(s): one per distinct mask (UAVs at one
+    altitude share it)."""
+    sc = plan.scenario
+    ce, cn = cell_centres(plan.terrain)
+    masks = np.asarray(plan.problem.masks)
+    shared = masks.shape[0] == 1 or all(np.array_equal(masks[0], masks[k]) for k in range(masks.shape[0]))
+    drawn: list[np.ndarray] = []
+    for j in range(masks.shape[0]):
+        m = masks[j]
+        if any(np.array_equal(m, d) for d in drawn):
+            continue
+        drawn.append(m)
+        if not m.any() or m.all():
+            continue
+        label = "grown obstacle outline" if shared else f"grown obstacles at {float(sc.alt_m[j]):.0f} m"
+        handles.append(obstacle_outline(ax, ce, cn, m, ls=OUTLINE_STYLES[(len(drawn) - 1) % len(OUTLINE_STYLES)],
+                                        lw=1.4, label=f"{label} (margin {sc.doc.flight.margin_m:.0f} m)"))
 
 
-def _save(fig: Figure, path, dpi: float) -> None:
-    FigureCanvasAgg(fig)
-    fig.savefig(str(Path(path)), dpi=dpi, format="png")
+def _uav_path(ax, wp: np.ndarray, name: str, c: str, span: float) -> None:
+    """One UAV's path ``wp`` (shape ``(n, 2)``): line, waypoints, start,
+    name label and the arrow of the final approach."""
+    ax.plot(wp[:, 0], wp[:, 1], "-", color="white", lw=4.2, zorder=4, solid_capstyle="round")
+    ax.plot(wp[:, 0], wp[:, 1], "-", color=c, lw=2.2, zorder=5, solid_capstyle="round")
+    ax.plot(wp[1:-1, 0], wp[1:-1, 1], "o", ms=6.5, mfc="white", mec=c, mew=2.0, zorder=6)
+    ax.plot(wp[0, 0], wp[0, 1], "s", ms=10, mfc=c, mec="white", mew=1.5, zorder=7)
+    # Name label beside the start, pushed away from the path's first leg.
+    d0 = wp[1] - wp[0]
+    nd = float(np.hypot(*d0))
+    off = (-d0 / nd) * 14.0 if nd > 0 else np.array([10.0, 10.0])
+    ax.annotate(name, xy=tuple(wp[0]), xytext=(off[0], off[1]), textcoords="offset points",
+                ha="center", va="center", fontsize=12, fontweight="bold", color=c, zorder=8,
+                bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=c, lw=1.0, alpha=0.9))
+    # Arrow on the last leg, ending at the target.
+    a, b = wp[-2], wp[-1]
+    leg = b - a
+    length = float(np.hypot(*leg))
+    if length > 0:
+        tail = b - leg / length * min(length, 0.12 * span)
+        ax.annotate("", xy=tuple(b), xytext=tuple(tail), zorder=6,
+                    arrowprops=dict(arrowstyle="-|>,head_length=0.9,head_width=0.45",
+                                    color=c, lw=2.6, shrinkA=0, shrinkB=6))
 
 
-def _terrain_rgb(elev: np.ndarray, cell_m: float) -> tuple[np.ndarray, float]:
-    """Hill-shaded land over a flat sea colour; returns ``(rgb (ny, nx, 3), max elevation)``."""
-    elev = np.asarray(elev, dtype=float)
-    top = float(np.nanmax(elev)) if elev.size else 0.0
-    land = elev > 0.0
-    rgb = np.empty(elev.shape + (3,))
-    rgb[...] = SEA_RGB
-    if top > 0.0 and land.any():
-        norm = elev / top
-        base = _LAND_CMAP(norm)[..., :3]
-        ls = LightSource(azdeg=315, altdeg=45)
-        # Row 0 is south but LightSource assumes row 0 at the top: flip in and out.
-        shaded = ls.shade_rgb(base[::-1], elev[::-1], fraction=1.0, blend_mode="soft",
-                              vert_exag=1.0, dx=cell_m, dy=cell_m)[::-1]
-        rgb[land] = shaded[land][:, :3]
-    return rgb, top
+def _paths(ax, plan: "Plan", handles: list) -> None:
+    """Every UAV's path, waypoints, start and final approach arrow, with
+    its legend entry (length, arrival, approach azimuth)."""
+    paths = plan.paths
+    wp = np.asarray(paths.waypoints_m, dtype=float)
+    names = [u.name for u in plan.scenario.doc.uav]
+    approach = np.asarray(plan.approach_deg, dtype=float)
+    w, s, e, n = plan.terrain.extent_m
+    span = max(e - w, n - s)
+    for j in range(wp.shape[0]):
+        c = uav_color(j)
+        _uav_path(ax, wp[j], names[j], c, span)
+        t_arr = float(paths.arrival_s[j])
+        handles.append(Line2D([], [], color=c, lw=2.2, marker="o", mfc="white", mec=c, mew=2.0,
+                              label=f"{names[j]}: {paths.length_m[j] / 1000:.2f} km, arrives {t_arr:.0f} s, "
+                                    f"approach azimuth {approach[j]:.0f}°"))
+
+
+def _map_limits(ax, plan: "Plan") -> None:
+    """Limits: the terrain, widened if a path leaves it."""
+    wp = np.asarray(plan.paths.waypoints_m, dtype=float)
+    w, s, e, n = plan.terrain.extent_m
+    lo = np.minimum([w, s], wp.reshape(-1, 2).min(axis=0))
+    hi = np.maximum([e, n], wp.reshape(-1, 2).max(axis=0))
+    pad = 0.02 * float(max(hi - lo))
+    ax.set_xlim(lo[0] - pad * (lo[0] < w), hi[0] + pad * (hi[0] > e))
+    ax.set_ylim(lo[1] - pad * (lo[1] < s), hi[1] + pad * (hi[1] > n))
+
+
+def _map_title(fig: Figure, plan: "Plan") -> None:
+    status = "feasible" if plan.feasible else "INFEASIBLE"
+    ref = getattr(plan, "refinement", None)
+    refined = ", arrival times refined" if ref is not None and getattr(ref, "applied", False) else ""
+    fig.suptitle(f"{plan.scenario.name}: {status}, arrival spread {plan.arrival_spread_pct:.2f} %, "
+                 f"cost {plan.cost:.4g}\n"
+                 f"seed {plan.seed}, {plan.result.nit} generations, {plan.result.nfev} evaluations{refined}; "
+                 f"approach azimuth = target \u2192 last free waypoint, deg CCW from east", fontsize=12)
 
 
 def plot_map(plan: "Plan", path) -> None:
@@ -68,113 +128,27 @@ def plot_map(plan: "Plan", path) -> None:
     UAV's start, path and waypoints, the target, the terminal zone and the
     final approach directions.
     """
-    sc, terrain, paths = plan.scenario, plan.terrain, plan.paths
-    wp = np.asarray(paths.waypoints_m, dtype=float)
-    n_uav = wp.shape[0]
-    names = [u.name for u in sc.doc.uav]
+    sc = plan.scenario
     target = np.asarray(sc.target_m, dtype=float)
-    w, s, e, n = terrain.extent_m
-
     fig = Figure(figsize=(10.0, 10.0), dpi=100, layout="constrained")
     ax = fig.add_subplot()
-
-    rgb, top = _terrain_rgb(terrain.elevation_m, terrain.cell_m)
-    ax.imshow(rgb, origin="lower", extent=(w, e, s, n), interpolation="bilinear", zorder=0)
-    if top > 0.0:
-        sm = ScalarMappable(norm=mcolors.Normalize(0.0, top), cmap=_LAND_CMAP)
-        cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.01, aspect=30)
-        cb.set_label("land elevation (m above sea level)")
-
-    # Grown obstacle outline(s): one per distinct mask (UAVs at one altitude share it).
-    ny, nx = terrain.shape
-    ce = terrain.east0_m + (np.arange(nx) + 0.5) * terrain.cell_m
-    cn = terrain.north0_m + (np.arange(ny) + 0.5) * terrain.cell_m
+    _terrain_layer(fig, ax, plan.terrain)
     handles: list = []
-    masks = np.asarray(plan.problem.masks)
-    drawn: list[np.ndarray] = []
-    styles = ("-", "--", ":", "-.")
-    for j in range(masks.shape[0]):
-        m = masks[j]
-        if any(np.array_equal(m, d) for d in drawn):
-            continue
-        drawn.append(m)
-        if not m.any() or m.all():
-            continue
-        ls = styles[(len(drawn) - 1) % len(styles)]
-        ax.contour(ce, cn, m.astype(float), levels=[0.5], colors="#3a0000", linewidths=1.4,
-                   linestyles=ls, zorder=2)
-        alt = float(sc.alt_m[j])
-        label = "grown obstacle outline" if masks.shape[0] == 1 or all(
-            np.array_equal(masks[0], masks[k]) for k in range(masks.shape[0])) \
-            else f"grown obstacles at {alt:.0f} m"
-        handles.append(Line2D([], [], color="#3a0000", lw=1.4, ls=ls,
-                              label=f"{label} (margin {sc.doc.flight.margin_m:.0f} m)"))
-
-    # Terminal zone.
+    _obstacle_outlines(ax, plan, handles)
     r_term = float(sc.terminal_radius_m)
     if r_term > 0.0:
-        ax.add_patch(Circle(tuple(target), r_term, fill=False, ls=(0, (6, 4)), lw=1.6,
-                            ec="k", zorder=3))
-        handles.append(Line2D([], [], color="k", lw=1.6, ls=(0, (6, 4)),
-                              label=f"terminal zone (r = {r_term:.0f} m)"))
-
-    # Paths, waypoints, starts and the final approach arrows.
-    approach = np.asarray(plan.approach_deg, dtype=float)
-    span = max(e - w, n - s)
-    for j in range(n_uav):
-        c = _uav_color(j)
-        ax.plot(wp[j, :, 0], wp[j, :, 1], "-", color="white", lw=4.2, zorder=4, solid_capstyle="round")
-        ax.plot(wp[j, :, 0], wp[j, :, 1], "-", color=c, lw=2.2, zorder=5, solid_capstyle="round")
-        ax.plot(wp[j, 1:-1, 0], wp[j, 1:-1, 1], "o", ms=6.5, mfc="white", mec=c, mew=2.0, zorder=6)
-        ax.plot(wp[j, 0, 0], wp[j, 0, 1], "s", ms=10, mfc=c, mec="white", mew=1.5, zorder=7)
-        # Name label beside the start, pushed away from the path's first leg.
-        d0 = wp[j, 1] - wp[j, 0]
-        nd = float(np.hypot(*d0))
-        off = (-d0 / nd) * 14.0 if nd > 0 else np.array([10.0, 10.0])
-        ax.annotate(names[j], xy=tuple(wp[j, 0]), xytext=(off[0], off[1]), textcoords="offset points",
-                    ha="center", va="center", fontsize=12, fontweight="bold", color=c, zorder=8,
-                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=c, lw=1.0, alpha=0.9))
-        # Arrow on the last leg, ending at the target.
-        a, b = wp[j, -2], wp[j, -1]
-        leg = b - a
-        length = float(np.hypot(*leg))
-        if length > 0:
-            tail = b - leg / length * min(length, 0.12 * span)
-            ax.annotate("", xy=tuple(b), xytext=tuple(tail), zorder=6,
-                        arrowprops=dict(arrowstyle="-|>,head_length=0.9,head_width=0.45",
-                                        color=c, lw=2.6, shrinkA=0, shrinkB=6))
-        t_arr = float(paths.arrival_s[j])
-        handles.append(Line2D([], [], color=c, lw=2.2, marker="o", mfc="white", mec=c, mew=2.0,
-                              label=f"{names[j]}: {paths.length_m[j] / 1000:.2f} km, arrives {t_arr:.0f} s, "
-                                    f"approach azimuth {approach[j]:.0f}°"))
-
+        handles.append(terminal_zone(ax, target, r_term, lw=1.6))
+    _paths(ax, plan, handles)
     ax.plot(*target, marker="*", ms=24, mfc="gold", mec="k", mew=1.3, ls="none", zorder=9)
     handles.insert(0, Line2D([], [], marker="*", ms=16, mfc="gold", mec="k", ls="none", label="target"))
     handles.insert(1, Line2D([], [], marker="s", ms=9, mfc="0.4", mec="white", ls="none", label="start"))
-    handles.append(Patch(fc=SEA_RGB, ec="0.5", label="sea"))
-
-    # Limits: the terrain, widened if a path leaves it.
-    lo = np.minimum([w, s], wp.reshape(-1, 2).min(axis=0))
-    hi = np.maximum([e, n], wp.reshape(-1, 2).max(axis=0))
-    pad = 0.02 * float(max(hi - lo))
-    ax.set_xlim(lo[0] - pad * (lo[0] < w), hi[0] + pad * (hi[0] > e))
-    ax.set_ylim(lo[1] - pad * (lo[1] < s), hi[1] + pad * (hi[1] > n))
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.ticklabel_format(style="plain", useOffset=False)
-    ax.grid(True, color="k", alpha=0.12, lw=0.6)
+    handles.append(sea_patch())
+    _map_limits(ax, plan)
+    style_map_axes(ax)
     # Below the map, so it never hides a start or a path.
     fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=9.5, frameon=False)
-
-    status = "feasible" if plan.feasible else "INFEASIBLE"
-    ref = getattr(plan, "refinement", None)
-    refined = ", arrival times refined" if ref is not None and getattr(ref, "applied", False) else ""
-    fig.suptitle(f"{sc.name}: {status}, arrival spread {plan.arrival_spread_pct:.2f} %, "
-                 f"cost {plan.cost:.4g}\n"
-                 f"seed {plan.seed}, {plan.result.nit} generations, {plan.result.nfev} evaluations{refined}; "
-                 f"approach azimuth = target \u2192 last free waypoint, deg CCW from east", fontsize=12)
-    _save(fig, path, dpi=100)
+    _map_title(fig, plan)
+    save_png(fig, path, dpi=100)
 
 
 def plot_convergence(result: "DEResult", path, title: str = "") -> None:
@@ -212,4 +186,4 @@ def plot_convergence(result: "DEResult", path, title: str = "") -> None:
     ax.set_title(title or "Convergence history")
     ax.text(0.0, 1.0, f" {result.nfev} evaluations", transform=ax.transAxes, ha="left", va="bottom",
             fontsize=9, color="0.35")
-    _save(fig, path, dpi=100)
+    save_png(fig, path, dpi=100)

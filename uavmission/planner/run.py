@@ -23,7 +23,6 @@ log = logging.getLogger(__name__)
 
 def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationProblem) -> None:
     """Start and target points must be on the terrain and outside obstacles."""
-    label = sc.loaded.label
     w, s, e, n = terrain.extent_m
     allowed = f"the terrain covers east {w:.0f}..{e:.0f} m, north {s:.0f}..{n:.0f} m"
     pts = [("target", sc.target_m, None)] + [

@@ -27,7 +27,7 @@ gaps).  The result is a :class:`ValidationReport`: one
 :class:`CheckResult` per UAV and check (and per pair for the separation),
 each with pass/fail, the worst value and where and when it happened.
 
-Timelines are columnar (:class:`FlightTimeline`, field → ``(n_rows,)``
+Timelines are the flight model's columnar :class:`~uavmission.flight.Timeline` (field → ``(n_rows,)``
 array, like pyulog); the columns are those of ``timeline.csv``.
 The library logs and warns (:class:`ValidationWarning` subclasses); it never
 prints.  See ``docs/validate.md``.
@@ -39,7 +39,7 @@ errors and warnings are in :mod:`uavmission.errors`):
 * :mod:`~uavmission.validate.plan`: :func:`load_plan`, the plan
   (:class:`ValidationPlan`, :class:`PlannedUav`), :class:`Thresholds` and
   :class:`ReflyModel`;
-* :mod:`~uavmission.validate.timeline`: :class:`FlightTimeline`,
+* :mod:`~uavmission.validate.timeline`:
   :func:`read_timeline_csv`;
 * :mod:`~uavmission.validate.refly`: :func:`mission_legs`,
   :func:`refly_plan`;
@@ -68,12 +68,12 @@ from .plan import PlannedUav, ReflyModel, Thresholds, ValidationPlan, load_plan
 from .refly import MissionLegs, mission_legs, refly_plan
 from .report import format_table, validate_plan_dir
 from .results import CHECKS, CheckResult, PairSeparation, UavReport, ValidationReport, Where
-from .timeline import FlightTimeline, read_timeline_csv
+from .timeline import read_timeline_csv
 
 __all__ = [
     "ValidationInputError", "TimelineFileError", "FlightLogError", "ValidationWarning", "LogDamagedWarning",
     "TrackGapWarning", "LogMatchWarning", "MissionFilesDifferWarning", "LogClockWarning",
-    "Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan", "FlightTimeline",
+    "Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan",
     "MissionLegs", "mission_legs", "refly_plan", "read_timeline_csv", "LogSystem", "FlightLog",
     "read_flight_log", "Alignment", "log_timeline", "Where", "CheckResult", "UavReport", "PairSeparation",
     "ValidationReport", "check_flight", "validate_plan_dir", "planned_timeline", "pair_separations",

@@ -28,7 +28,8 @@ from ..flight import interp_track as _interp_track
 from .plan import Thresholds, ValidationPlan
 from .refly import MissionLegs
 from .results import CHECKS, CheckResult, PairSeparation, UavReport, ValidationReport, Where, _num, _where
-from .timeline import FlightTimeline, read_timeline_csv
+from ..flight import Timeline
+from .timeline import read_timeline_csv
 from .uav_checks import _TerrainField, _uav_checks
 
 log = logging.getLogger(__name__)
@@ -90,8 +91,8 @@ def _separation_checks(plan: ValidationPlan, seps: Sequence[PairSeparation], pl_
     return out
 
 
-def check_flight(plan: ValidationPlan, flown: FlightTimeline, thresholds: Thresholds = Thresholds(), *,
-                 planned: FlightTimeline | None = None, terrain=None, legs: Sequence[MissionLegs] | None = None,
+def check_flight(plan: ValidationPlan, flown: Timeline, thresholds: Thresholds = Thresholds(), *,
+                 planned: Timeline | None = None, terrain=None, legs: Sequence[MissionLegs] | None = None,
                  source: dict[str, Any] | None = None, alignment: Alignment | None = None) -> ValidationReport:
     """Run every check of a flown timeline against the plan.
 
@@ -126,7 +127,7 @@ def check_flight(plan: ValidationPlan, flown: FlightTimeline, thresholds: Thresh
                             tuple(pl_seps), terrain=terrain, alignment=alignment)
 
 
-def planned_timeline(plan: ValidationPlan) -> FlightTimeline:
+def planned_timeline(plan: ValidationPlan) -> Timeline:
     """The plan's timeline: ``timeline.csv`` of the plan directory, or, if it
     is missing, plan.json's waypoints re-simulated as the planner does."""
     path = plan.plan_dir / "timeline.csv"
@@ -138,4 +139,4 @@ def planned_timeline(plan: ValidationPlan) -> FlightTimeline:
         f = Flight.ramp(u.waypoints_m, plan.doc.uav(u.name).speeds_m_s)
         tr = f.track(plan.dt_s)
         tracks.append({**tr, "alt_m": np.full(tr["t_s"].size, u.alt_m)})
-    return FlightTimeline.from_tracks(plan.names, tracks, plan.frame)
+    return Timeline.from_tracks(plan.names, tracks, plan.frame)

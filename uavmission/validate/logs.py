@@ -10,7 +10,7 @@ MISSION_CURRENT ``(m,)``, MISSION_ITEM_REACHED ``(r,)``).
 :func:`log_timeline` matches the systems to the plan's UAVs (system id and
 distance to the planned path) and aligns them at the coordinated start
 (:class:`Alignment`), giving a
-:class:`~uavmission.validate.timeline.FlightTimeline`.
+:class:`~uavmission.flight.Timeline`.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import pyproj
 from ._util import _polyline_distance, _utc, project_to_segments
 from ..errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, ValidationInputError
 from .plan import PlannedUav, ValidationPlan
-from .timeline import FlightTimeline
+from ..flight import Timeline
 
 log = logging.getLogger(__name__)
 
@@ -512,7 +512,7 @@ def _aligned_tracks(plan: ValidationPlan, flog: FlightLog, matched: dict, events
 
 
 def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
-                 match_radius_m: float = 1000.0, reach_radius_m: float = 100.0) -> tuple[FlightTimeline, Alignment]:
+                 match_radius_m: float = 1000.0, reach_radius_m: float = 100.0) -> tuple[Timeline, Alignment]:
     """Match a log's systems to the plan's UAVs and align them in time.
 
     A system is UAV ``j`` when it has ``j``'s system id and its track comes
@@ -560,4 +560,4 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
     t0 = min(t for _, t in events.values()) if clock == "log" else None
     tracks = _aligned_tracks(plan, flog, matched, events, clock, t0)
     align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())))
-    return FlightTimeline.from_tracks(plan.names, tracks, plan.frame), align
+    return Timeline.from_tracks(plan.names, tracks, plan.frame), align

@@ -6,8 +6,9 @@ worst point of every failed check; right, the distance of each pair over
 time (solid outside the terminal zone, faint inside it), the planned
 distance (dashed) and ``d_safe``.
 
-Same style as :mod:`uavmission.plots`: matplotlib's object API with the Agg
-canvas, no ``pyplot`` state.
+Same style as :mod:`uavmission.planner.plots` (shared through
+:mod:`uavmission.plotstyle`, which loads neither numba nor the planner):
+matplotlib's object API with the Agg canvas, no ``pyplot`` state.
 """
 
 from __future__ import annotations
@@ -16,13 +17,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Patch
 
 from ..atomic import write_files_atomically
-from ..planner.plots import SEA_RGB, _terrain_rgb, _uav_color
+from ..plotstyle import (OUTLINE_STYLES, cell_centres, draw_terrain, obstacle_outline, save_png, sea_patch,
+                         style_map_axes, terminal_zone, uav_color)
 
 if TYPE_CHECKING:  # pragma: no cover
     from . import ValidationReport
@@ -42,26 +42,20 @@ def _terrain_layer(ax, report: "ValidationReport", handles: list) -> tuple[np.nd
     if terrain is None:
         return lo, hi
     w, s, e, n = terrain.extent_m
-    rgb, _ = _terrain_rgb(terrain.elevation_m, terrain.cell_m)
-    ax.imshow(rgb, origin="lower", extent=(w, e, s, n), interpolation="bilinear", zorder=0)
+    draw_terrain(ax, terrain)
     lo, hi = np.array([w, s]), np.array([e, n])
-    ny, nx = terrain.shape
-    ce = terrain.east0_m + (np.arange(nx) + 0.5) * terrain.cell_m
-    cn = terrain.north0_m + (np.arange(ny) + 0.5) * terrain.cell_m
+    ce, cn = cell_centres(terrain)
     done: set[float] = set()
-    styles = ("-", "--", ":", "-.")
     for u in plan.uavs:
         if u.alt_m in done:
             continue
         done.add(u.alt_m)
         mask = terrain.obstacles(u.alt_m, plan.vertical_clearance_m, plan.margin_m)
         if mask.any() and not mask.all():
-            ls = styles[(len(done) - 1) % len(styles)]
-            ax.contour(ce, cn, mask.astype(float), levels=[0.5], colors="#3a0000", linewidths=1.2,
-                       linestyles=ls, zorder=2)
-            handles.append(Line2D([], [], color="#3a0000", lw=1.2, ls=ls,
-                                  label=f"grown obstacles at {u.alt_m:.0f} m (margin {plan.margin_m:.0f} m)"))
-    handles.append(Patch(fc=SEA_RGB, ec="0.5", label="sea"))
+            handles.append(obstacle_outline(
+                ax, ce, cn, mask, ls=OUTLINE_STYLES[(len(done) - 1) % len(OUTLINE_STYLES)], lw=1.2,
+                label=f"grown obstacles at {u.alt_m:.0f} m (margin {plan.margin_m:.0f} m)"))
+    handles.append(sea_patch())
     return lo, hi
 
 
@@ -70,7 +64,7 @@ def _paths_and_tracks(ax, report: "ValidationReport", lo, hi, handles: list) -> 
     track from the coordinated start on (solid); the extent grown to them."""
     plan = report.plan
     for j, u in enumerate(plan.uavs):
-        c = _uav_color(j)
+        c = uav_color(j)
         wp = u.waypoints_m
         ax.plot(wp[:, 0], wp[:, 1], "--", color=c, lw=1.4, zorder=4, dashes=(5, 3))
         ax.plot(wp[1:-1, 0], wp[1:-1, 1], "o", ms=5, mfc="white", mec=c, mew=1.5, zorder=6)
@@ -119,8 +113,7 @@ def _map(ax, report: "ValidationReport") -> list:
     lo, hi = _terrain_layer(ax, report, handles)
     r = report.thresholds.terminal_radius_m or 0.0
     if r > 0:
-        ax.add_patch(Circle(tuple(plan.target_m), r, fill=False, ls=(0, (6, 4)), lw=1.4, ec="k", zorder=3))
-        handles.append(Line2D([], [], color="k", lw=1.4, ls=(0, (6, 4)), label=f"terminal zone (r = {r:.0f} m)"))
+        handles.append(terminal_zone(ax, plan.target_m, r, lw=1.4))
     lo, hi = _paths_and_tracks(ax, report, lo, hi, handles)
     ax.plot(*plan.target_m, marker="*", ms=20, mfc="gold", mec="k", mew=1.2, ls="none", zorder=9)
     shown = _failure_marks(ax, report, float(max(hi - lo)) if np.all(np.isfinite(lo)) else 1000.0)
@@ -136,11 +129,7 @@ def _map(ax, report: "ValidationReport") -> list:
         pad = 0.03 * float(max(hi - lo))
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.ticklabel_format(style="plain", useOffset=False)
-    ax.grid(True, color="k", alpha=0.12, lw=0.6)
+    style_map_axes(ax)
     ax.set_title("planned (dashed) and flown (solid) over the terrain")
     return handles
 
@@ -195,8 +184,7 @@ def plot_validation(report: "ValidationReport", path) -> None:
     names = ", ".join(f"{c.subject} {c.check}" for c in fails[:6]) + (" …" if len(fails) > 6 else "")
     fig.suptitle(f"{report.plan.name}: validation of the {src}: {status}" + (f"\n{names}" if fails else ""),
                  fontsize=13, color="k" if not fails else "#b00000")
-    FigureCanvasAgg(fig)
-    fig.savefig(str(Path(path)), dpi=100, format="png")
+    save_png(fig, path, dpi=100)
 
 
 def write_validation_png(report: "ValidationReport", out_dir=None) -> Path:

@@ -22,15 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from ..missions.formats import MissionFile, read_mission_file
-from ..errors import MissionFileError
+from ..errors import MissionFileError, MissionFilesDifferWarning, ValidationWarning
 from ..flight import Flight
 from ..flight.turns import fly_turning
 from ..frame import EnuFrame
 from ..missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
                        first_difference)
-from ..errors import MissionFilesDifferWarning, ValidationWarning
 from .plan import PlannedUav, ReflyModel, ValidationPlan
-from .timeline import FlightTimeline
+from ..flight import Timeline
 
 log = logging.getLogger(__name__)
 
@@ -183,7 +182,7 @@ def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
     return mf
 
 
-def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[FlightTimeline, list[MissionLegs]]:
+def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[Timeline, list[MissionLegs]]:
     """Fly every UAV's mission file (see :class:`ReflyModel`).
 
     Returns the timeline (rows at ``k·dt_s`` while flying, as
@@ -213,4 +212,4 @@ def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[
         log.info("%s: re-flown %s: %d legs, arrival %s s", u.name, legs.path.name, legs.n_leg,
                  "none" if arrival is None else f"{arrival:.2f}")
         tracks.append(tr)
-    return FlightTimeline.from_tracks(plan.names, tracks, plan.frame), all_legs
+    return Timeline.from_tracks(plan.names, tracks, plan.frame), all_legs

@@ -18,7 +18,7 @@ import numpy as np
 from ..flight import PairSeparation
 from .logs import Alignment
 from .plan import Thresholds, ValidationPlan
-from .timeline import FlightTimeline
+from ..flight import Timeline
 
 __all__ = ["CHECKS", "Where", "CheckResult", "UavReport", "PairSeparation", "ValidationReport"]
 
@@ -134,8 +134,8 @@ class ValidationReport:
     thresholds: Thresholds
     uavs: tuple[UavReport, ...]
     fleet: tuple[CheckResult, ...]
-    flown: FlightTimeline
-    planned: FlightTimeline
+    flown: Timeline
+    planned: Timeline
     separations: tuple[PairSeparation, ...]
     planned_separations: tuple[PairSeparation, ...]
     warnings: tuple[str, ...] = ()

@@ -12,9 +12,7 @@ from ..flight import Timeline
 from ..flight import read_timeline_csv as _read_timeline_csv
 from .plan import ValidationPlan
 
-__all__ = ["FlightTimeline", "read_timeline_csv"]
-
-FlightTimeline = Timeline  # the name validate's modules use for a flown timeline
+__all__ = ["read_timeline_csv"]
 
 
 def read_timeline_csv(path: str | Path, plan: ValidationPlan) -> Timeline:
