@@ -27,6 +27,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from uavmission.mavenums import MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED
 from uavmission.missions.items import MissionItem, e7_to_deg
 
 log = logging.getLogger("tests.mavlink_peers")
@@ -170,8 +171,8 @@ class MavsdkAutopilot:
         with self._event:
             self.commands.append((time.monotonic(), f["command"], params))
             self._event.notify_all()
-        if f["command"] == 300:  # MAV_CMD_MISSION_START
-            ack = {"command": 300, "result": 0, "progress": 0, "result_param2": 0,
+        if f["command"] == MAV_CMD_MISSION_START:
+            ack = {"command": MAV_CMD_MISSION_START, "result": MAV_RESULT_ACCEPTED, "progress": 0, "result_param2": 0,
                    "target_system": msg.system_id, "target_component": msg.component_id}
             self._direct.send_message(MavlinkMessage(
                 message_name="COMMAND_ACK", system_id=self.sysid, component_id=1,
