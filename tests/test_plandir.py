@@ -52,12 +52,14 @@ def test_recorded_times_follow_from_points_and_speeds(small_plan_dir):
 
 @pytest.mark.parametrize("edit, fragments", [
     (lambda d: d["missions"]["uavs"][1].__setitem__("sysid", d["missions"]["uavs"][0]["sysid"]),
-     ["missions.uavs[1]: sysid 1 repeats missions.uavs[0]"]),
+     ["missions.uavs[1]: sysid 1 repeats uavs[0]"]),
     (lambda d: d["uavs"][2].__setitem__("sysid", 300), ["uavs[2].sysid = 300", "<= 255"]),
     (lambda d: d["uavs"][0]["waypoints"][1].__setitem__("speed_m_s", True), ["uavs[0].waypoints[1].speed_m_s = True"]),
     (lambda d: d["missions"]["uavs"][0]["files"].__setitem__("plan", "../x.plan"), ["files.plan = '../x.plan'"]),
     (lambda d: d.__setitem__("extra_key", 1), ["extra_key = 1", "unknown key"]),
     (lambda d: d["uavs"][1]["waypoints"].__delitem__(slice(1, None)), ["uavs[1].waypoints", "at least 2"]),
+    (lambda d: d["uavs"][1]["waypoints"][2].__setitem__("t_s", 0.5), ["uavs[1].waypoints: the times t_s must increase"]),
+    (lambda d: d["uavs"][1].__setitem__("name", "uav1"), ["plan.json: uavs[1]: name 'uav1' repeats uavs[0]"]),
 ])
 def test_damaged_values_name_the_file_and_key(small_plan_dir, tmp_path, edit, fragments):
     doc = json.loads((small_plan_dir / "plan.json").read_text(encoding="utf-8"))

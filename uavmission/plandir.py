@@ -137,7 +137,7 @@ class UavRecord(_Model):
     def _times_increase(self):
         t = [p.t_s for p in self.waypoints]
         if any(b <= a for a, b in zip(t, t[1:])):
-            raise ValueError("waypoint times t_s must increase along the path")
+            raise ValueError("waypoints: the times t_s must increase along the path")
         return self
 
     @property
@@ -234,7 +234,7 @@ class Manifest(_Model):
 
     @model_validator(mode="after")
     def _unique_uavs(self):
-        _check_unique("missions.uavs", self.uavs)
+        _check_unique("uavs", self.uavs)
         return self
 
     def file_names(self) -> list[str]:
@@ -365,8 +365,9 @@ def describe_error(where: str, exc: ValidationError) -> str:
         loc = _loc(tuple(e["loc"]))
         if e["type"] == "missing":
             lines.append(f"{where}: {loc}: missing")
-        elif e["type"] == "value_error" and not loc.count("."):
-            lines.append(f"{where}: {_phrase(e)}" if loc == "(top level)" else f"{where}: {loc}: {_phrase(e)}")
+        elif isinstance(e.get("input"), dict) and e["type"] == "value_error":
+            # A check of a whole object: its message starts with the key inside it.
+            lines.append(f"{where}: {'' if loc == '(top level)' else loc + '.'}{_phrase(e)}")
         else:
             lines.append(f"{where}: {loc} = {e.get('input')!r}: {_phrase(e)}")
     more = len(exc.errors()) - len(lines)
