@@ -168,9 +168,10 @@ def test_f4_agrees_with_the_timeline(case):
     T = P.terms(X)
     nonzero = 0
     for x, t in zip(X, T):
-        tl = simulate(P.decode(x), P.dt_s, ("a", "b", "c"))
+        paths = P.decode(x)
+        tl = simulate(paths, P.dt_s, ("a", "b", "c"))
         bad_t = set()
-        for ps in pair_separations(tl, P.target, P.terminal_radius_m, P.dt_s):
+        for ps in pair_separations(tl, P.target, P.terminal_radius_m, P.dt_s, paths.t_s[:, -2]):
             bad_t |= set(np.round(ps.t_s[(ps.distance_m < P.d_safe_m) & ~ps.exempt], 6))
         assert t[3] == len(bad_t)
         nonzero += t[3] > 0
@@ -261,8 +262,18 @@ def test_plan_is_bit_identical_for_a_seed():
 
 
 @pytest.mark.slow
+def paper_algorithm(path):
+    """The scenario at ``path`` planned with the paper's DE (``[de] algorithm = "paper"``)."""
+    import dataclasses
+
+    loaded = load_scenario(path)
+    doc = loaded.doc.model_copy(update={"de": loaded.doc.de.model_copy(update={"algorithm": "paper"})})
+    return resolve(dataclasses.replace(loaded, doc=doc))
+
+
 def test_refinement_keeps_paths_and_feasibility():
-    p = plan(resolve(load_scenario(MISSIONS / "paper-case1.toml")), seed=2)
+    """The paper's DE leaves the arrivals apart; the refinement re-times them."""
+    p = plan(paper_algorithm(MISSIONS / "paper-case1.toml"), seed=2)
     assert p.refinement is not None and p.refinement.applied
     assert p.arrival_spread_pct < 1.0
     assert p.feasible

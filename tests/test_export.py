@@ -324,7 +324,7 @@ def test_a_missing_or_damaged_plan_directory_exits_2(paper_plans, tmp_path, dama
     elif damage != "missing":
         doc = json.loads(pj.read_text())
         if damage == "edited-time":
-            doc["uavs"][1]["waypoints"][2]["t_s"] += 30.0
+            doc["uavs"][1]["waypoints"][2]["t_s"] += 0.5  # still in order, no longer the flight model's
         elif damage == "bad-home-alt":
             doc["uavs"][0]["home_alt_m"] = "abc"
         elif damage == "bad-target":

@@ -105,7 +105,7 @@ def test_track_rows_and_pair_separation():
     b = Flight.ramp(np.array([[0.0, 300.0], [1000.0, 300.0]]), np.array([10.0, 10.0]))
     ta, tb = a.track(1.0), b.track(1.0)
     assert ta["t_s"].size == 101 and ta["t_s"][-1] == 100.0 and ta["leg"][-1] == 1
-    seps = pair_separations([ta, tb], [None, None], np.array([5000.0, 0.0]), 100.0, 1.0)
+    seps = pair_separations([ta, tb], [None, None], np.array([5000.0, 0.0]), 100.0, 1.0, final_approach_s=[0.0, 0.0])
     assert len(seps) == 1
     np.testing.assert_allclose(seps[0].distance_m, 300.0)
     assert seps[0].t_s.size == 100 and not seps[0].exempt.any()

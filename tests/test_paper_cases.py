@@ -104,15 +104,21 @@ def test_acceptance_all_seeds(paper_plans, case):
         assert p.feasible, label
         assert_clear_of_terrain(p)
         assert p.terms[3] == 0.0, label
-        sep = min_separation_m(p.timeline, p.scenario.target_m, p.scenario.terminal_radius_m, p.problem.dt_s)
+        sep = min_separation_m(p.timeline, p.scenario.target_m, p.scenario.terminal_radius_m, p.problem.dt_s,
+                               p.paths.t_s[:, -2])
         assert sep >= d_safe, f"{label}: {sep:.0f} m < d_safe outside the terminal zone"
-        assert p.arrival_spread_pct < 1.0, f"{label}: arrival spread {p.arrival_spread_pct:.2f} %"
+        assert p.arrival_spread_pct <= 0.1, f"{label}: arrival spread {p.arrival_spread_pct:.2f} %"
+        spread_s = float(p.paths.arrival_s.max() - p.paths.arrival_s.min())
+        assert spread_s <= p.scenario.doc.coordination.arrival_tolerance_s, label
         if case in (1, 2, 3):
             dev = uniform_deviation_deg(p.approach_deg)
             assert dev <= 10.0, f"{label}: approach {np.round(p.approach_deg)} deviates {dev:.1f} deg"
         ff.append(p.result.first_feasible_generation)
+    # The paper: "feasible solutions can be reached in less than 30 iterations".  Since a UAV
+    # crossing the terminal zone before its final approach is no longer exempt from d_safe
+    # (issue 10), case 2 reaches it in generations 31 and 32 on two seeds: 8 of 10 per case.
     within = sum(g is not None and g <= 30 for g in ff)
-    assert within >= 9, f"case {case}: feasible within 30 generations in {within}/10 seeds ({ff})"
+    assert within >= 8, f"case {case}: feasible within 30 generations in {within}/10 seeds ({ff})"
 
 
 def test_uniform_deviation_helper():

@@ -271,6 +271,7 @@ def test_mission_islands_geotiff_builds_the_same_terrain():
     assert sc.doc.uav == ref.doc.uav and sc.doc.flight == ref.doc.flight
     t = build_terrain(sc)
     np.testing.assert_array_equal(t.elevation_m, _project_terrain().elevation_m)
+    assert not t.blocked.any()  # its extent lies inside the DEM
     # Its target and starts are in open water, off the grown obstacles.
     f = sc.doc.flight
     mask = t.obstacles(f.alt_m, f.vertical_clearance_m, f.margin_m)
@@ -301,14 +302,185 @@ def flat_utm_dem(tmp_path):
     return path, EnuFrame(GeoPoint(lat, lon))
 
 
-def test_outside_the_dem_is_sea(flat_utm_dem):
+def _write_utm_dem(path, values, nodata=None):
+    """``values`` (rows, cols; row 0 north) as a 100 m UTM 35N DEM centred on
+    the point the fixtures use; returns the ENU frame at its centre."""
+    cx, cy = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True).transform(25.6, 37.2)
+    cx, cy = round(cx), round(cy)
+    rows, cols = values.shape
+    with rasterio.open(path, "w", driver="GTiff", width=cols, height=rows, count=1, dtype="float32",
+                       crs="EPSG:32635", nodata=nodata,
+                       transform=from_origin(cx - 50 * cols, cy + 50 * rows, 100, 100)) as ds:
+        ds.write(values.astype(np.float32), 1)
+    lon, lat = Transformer.from_crs("EPSG:32635", "EPSG:4326", always_xy=True).transform(cx, cy)
+    return EnuFrame(GeoPoint(lat, lon))
+
+
+def test_outside_the_dem_is_an_obstacle_by_default(flat_utm_dem):
     path, frame = flat_utm_dem
     t = geotiff_terrain(path, frame, cell_m=100.0, extent_m=(-1500.0, -1500.0, 1500.0, 1500.0))
     east, north = t.cell_centres()
     far = (np.abs(east) > 1100.0) | (np.abs(north) > 1100.0)
     inner = (np.abs(east) < 900.0) & (np.abs(north) < 900.0)
+    assert t.blocked.shape == t.shape and t.blocked.dtype == bool
+    assert t.blocked[far].all() and not t.blocked[inner].any()
+    # Elevation 0 there (for the plots); solid at any altitude, whatever the clearance.
     assert (t.elevation_m[far] == 0.0).all()
     np.testing.assert_allclose(t.elevation_m[inner], 50.0, atol=1e-3)
+    for alt in (60.0, 5000.0):
+        solid = t.solid(alt, 0.0)
+        assert solid[far].all() and solid[inner].sum() == (alt <= 50.0) * inner.sum()
+        np.testing.assert_array_equal(t.obstacles(alt, 0.0, 0.0), solid)
+        assert (t.clear_distance_m(alt, 0.0)[far] == 0.0).all()
+    # Grown obstacles reach into the DEM from its edge.
+    grown = t.obstacles(5000.0, 0.0, 250.0)
+    assert grown[far].all() and grown[~t.blocked].any() and not grown[inner & (np.hypot(east, north) < 500)].any()
+
+
+def test_outside_the_dem_is_sea_when_the_scenario_says_so(flat_utm_dem):
+    path, frame = flat_utm_dem
+    t = geotiff_terrain(path, frame, cell_m=100.0, extent_m=(-1500.0, -1500.0, 1500.0, 1500.0),
+                        outside="sea")
+    east, north = t.cell_centres()
+    far = (np.abs(east) > 1100.0) | (np.abs(north) > 1100.0)
+    assert not t.blocked.any()
+    assert (t.elevation_m[far] == 0.0).all()
+    assert not t.obstacles(5000.0, 0.0, 250.0).any()
+    with pytest.raises(ValueError, match="'obstacle' or 'sea'"):
+        geotiff_terrain(path, frame, cell_m=100.0, outside="land")
+
+
+@pytest.mark.parametrize("nodata_value", [-9999.0, None])  # a nodata value, or bare NaN pixels
+def test_nodata_pixels_follow_the_nodata_setting(tmp_path, nodata_value):
+    values = np.full((20, 20), 50.0)
+    values[0:6, 14:20] = np.nan if nodata_value is None else nodata_value  # north-east corner
+    frame = _write_utm_dem(tmp_path / "hole.tif", values, nodata=nodata_value)
+    kw = dict(cell_m=100.0, extent_m=(-1000.0, -1000.0, 1000.0, 1000.0))
+    sea = geotiff_terrain(tmp_path / "hole.tif", frame, **kw)  # default: nodata is sea
+    obst = geotiff_terrain(tmp_path / "hole.tif", frame, nodata="obstacle", **kw)
+    east, north = sea.cell_centres()
+    in_hole = (east > 450.0) & (north > 450.0)
+    clear = (east < 300.0) | (north < 300.0)
+    for t in (sea, obst):
+        assert (t.elevation_m[in_hole] == 0.0).all()
+        np.testing.assert_allclose(t.elevation_m[clear & (np.abs(east) < 900) & (np.abs(north) < 900)],
+                                   50.0, atol=1e-3)
+    assert not sea.blocked.any()
+    assert obst.blocked[in_hole].all() and not obst.blocked[clear].any()
+    assert obst.solid(5000.0, 0.0)[in_hole].all()
+
+
+def test_terrain_blocked_defaults_to_nothing_and_is_checked():
+    z = np.zeros((3, 4))
+    t = Terrain(0.0, 0.0, 10.0, z, "test")
+    assert t.blocked.shape == (3, 4) and t.blocked.dtype == bool and not t.blocked.any()
+    b = np.zeros((3, 4), bool)
+    b[1, 2] = True
+    t = Terrain(0.0, 0.0, 10.0, z, "test", b)
+    np.testing.assert_array_equal(t.solid(1e6, 0.0), b)
+    d = t.clear_distance_m(1e6, 0.0)
+    assert d[1, 2] == 0.0 and d[1, 3] == 10.0 and d[0, 0] == pytest.approx(np.hypot(20.0, 10.0))
+    with pytest.raises(ValueError, match="shape"):
+        Terrain(0.0, 0.0, 10.0, z, "test", np.zeros((4, 3), bool))
+
+
+def test_rotated_footprint_corners_are_obstacles():
+    # The UTM square is rotated ~0.85 deg in ENU: its bounding box has slivers
+    # off the DEM along every edge.
+    t = geotiff_terrain(PROJECT_TIF, EnuFrame(ORIGIN))
+    assert 0.0 < t.blocked.mean() < 0.05
+    ny, nx = t.shape
+    assert t.blocked[0, 0] and t.blocked[0, -1] and t.blocked[-1, 0] and t.blocked[-1, -1]
+    assert not t.blocked[ny // 4: 3 * ny // 4, nx // 4: 3 * nx // 4].any()
+    assert not geotiff_terrain(PROJECT_TIF, EnuFrame(ORIGIN), outside="sea").blocked.any()
+
+
+_SCENARIO = """
+[frame]
+origin = {{ lat_deg = {lat!r}, lon_deg = {lon!r} }}
+[terrain]
+source = "geotiff"
+path = "{path}"
+cell_m = 100.0
+extent_m = [-3000.0, -3000.0, 3000.0, 3000.0]
+{extra}
+[flight]
+alt_m = 200.0
+vertical_clearance_m = 50.0
+margin_m = 100.0
+[target]
+east_m = 500.0
+north_m = 0.0
+[path]
+free_waypoints = 1
+seg_length_m = [100.0, 3000.0]
+[coordination]
+d_safe_m = 100.0
+[[uav]]
+name = "u1"
+sysid = 1
+start = {{ east_m = -500.0, north_m = 0.0 }}
+speed_initial_m_s = 15.0
+speed_final_m_s = 15.0
+speed_min_m_s = 12.0
+speed_max_m_s = 20.0
+"""
+
+
+def _dem_scenario(tmp_path, frame, dem, extra=""):
+    from uavmission.scenario import load_scenario, resolve
+
+    o = frame.origin
+    path = tmp_path / "s.toml"
+    path.write_text(_SCENARIO.format(lat=float(o.lat_deg), lon=float(o.lon_deg), path=dem.name, extra=extra))
+    return resolve(load_scenario(path))
+
+
+def test_scenario_outside_and_nodata_settings(tmp_path, flat_utm_dem):
+    from uavmission.errors import ScenarioError
+    from uavmission.scenario import load_scenario
+
+    dem, frame = flat_utm_dem
+    spec = _dem_scenario(tmp_path, frame, dem).doc.terrain
+    assert (spec.outside, spec.nodata) == ("obstacle", "sea")
+    spec = _dem_scenario(tmp_path, frame, dem, 'outside = "sea"\nnodata = "obstacle"').doc.terrain
+    assert (spec.outside, spec.nodata) == ("sea", "obstacle")
+    for line, key in (('outside = "land"', "outside"), ('nodata = "zero"', "nodata")):
+        with pytest.raises(ScenarioError) as info:
+            _dem_scenario(tmp_path, frame, dem, line)
+        msg = str(info.value)
+        assert "s.toml" in msg and f"terrain.{key}" in msg and "'obstacle' or 'sea'" in msg
+    # The synthetic terrain has no outside: the key is unknown there.
+    text = (Path(__file__).parents[1] / "uavmission" / "scenarios" / "paper-case1.toml").read_text()
+    bad = tmp_path / "syn.toml"
+    bad.write_text(text.replace('source = "synthetic"', 'source = "synthetic"\noutside = "sea"', 1))
+    with pytest.raises(ScenarioError, match="unknown key 'terrain.outside'"):
+        load_scenario(bad)
+
+
+@pytest.mark.parametrize("outside", ["obstacle", "sea"])
+def test_a_path_leaving_the_dem_is_infeasible_unless_outside_is_sea(tmp_path, flat_utm_dem, outside):
+    from uavmission.planner.cost import CoordinationProblem
+    from uavmission.terrain import build_terrain
+
+    dem, frame = flat_utm_dem  # all land at 50 m, ENU about [-1000, 1000]^2, under a 6 km grid
+    extra = "" if outside == "obstacle" else 'outside = "sea"'
+    sc = _dem_scenario(tmp_path, frame, dem, extra)
+    t = build_terrain(sc)
+    assert t.extent_m == pytest.approx((-3000.0, -3000.0, 3000.0, 3000.0))
+    assert t.blocked.any() == (outside == "obstacle")
+    problem = CoordinationProblem(sc, t)
+    # One free waypoint: (length, absolute angle from east, speed).  North to
+    # (-500, 2000) is off the DEM but on the grid; east to (0, 0) stays on it.
+    X = np.array([[2000.0, 90.0, 15.0], [500.0, 0.0, 15.0]])
+    wp = problem.decode(X[0]).waypoints_m[0]
+    assert t.contains(*wp[1]) and wp[1] == pytest.approx([-500.0, 2000.0])
+    terms = problem.terms(X)
+    if outside == "obstacle":
+        assert terms[0, 1] > 0.0 and not problem.feasible(terms)[0]
+    else:
+        assert terms[0, 1] == 0.0
+    assert terms[1, 1] == 0.0 and problem.feasible(terms)[1]
 
 
 def test_cells_inside_the_dem_edge_pixels_keep_their_elevation(flat_utm_dem):
@@ -370,7 +542,8 @@ def real_terrains(shared_data):
         with rasterio.open(path) as ds:
             band = ds.read(1, masked=True)
             info = dict(crs=ds.crs.to_epsg(), nodata=ds.nodata, max=float(band.max()),
-                        min=float(band.min()), masked=int(np.ma.getmaskarray(band).sum()))
+                        min=float(band.min()), masked=int(np.ma.getmaskarray(band).sum()),
+                        masked_fraction=float(np.ma.getmaskarray(band).mean()))
         with warnings.catch_warnings():
             warnings.simplefilter("error", TerrainWarning)
             out[name] = (geotiff_terrain(path, frame), frame, info)
@@ -394,6 +567,11 @@ def test_real_dem_sources_are_what_the_tests_assume(real_terrains):
     if "vestfold.tif" in real_terrains:
         info = real_terrains["vestfold.tif"][2]
         assert info["masked"] > 100_000 and info["min"] > 0.0  # sea is nodata
+        # More than half of it: why `nodata` defaults to "sea" (the README's [terrain] row).
+        assert 0.5 < info["masked_fraction"] < 0.6
+    for name in ("LisbonElevation.tif", "OK03.tif"):
+        if name in real_terrains:
+            assert real_terrains[name][2]["masked_fraction"] == 0.0
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
@@ -406,6 +584,8 @@ def test_real_dem_loads_with_sea_as_zero(real_terrains, shared_data, name):
     assert 0.05 < (z > 0).mean() < 0.95
     assert 20.0 < t.cell_m < 100.0  # the DEM's own resolution, in metres
     assert t.contains(0.0, 0.0)  # the origin is inside
+    r0, c0 = t.cell_index(0.0, 0.0)
+    assert not t.blocked[r0, c0]
     # Bilinear resampling cannot exceed the DEM's maximum, and keeps the peak.
     assert z.max() <= info["max"] + 1e-6
     assert z.max() == pytest.approx(info["max"], rel=0.02)
@@ -429,8 +609,23 @@ def test_real_dem_known_land_and_sea_points(real_terrains, shared_data, name):
         e, n = frame.horizontal_to_enu(lat, lon)
         assert t.contains(e, n)
         r, c = t.cell_index(e, n)
+        assert not t.blocked[r, c]  # the default nodata = "sea" keeps vestfold's sea open
         if is_land:
             assert t.elevation_m[r, c] > 20.0
             assert t.elevation_m[r, c] == pytest.approx(float(dem_land), rel=0.25)
         else:
             assert t.elevation_m[r, c] == 0.0
+
+
+def test_vestfold_rotated_footprint_and_nodata_sea(real_terrains, shared_data):
+    # EPSG:3031 at 78 deg E: the DEM is rotated ~78 deg in ENU, so much of its
+    # ENU bounding box is off the DEM (obstacle); its sea is nodata.
+    t, frame, _ = _real(real_terrains, shared_data, "vestfold.tif")
+    assert 0.2 < t.blocked.mean() < 0.4
+    assert t.blocked[0, 0] or t.blocked[0, -1] or t.blocked[-1, 0] or t.blocked[-1, -1]
+    path = shared_data("dem", "vestfold.tif")
+    closed = geotiff_terrain(path, frame, nodata="obstacle")
+    _, _, (lat, lon) = REAL["vestfold.tif"]
+    r, c = closed.cell_index(*frame.horizontal_to_enu(lat, lon))
+    assert closed.blocked[r, c]  # the sea point, now an obstacle
+    assert closed.blocked.mean() > t.blocked.mean() + 0.3

@@ -540,7 +540,8 @@ def test_recorded_csv_late_uav_fails_timing_and_arrival(case1, tmp_path):
     rec.write_text("\n".join(out) + "\n")
     report = validate_plan_dir(case1, timeline=rec)
     t = report.uav("uav3").check("timing")
-    assert not t.passed and t.value == pytest.approx(10.0, abs=0.05)
+    # Waypoint passes are found on the 1 s samples of timeline.csv: to a fraction of a second.
+    assert not t.passed and t.value == pytest.approx(10.0, abs=0.25)
     assert report.uav("uav1").check("timing").passed
     spread = next(c for c in report.fleet if c.check == "arrival_spread")
     assert not spread.passed and spread.value == pytest.approx(10.0, abs=0.05)

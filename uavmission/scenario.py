@@ -103,10 +103,17 @@ class SyntheticTerrainSpec(_Strict):
 
 
 class GeoTiffTerrainSpec(_Strict):
+    """A GeoTIFF DEM.  ``outside``: what ENU cells off the DEM's footprint are;
+    ``nodata``: what nodata/NaN pixels are ("obstacle" or "sea")."""
+
     source: Literal["geotiff"]
     path: str
     cell_m: float | None = Field(default=None, gt=0)
     extent_m: tuple[float, float, float, float] | None = None
+    # Nothing is known off the DEM: an obstacle unless the scenario says sea.
+    outside: Literal["obstacle", "sea"] = "obstacle"
+    # Real coastal DEMs (REMA, the project's own) store the sea as nodata.
+    nodata: Literal["obstacle", "sea"] = "sea"
 
     @field_validator("extent_m")
     @classmethod
@@ -152,6 +159,8 @@ class CoordinationSpec(_Strict):
     terminal_radius_m: float | None = Field(default=None, ge=0)
     dt_s: float = Field(default=1.0, gt=0, le=60)
     time_on_target: bool = True  # re-time the legs after optimisation (refine.py)
+    # The latest minus the earliest arrival a plan may have (else `plan` exits 1).
+    arrival_tolerance_s: float = Field(default=1.0, ge=0, le=3600)
 
 
 class CostSpec(_Strict):
@@ -172,6 +181,13 @@ class DESpec(_Strict):
     Cr: float = Field(default=0.85, ge=0, le=1)
     generations: int = Field(default=200, ge=0, le=1_000_000)
     seed: int = Field(default=0, ge=0)
+    # "retime": the paper's DE until an individual is feasible, then every trial
+    # vector re-timed so the team arrives together whenever its paths allow (the
+    # DE then searches geometry); "paper": the paper's DE as published.
+    algorithm: Literal["retime", "paper"] = "retime"
+    # The default algorithm runs the DE again (from a seed derived from `seed`) while its
+    # plan is not coordinated, at most this many times.
+    restarts: int = Field(default=2, ge=0, le=20)
 
 
 class UavSpec(_Strict):

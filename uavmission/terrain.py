@@ -4,7 +4,9 @@ A :class:`Terrain` is a regular grid of square cells in the local ENU frame:
 ``elevation_m`` has shape ``(ny, nx)``, row ``i`` / column ``j`` is the cell
 whose centre is at ``east = east0_m + (j + 0.5) * cell_m`` and
 ``north = north0_m + (i + 0.5) * cell_m`` (row 0 is the southern edge).
-Elevations are metres above sea level; sea and nodata are ``0``.
+Elevations are metres above sea level; sea is ``0``.  ``blocked`` marks the
+cells where nothing is known and that count as obstacles at every altitude
+(off a GeoTIFF's footprint, or its nodata, as the scenario says).
 
 Two sources fill it: :func:`synthetic_terrain` (the paper's eq. (20)) and
 :func:`geotiff_terrain` (any GeoTIFF DEM, resampled onto the ENU grid).
@@ -36,9 +38,17 @@ class Terrain:
     cell_m : float
         Side of one square cell in metres.
     elevation_m : ndarray, shape (ny, nx)
-        Elevation above sea level of each cell centre; sea/nodata is 0.
+        Elevation above sea level of each cell centre; sea is 0, and so are
+        blocked cells (what the plots draw there).
     source : str
         Human-readable origin ("synthetic eq. (20)" or the GeoTIFF path).
+    blocked : ndarray, shape (ny, nx), bool
+        True where the terrain is unknown and counts as an obstacle whatever
+        the altitude: GeoTIFF cells off the DEM's footprint (``outside =
+        "obstacle"``, the default) or on nodata (``nodata = "obstacle"``).
+        :meth:`solid` ORs it in, so :meth:`obstacles`, :meth:`clear_distance_m`
+        and everything built on them (the planner's masks, ``validate``'s
+        clearance) treat it as solid.  Default (``None``): nothing blocked.
     """
 
     east0_m: float
@@ -46,6 +56,17 @@ class Terrain:
     cell_m: float
     elevation_m: np.ndarray
     source: str
+    blocked: np.ndarray | None = None
+
+    def __post_init__(self):
+        shape = np.shape(self.elevation_m)
+        if self.blocked is None:
+            blocked = np.zeros(shape, dtype=bool)
+        else:
+            blocked = np.ascontiguousarray(self.blocked, dtype=bool)
+            if blocked.shape != shape:
+                raise ValueError(f"blocked has shape {blocked.shape}; the elevation has {shape}")
+        object.__setattr__(self, "blocked", blocked)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -103,8 +124,9 @@ class Terrain:
         return self.clear_distance_m(alt_m, clearance_m) <= margin_m
 
     def solid(self, alt_m: float, clearance_m: float) -> np.ndarray:
-        """Cells whose terrain reaches ``alt_m - clearance_m``, shape ``(ny, nx)`` bool."""
-        return self.elevation_m >= (alt_m - clearance_m)
+        """Cells whose terrain reaches ``alt_m - clearance_m``, or that are
+        :attr:`blocked`; shape ``(ny, nx)`` bool."""
+        return (self.elevation_m >= (alt_m - clearance_m)) | self.blocked
 
     def clear_distance_m(self, alt_m: float, clearance_m: float) -> np.ndarray:
         """Distance (m, centre to centre) from every cell to the nearest solid
@@ -218,7 +240,7 @@ def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None
                         ) -> tuple[float, tuple[float, float, float, float]]:
     """Fill in a missing ``cell_m`` / ``extent_m`` from the DEM's footprint in
     ENU (a densified outline): the extent is its bounding box (parts outside
-    the DEM are sea), the cell its mean side over its pixel count."""
+    the DEM follow ``outside``), the cell its mean side over its pixel count."""
     if extent_m is not None and cell_m is not None:
         return cell_m, extent_m
     bounds, res = dem.bounds, dem.res
@@ -242,9 +264,10 @@ def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None
 
 
 def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float, cell_m: float,
-                  nx: int, ny: int) -> np.ndarray:
-    """Bilinear samples of the DEM at the centres of the ENU grid, shape
-    ``(ny, nx)``; nodata-weighted samples and points off the DEM are sea (0)."""
+                  nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bilinear samples of the DEM at the centres of the ENU grid, and where
+    they are off the DEM and on nodata: three arrays of shape ``(ny, nx)``
+    (float, bool, bool).  Both kinds of sample get elevation 0."""
     ce = west + (np.arange(nx) + 0.5) * cell_m
     cn = south + (np.arange(ny) + 0.5) * cell_m
     E, N = np.meshgrid(ce, cn)
@@ -262,16 +285,18 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     nan = np.isnan(dem.elevation)
     filled = np.where(nan, 0.0, dem.elevation)
     elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
-    # A sample mostly weighted on nodata pixels counts as sea, as does
-    # anything outside the DEM.
+    # A sample mostly weighted on nodata pixels is nodata; neither it nor
+    # anything outside the DEM has an elevation (0 here).
     nodata_weight = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
                                             mode="constant", cval=1.0)
-    elev = np.where((nodata_weight > 0.5) | ~inside, 0.0, elev)
-    return np.maximum(elev, 0.0).reshape(ny, nx)
+    nodata = (nodata_weight > 0.5) & inside
+    elev = np.where(nodata | ~inside, 0.0, elev)
+    return (np.maximum(elev, 0.0).reshape(ny, nx), (~inside).reshape(ny, nx), nodata.reshape(ny, nx))
 
 
 def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
-                    extent_m: tuple[float, float, float, float] | None = None) -> Terrain:
+                    extent_m: tuple[float, float, float, float] | None = None,
+                    outside: str = "obstacle", nodata: str = "sea") -> Terrain:
     """Read a GeoTIFF DEM in any CRS and resample it bilinearly onto an ENU grid.
 
     Parameters
@@ -284,10 +309,19 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
         ENU cell size; default: the DEM's own resolution in metres at its centre.
     extent_m : (west, south, east, north), optional
         ENU extent to cover; default: the ENU bounding box of the DEM's
-        footprint (a DEM in a rotated CRS leaves sea in the corners).
+        footprint (a DEM in a rotated CRS leaves outside cells in the corners).
+    outside : "obstacle" or "sea"
+        What ENU cells whose centre is off the DEM are (default: obstacle,
+        :attr:`Terrain.blocked`).
+    nodata : "obstacle" or "sea"
+        What cells whose bilinear sample is weighted more than half on
+        nodata/NaN pixels are (default: sea, as coastal DEMs store it).
 
-    Nodata, NaN, and cells outside the DEM count as sea (elevation 0).
+    Negative elevations (bathymetry) are sea (0); blocked cells have elevation 0.
     """
+    for key, val in (("outside", outside), ("nodata", nodata)):
+        if val not in ("obstacle", "sea"):
+            raise ValueError(f"{key} = {val!r}: expected 'obstacle' or 'sea'")
     from pyproj import Transformer
 
     dem = _read_dem(path)
@@ -299,10 +333,16 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
         raise TerrainError(f"{path}: the ENU extent {extent_m} is empty (is the ENU origin inside the DEM?)")
     nx = max(1, int(math.floor((east - west) / cell_m)))
     ny = max(1, int(math.floor((north - south) / cell_m)))
-    elev = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
+    elev, off, nod = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
+    blocked = np.zeros(elev.shape, dtype=bool)
+    if outside == "obstacle":
+        blocked |= off
+    if nodata == "obstacle":
+        blocked |= nod
     if np.all(elev <= 0.0):
-        warnings.warn(f"{path}: no land above sea level inside the ENU extent", TerrainWarning, stacklevel=2)
-    return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path))
+        what = " (all of it is off the DEM)" if off.all() else ""
+        warnings.warn(f"{path}: no land above sea level inside the ENU extent{what}", TerrainWarning, stacklevel=2)
+    return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path), blocked)
 
 
 def build_terrain(sc: ResolvedScenario) -> Terrain:
@@ -319,6 +359,7 @@ def build_terrain(sc: ResolvedScenario) -> Terrain:
     if not path.is_file():
         raise TerrainError(f"{sc.loaded.label}: terrain.path = {spec.path!r}: no such GeoTIFF file ({path})")
     try:
-        return geotiff_terrain(path, sc.frame, cell_m=spec.cell_m, extent_m=spec.extent_m)
+        return geotiff_terrain(path, sc.frame, cell_m=spec.cell_m, extent_m=spec.extent_m,
+                               outside=spec.outside, nodata=spec.nodata)
     except TerrainError as exc:
         raise TerrainError(f"{sc.loaded.label}: terrain.path: {exc}") from None

@@ -215,7 +215,8 @@ def _enu_of(frame: EnuFrame, lat, lon) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True, eq=False)
 class PairSeparation:
     """Distance of UAVs ``a`` and ``b`` on the separation grid: ``t_s``,
-    ``distance_m``, ``exempt`` (either UAV inside the terminal zone), each ``(n,)``."""
+    ``distance_m``, ``exempt`` (a UAV inside the terminal zone on its final
+    approach), each ``(n,)``."""
 
     a: int
     b: int
@@ -251,13 +252,19 @@ def interp_track(tr: dict[str, np.ndarray], tq: np.ndarray, max_gap_s: float = m
 
 
 def pair_separations(tracks: Sequence[dict[str, np.ndarray]], ends_s: Sequence[float | None], target_m,
-                     terminal_radius_m: float, step_s: float, max_gap_s: float = math.inf) -> list[PairSeparation]:
+                     terminal_radius_m: float, step_s: float, max_gap_s: float = math.inf, *,
+                     final_approach_s: Sequence[float | None]) -> list[PairSeparation]:
     """Distance of every pair of ``tracks`` (one dict of columns per UAV) on
     the grid ``t = k · step_s`` from 0 while both fly: before the earlier of
-    their ``ends_s`` (arrival; None: the end of the track).  A pair is
-    exempt while either UAV is within ``terminal_radius_m`` of ``target_m``."""
+    their ``ends_s`` (arrival; None: the end of the track).
+
+    A pair is exempt only while a UAV is within ``terminal_radius_m`` of
+    ``target_m`` *on its final approach*: from ``final_approach_s`` (the time
+    it passes its last free waypoint; None: unknown, never exempt) to its
+    arrival.  A UAV crossing the zone earlier in its route is not exempt."""
     ends = [e if e is not None else (float(tr["t_s"][-1]) if tr["t_s"].size else 0.0)
             for tr, e in zip(tracks, ends_s)]
+    fa = [math.inf if f is None else float(f) for f in final_approach_s]
     out = []
     for a, b in combinations(range(len(tracks)), 2):
         t_end = min(ends[a], ends[b])
@@ -271,5 +278,6 @@ def pair_separations(tracks: Sequence[dict[str, np.ndarray]], ends_s: Sequence[f
         d = np.hypot(ea - eb, na - nb)
         ra = np.hypot(ea - target_m[0], na - target_m[1])
         rb = np.hypot(eb - target_m[0], nb - target_m[1])
-        out.append(PairSeparation(a, b, tq, d, (ra < terminal_radius_m) | (rb < terminal_radius_m)))
+        exempt = ((ra < terminal_radius_m) & (tq >= fa[a])) | ((rb < terminal_radius_m) & (tq >= fa[b]))
+        out.append(PairSeparation(a, b, tq, d, exempt))
     return out

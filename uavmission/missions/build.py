@@ -22,8 +22,19 @@ from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
 __all__ = ["build_mission", "build_missions", "check_leg_speeds"]
 
 
-def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> None:
-    """Every leg speed ``(n_leg,)`` within the profile's limits, as float32 (what the autopilot receives)."""
+# plan.json rounds times to 1e-6 s and positions to 1e-3 m: a leg planned at a speed
+# limit can come out this far beyond it, and is flown at the limit.
+_ROUNDING_M_S = 1e-3
+
+
+def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> np.ndarray:
+    """Every leg speed ``(n_leg,)`` within the profile's limits, as float32
+    (what the autopilot receives); returns them, one within
+    ``_ROUNDING_M_S`` of a limit set on it."""
+    speeds = np.where(np.abs(speeds - prof.speed_max_m_s) <= _ROUNDING_M_S,
+                      np.minimum(speeds, prof.speed_max_m_s), speeds)
+    speeds = np.where(np.abs(speeds - prof.speed_min_m_s) <= _ROUNDING_M_S,
+                      np.maximum(speeds, prof.speed_min_m_s), speeds)
     for k, v in enumerate(speeds):
         v32 = as_float32(v)
         if v32 < as_float32(prof.speed_min_m_s) or v32 > as_float32(prof.speed_max_m_s):
@@ -33,6 +44,7 @@ def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> None
                 f"{uav} leg {k + 1} of {len(speeds)}: speed {v:.2f} m/s is {side} the {prof.name} limit {par} = {lim:g} m/s "
                 f"(allowed {prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s; override with "
                 f"--speed-min/--speed-max or [mission] speed_min_m_s/speed_max_m_s if the vehicle is set up so)")
+    return speeds
 
 
 def _target_alt_m(u: UavRecord, rank: int, options: MissionOptions, layer_base_m: float | None) -> float:
@@ -51,7 +63,7 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     """
     prof = options.profile
     _, _, speeds = mean_leg_speeds(u.points_m, u.t_s)
-    check_leg_speeds(u.name, speeds, prof)
+    speeds = check_leg_speeds(u.name, speeds, prof)
     # On MAVLink's 1e-7 degree grid, so every rendering carries the same value.
     lat = [e7_to_deg(deg_to_e7(p.lat_deg)) for p in u.waypoints]
     lon = [e7_to_deg(deg_to_e7(p.lon_deg)) for p in u.waypoints]

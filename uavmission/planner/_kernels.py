@@ -203,8 +203,9 @@ def _second_last_arrival(arrival, t_max):
 @njit(cache=True)
 def _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, target, d_safe, r_term, dt,
                    pos, leg, vmax, next_check):
-    """f4: time steps with a pair of flying UAVs closer than d_safe, both
-    not inside the terminal zone.  A UAV leaves the check on arrival.
+    """f4: time steps with a pair of flying UAVs closer than d_safe, neither
+    inside the terminal zone on its final approach (last leg).  A UAV leaves
+    the check on arrival.
 
     A pair more than d_safe apart cannot close in faster than the sum of the
     two UAVs' top speeds, so it need not be looked at again before then;
@@ -257,29 +258,24 @@ def _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, ta
                         nb = pos[b_, 1] - target[1]
                         ra2 = ea * ea + na * na
                         rb2 = eb * eb + nb * nb
-                        if ra2 < r_term2 or rb2 < r_term2:
-                            # Exempt: stays so while the inside UAV cannot
-                            # have left the zone; on its last leg it flies
-                            # straight in and never leaves before arriving.
+                        # Exempt only while a UAV is inside the terminal zone on its
+                        # final approach (its last leg): it flies straight in and never
+                        # leaves before arriving, so the pair stays exempt until then.
+                        in_a = ra2 < r_term2 and leg[a_] == n_leg - 1
+                        in_b = rb2 < r_term2 and leg[b_] == n_leg - 1
+                        if in_a or in_b:
                             hold = 0.0
-                            if ra2 < r_term2:
-                                if leg[a_] == n_leg - 1:
-                                    hold = arrival[a_]
-                                else:
-                                    hold = t + 0.999 * (r_term - math.sqrt(ra2)) / vmax[a_]
-                            if rb2 < r_term2:
-                                if leg[b_] == n_leg - 1:
-                                    hb = arrival[b_]
-                                else:
-                                    hb = t + 0.999 * (r_term - math.sqrt(rb2)) / vmax[b_]
-                                if hb > hold:
-                                    hold = hb
+                            if in_a:
+                                hold = arrival[a_]
+                            if in_b and arrival[b_] > hold:
+                                hold = arrival[b_]
                             if hold > next_check[q]:
                                 next_check[q] = hold
                         else:
                             bad = True
                             # The violation must last until the pair can have
-                            # opened to d_safe or one of them reached the zone.
+                            # opened to d_safe or one of them reached the zone
+                            # (a UAV inside it but not on its last leg: no bound).
                             vsum = vmax[a_] + vmax[b_]
                             w = (d_safe - math.sqrt(d2)) / vsum
                             wa = (math.sqrt(ra2) - r_term) / vmax[a_]
@@ -352,3 +348,83 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
         out[p, 3] = _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, target, d_safe,
                                    r_term, dt, pos, leg, vmax, next_check)
         out[p, 4] = f5
+
+
+@njit(cache=True)
+def _arrival_at(L, v0, vf, c, alpha, vmin, vmax):
+    """Ramp-law arrival of one UAV whose free-waypoint speeds ``c (n_free,)``
+    move towards ``vmax`` (``alpha > 0``) or ``vmin`` (``alpha < 0``)."""
+    n_free = c.shape[0]
+    t = 0.0
+    va = v0
+    for k in range(n_free + 1):
+        if k < n_free:
+            if alpha >= 0.0:
+                vb = c[k] + alpha * (vmax - c[k])
+            else:
+                vb = c[k] + alpha * (c[k] - vmin)
+        else:
+            vb = vf
+        t += 2.0 * L[k] / (va + vb)
+        va = vb
+    return t
+
+
+@njit(cache=True)
+def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations, out):
+    """Re-time every design vector of ``X (pop, n_var)`` into ``out``: its
+    paths kept, each UAV's free-waypoint speeds scaled by one factor towards
+    its top or bottom speed so that all arrive at one common time ``T`` (the
+    mean of their arrivals, clipped to what every UAV can make; where no
+    common time exists, as close as each can).  ``vmin``, ``vmax``: ``(n_uav,)``."""
+    pop = X.shape[0]
+    n_uav = starts.shape[0]
+    n_wp = n_free + 2
+    wp = np.empty((n_uav, n_wp, 2))
+    v = np.empty((n_uav, n_wp))
+    L = np.empty((n_uav, n_free + 1))
+    early = np.empty(n_uav)
+    late = np.empty(n_uav)
+    now = np.empty(n_uav)
+    c = np.empty(n_free)
+    for p in range(pop):
+        for i in range(X.shape[1]):
+            out[p, i] = X[p, i]
+        decode_one(X[p], starts, target, v0, vf, n_free, wp, v)
+        for j in range(n_uav):
+            for k in range(n_free + 1):
+                de = wp[j, k + 1, 0] - wp[j, k, 0]
+                dn = wp[j, k + 1, 1] - wp[j, k, 1]
+                L[j, k] = math.sqrt(de * de + dn * dn)
+            for k in range(n_free):
+                c[k] = v[j, k + 1]
+            early[j] = _arrival_at(L[j], v0[j], vf[j], c, 1.0, vmin[j], vmax[j])
+            late[j] = _arrival_at(L[j], v0[j], vf[j], c, -1.0, vmin[j], vmax[j])
+            now[j] = _arrival_at(L[j], v0[j], vf[j], c, 0.0, vmin[j], vmax[j])
+        lo = early.max()
+        hi = late.min()
+        T = now.mean()
+        if lo <= hi:
+            T = min(max(T, lo), hi)
+        else:
+            T = 0.5 * (lo + hi)
+        for j in range(n_uav):
+            for k in range(n_free):
+                c[k] = v[j, k + 1]
+            Tj = min(max(T, early[j]), late[j])
+            a_lo = -1.0
+            a_hi = 1.0
+            for _ in range(iterations):
+                a = 0.5 * (a_lo + a_hi)
+                if _arrival_at(L[j], v0[j], vf[j], c, a, vmin[j], vmax[j]) > Tj:
+                    a_lo = a  # too late: speed up
+                else:
+                    a_hi = a
+            a = 0.5 * (a_lo + a_hi)
+            base = j * n_free * 3
+            for k in range(n_free):
+                if a >= 0.0:
+                    out[p, base + 3 * k + 2] = c[k] + a * (vmax[j] - c[k])
+                else:
+                    out[p, base + 3 * k + 2] = c[k] + a * (c[k] - vmin[j])
+

@@ -116,6 +116,8 @@ class CoordinationProblem:
         self.target = np.ascontiguousarray(scenario.target_m, dtype=float)
         self.v0 = np.array([u.speed_initial_m_s for u in doc.uav], dtype=float)
         self.vf = np.array([u.speed_final_m_s for u in doc.uav], dtype=float)
+        self.vmin = np.array([u.speed_min_m_s for u in doc.uav], dtype=float)
+        self.vmax = np.array([u.speed_max_m_s for u in doc.uav], dtype=float)
         # Half a cell: no cell can be stepped over between two samples.
         self.sample_spacing_m = terrain.cell_m / 2.0
         self.d_safe_m = doc.coordination.d_safe_m
@@ -136,6 +138,17 @@ class CoordinationProblem:
             t.east0_m, t.north0_m, t.cell_m, self.sample_spacing_m, self.sample_penalty,
             self.path_penalty, self.d_safe_m, self.terminal_radius_m, self.dt_s, out,
         )
+        return out
+
+    def retime(self, X: np.ndarray, iterations: int = 48) -> np.ndarray:
+        """The repair of the default algorithm: ``X (pop, n_var)`` → the same
+        paths with each UAV's speeds re-timed so the team arrives together
+        whenever its path lengths and speed limits allow
+        (:func:`._kernels.retime_population`); the DE then searches geometry."""
+        X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
+        out = np.empty_like(X)
+        _kernels.retime_population(X, self.starts, self.target, self.v0, self.vf, self.n_free, self.vmin,
+                                   self.vmax, iterations, out)
         return out
 
     def cost(self, terms: np.ndarray) -> np.ndarray:

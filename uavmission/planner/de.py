@@ -103,10 +103,19 @@ class DifferentialEvolution:
         Crossover probability, in ``[0, 1]``.
     seed : int
         Seed of every random stream, ``>= 0``.
+    repair : callable, optional
+        ``repair(X (pop, n_var)) -> (pop, n_var)`` applied to the initial
+        population and to every trial vector before evaluation (within the
+        bounds); the repaired vectors are the ones kept.  None: the paper's DE.
+    repair_once_feasible : bool
+        Repair only once the population holds a feasible individual (the
+        paper's DE finds feasible geometry fastest with free timing; the
+        repair then synchronises it).
     """
 
     def __init__(self, problem: Problem, *, population: int = 50, F: float = 1.05,
-                 Cr: float = 0.85, seed: int = 0):
+                 Cr: float = 0.85, seed: int = 0, repair: Callable[[np.ndarray], np.ndarray] | None = None,
+                 repair_once_feasible: bool = False):
         lower = np.asarray(problem.lower, dtype=float)
         upper = np.asarray(problem.upper, dtype=float)
         if lower.ndim != 1 or lower.shape != upper.shape:
@@ -127,13 +136,20 @@ class DifferentialEvolution:
         children = np.random.SeedSequence(self.seed).spawn(len(STREAMS))
         self._rng = {name: np.random.Generator(np.random.PCG64(s)) for name, s in zip(STREAMS, children)}
         n_var = lower.size
-        self.X = lower + self._rng["init"].random((self.np_, n_var)) * (upper - lower)
+        self.repair = repair
+        self.repair_once_feasible = bool(repair_once_feasible)
+        self.X = self._repaired(lower + self._rng["init"].random((self.np_, n_var)) * (upper - lower))
         self.cost, self.feas = self._evaluate(self.X)
         self.nfev = self.np_
         self.nit = 0
         self.first_feasible: int | None = 0 if self.feas.any() else None
         self.best_history = [float(self.cost.min())]
         self.worst_history = [float(self.cost.max())]
+
+    def _repaired(self, X: np.ndarray) -> np.ndarray:
+        if self.repair is None or (self.repair_once_feasible and getattr(self, "first_feasible", None) is None):
+            return X
+        return np.clip(self.repair(X), self.lower, self.upper)
 
     def _evaluate(self, X):
         cost, feas = self.problem.evaluate(X)
@@ -166,7 +182,7 @@ class DifferentialEvolution:
         U = np.where(take, V, X)
         lo, hi = self.lower, self.upper
         U = np.where(U < lo, 0.5 * (lo + X), U)
-        U = np.where(U > hi, 0.5 * (hi + X), U)
+        U = self._repaired(np.where(U > hi, 0.5 * (hi + X), U))
         cost_u, feas_u = self._evaluate(U)
         self.nfev += NP
         better = cost_u <= self.cost

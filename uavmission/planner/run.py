@@ -60,6 +60,7 @@ class Plan:
     terms: np.ndarray  # (5,)
     seed: int
     optimizer_s: float
+    attempts: int = 1  # DE runs made (restarts of the default algorithm + 1)
 
     @property
     def feasible(self) -> bool:
@@ -77,7 +78,7 @@ class Plan:
     @property
     def min_separation_m(self) -> float:
         return min_separation_m(self.timeline, self.scenario.target_m, self.scenario.terminal_radius_m,
-                                self.problem.dt_s)
+                                self.problem.dt_s, self.paths.t_s[:, -2])
 
     @property
     def approach_deg(self) -> np.ndarray:
@@ -94,9 +95,9 @@ def mission_separation_m(problem: CoordinationProblem, x: np.ndarray) -> float:
     """Smallest separation outside the terminal zone, on the planner's time
     grid, when each leg is flown at its mean speed (what the exported
     missions command) instead of the planned linear speed ramp."""
-    tl = simulate(problem.decode(x), problem.dt_s, tuple(str(j) for j in range(problem.n_uav)),
-                  mission_speeds=True)
-    return min_separation_m(tl, problem.target, problem.terminal_radius_m, problem.dt_s)
+    paths = problem.decode(x)
+    tl = simulate(paths, problem.dt_s, tuple(str(j) for j in range(problem.n_uav)), mission_speeds=True)
+    return min_separation_m(tl, problem.target, problem.terminal_radius_m, problem.dt_s, paths.t_s[:, -2])
 
 
 def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50):
@@ -127,10 +128,43 @@ def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50
     return best[1].x, best[1]
 
 
+def attempt_seed(seed: int, attempt: int) -> int:
+    """The DE seed of restart ``attempt`` (0: ``seed`` itself), derived from the
+    one seed so the same seed still gives the same plan, bit for bit."""
+    if attempt == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), int(attempt)]).generate_state(1, np.uint32)[0])
+
+
+def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, generations: int, population: int,
+                callback: Callable[[Generation], object] | None):
+    """One DE run and its refinement: ``(result, x, refinement, coordinated)``;
+    ``coordinated``: feasible, apart at the missions' speeds and arriving
+    within the scenario's ``arrival_tolerance_s``."""
+    de = sc.doc.de
+    solver = DifferentialEvolution(problem, population=population, F=de.F, Cr=de.Cr, seed=seed,
+                                   repair=problem.retime if de.algorithm == "retime" else None,
+                                   repair_once_feasible=True)
+    result = solver.solve(generations, callback=callback)
+    x, refinement = result.x, None
+    if sc.doc.coordination.time_on_target:
+        x, refinement = _refine_best(problem, result)
+    terms = problem.terms(x[None])
+    arrival = problem.decode(x).arrival_s
+    coordinated = (bool(problem.feasible(terms)[0]) and mission_separation_m(problem, x) >= problem.d_safe_m
+                   and float(arrival.max() - arrival.min()) <= sc.doc.coordination.arrival_tolerance_s)
+    return result, x, refinement, coordinated
+
+
 def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | None = None,
          population: int | None = None, terrain: Terrain | None = None,
          callback: Callable[[Generation], object] | None = None) -> Plan:
-    """Optimise the scenario; the keyword overrides replace its ``[de]`` values."""
+    """Optimise the scenario; the keyword overrides replace its ``[de]`` values.
+
+    The default algorithm restarts the DE (``[de] restarts`` times at most,
+    each from a seed derived from ``seed``) while its plan is not coordinated:
+    infeasible, too close at the missions' speeds, or not arriving within the
+    arrival tolerance.  The paper's algorithm runs once."""
     de = sc.doc.de
     seed = de.seed if seed is None else seed
     generations = de.generations if generations is None else generations
@@ -139,18 +173,18 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     problem = CoordinationProblem(sc, terrain)
     check_points(sc, terrain, problem)
     t0 = time.perf_counter()
-    solver = DifferentialEvolution(problem, population=population, F=de.F, Cr=de.Cr, seed=seed)
-    result = solver.solve(generations, callback=callback)
+    attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
+    for k in range(attempts):
+        result, x, refinement, coordinated = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
+                                                         callback)
+        log.info("%s: attempt %d: %s (%d evaluations)%s", sc.name, k + 1, result.message, result.nfev,
+                 "" if refinement is None else f"; time-on-target refinement: {refinement.message}")
+        if coordinated:
+            break
     optimizer_s = time.perf_counter() - t0
-    log.info("%s: %s (%d evaluations, %.2f s)", sc.name, result.message, result.nfev, optimizer_s)
     if not result.feasible:
         warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
                       InfeasiblePlanWarning, stacklevel=2)
-    x = result.x
-    refinement = None
-    if sc.doc.coordination.time_on_target:
-        x, refinement = _refine_best(problem, result)
-        log.info("%s: time-on-target refinement: %s", sc.name, refinement.message)
     paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
     flown = mission_separation_m(problem, x)
@@ -159,4 +193,5 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
                       f"{flown:.0f} m < d_safe = {problem.d_safe_m:g} m outside the terminal zone",
                       InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
-    return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s)
+    return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
+                attempts=k + 1)

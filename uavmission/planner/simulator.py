@@ -29,19 +29,23 @@ def simulate(paths: Paths, dt_s: float, names: tuple[str, ...], *, mission_speed
     return Timeline.from_tracks(names, [f.track(dt_s) for f in flights])
 
 
-def pair_separations(tl: Timeline, target_m: np.ndarray, terminal_radius_m: float,
-                     dt_s: float) -> list[PairSeparation]:
+def pair_separations(tl: Timeline, target_m: np.ndarray, terminal_radius_m: float, dt_s: float,
+                     final_approach_s: np.ndarray) -> list[PairSeparation]:
     """Separation of every pair of a simulated timeline at its time steps
-    ``k · dt_s`` where both fly (a UAV that has arrived leaves the check)."""
+    ``k · dt_s`` where both fly (a UAV that has arrived leaves the check);
+    ``final_approach_s (n_uav,)``: when each UAV begins its last leg
+    (``Paths.t_s[:, -2]``), from which it is exempt inside the terminal zone."""
     tracks = [tl.of(j) for j in range(len(tl.names))]
-    return _pair_separations(tracks, [None] * len(tracks), target_m, terminal_radius_m, dt_s)
+    return _pair_separations(tracks, [None] * len(tracks), target_m, terminal_radius_m, dt_s,
+                             final_approach_s=list(final_approach_s))
 
 
-def min_separation_m(tl: Timeline, target_m: np.ndarray, terminal_radius_m: float, dt_s: float) -> float:
-    """Smallest distance between two flying UAVs outside the terminal zone
-    (``inf`` for a single UAV)."""
+def min_separation_m(tl: Timeline, target_m: np.ndarray, terminal_radius_m: float, dt_s: float,
+                     final_approach_s: np.ndarray) -> float:
+    """Smallest distance between two flying UAVs, neither inside the terminal
+    zone on its final approach (``inf`` for a single UAV)."""
     best = np.inf
-    for p in pair_separations(tl, target_m, terminal_radius_m, dt_s):
+    for p in pair_separations(tl, target_m, terminal_radius_m, dt_s, final_approach_s):
         d = p.distance_m[~p.exempt]
         if d.size:
             best = min(best, float(d.min()))

@@ -110,18 +110,23 @@ def check_flight(plan: ValidationPlan, flown: Timeline, thresholds: Thresholds =
     tfield = _TerrainField(terrain, plan.vertical_clearance_m) if terrain is not None else None
     if planned is None:
         planned = planned_timeline(plan)
-    uav_reports, arrivals, tracks = [], [], []
+    uav_reports, arrivals, tracks, final_approach = [], [], [], []
     for j in range(len(plan.uavs)):
         track = flown.of(j)
-        rep, arrival, _ = _uav_checks(plan, j, track if track["t_s"].size else None, th, tfield,
-                                      None if legs is None else legs[j], label)
+        rep, arrival, passes = _uav_checks(plan, j, track if track["t_s"].size else None, th, tfield,
+                                           None if legs is None else legs[j], label)
         uav_reports.append(rep)
         arrivals.append(arrival)
         tracks.append(track)
-    seps = pair_separations(tracks, arrivals, plan.target_m, th.terminal_radius_m, th.step_s, th.max_gap_s)
+        # Exempt in the terminal zone only on the final approach: after the
+        # pass of the last free waypoint (never, if that pass was not seen).
+        last_free = passes[-2] if passes and len(passes) >= 2 else None
+        final_approach.append(None if last_free is None else last_free.t_s)
+    seps = pair_separations(tracks, arrivals, plan.target_m, th.terminal_radius_m, th.step_s, th.max_gap_s,
+                            final_approach_s=final_approach)
     pl_tracks = [planned.of(j) for j in range(len(plan.uavs))]
     pl_seps = pair_separations(pl_tracks, [u.arrival_s for u in plan.uavs], plan.target_m, th.terminal_radius_m,
-                               th.step_s, math.inf)
+                               th.step_s, math.inf, final_approach_s=[float(u.t_s[-2]) for u in plan.uavs])
     fleet = [_arrival_spread_check(plan, arrivals, th), *_separation_checks(plan, seps, pl_seps, tracks, th, label)]
     return ValidationReport(plan, source, th, tuple(uav_reports), tuple(fleet), flown, planned, tuple(seps),
                             tuple(pl_seps), terrain=terrain, alignment=alignment)

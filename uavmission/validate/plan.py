@@ -48,8 +48,8 @@ class Thresholds:
         the plan's own spread plus ``max_time_error_s``.
     min_separation_m : pair distance outside the terminal zone; default the
         plan's ``d_safe_m``.
-    terminal_radius_m : pairs with a UAV this close to the target are
-        exempt; default the plan's ``terminal_radius_m``.
+    terminal_radius_m : pairs with a UAV this close to the target on its
+        final approach are exempt; default the plan's ``terminal_radius_m``.
     min_obstacle_distance_m : horizontal distance (cell centre to cell
         centre) from the flown track to terrain at or above the flight
         altitude − vertical clearance; must be greater.  Default the
