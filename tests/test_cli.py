@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import MISSIONS
 from click.testing import CliRunner, Result
 
 from uavmission.cli.main import cli
@@ -217,7 +218,7 @@ def test_real_executable_bad_input_has_no_traceback(tmp_path, write_scenario):
 # --------------------------------------------------------------------------
 # A successful run
 
-GENERATIONS = 20
+GENERATIONS = 40  # enough for a coordinated plan of case 1 (seed 3)
 
 
 @pytest.fixture(scope="module")
@@ -366,10 +367,12 @@ def test_default_scenario_writes_out_paper_case1(tmp_path):
         plan_json = Path(cwd) / "out" / "paper-case1" / "plan.json"
         assert plan_json.is_file(), r.output
         d = read_json(plan_json)
-        # exit code 1 only for "no feasible plan", and then the outputs are still written
-        assert r.exit_code == (0 if d["summary"]["feasible"] else 1), r.output
+        # exit code 1 only for a plan that is not coordinated, and then the outputs are still written
+        assert r.exit_code == (0 if d["summary"]["coordinated"] else 1), r.output
         if r.exit_code == 1:
-            assert "no feasible plan" in r.stderr
+            assert "the plan is not coordinated" in r.stderr
+            for problem in d["summary"]["problems"]:
+                assert problem in r.stderr
         assert d["scenario"]["name"] == "paper-case1"
         assert d["scenario"]["file"] is None
         assert len(d["convergence"]["best"]) == 3 + 1
@@ -412,3 +415,33 @@ def test_missions_outside_the_profile_limits_keep_the_plan_and_exit_2(tmp_path, 
     r = invoke("export", out, "--speed-max", "20", "-q")
     assert r.exit_code == 0, r.stderr
     assert (out / "uav1.plan").is_file()
+
+
+def test_unfinished_plan_names_each_uav_and_constraint(tmp_path):
+    """Three generations are not enough: exit 1, and every failure names the
+    UAV and what it breaks (a leg and where, a pair and when, an arrival)."""
+    out = tmp_path / "p"
+    r = invoke("plan", MISSIONS / "paper-case1.toml", "--generations", "3", "-o", out, "-q")
+    assert r.exit_code == 1, r.output
+    problems = read_json(out / "plan.json")["summary"]["problems"]
+    assert problems
+    for problem in problems:
+        assert f"paper-case1: {problem}" in r.stderr
+        assert re.match(r"uav\d (leg \d \(waypoint \d -> \d\) .* at E-?\d+ N-?\d+ m \(|and uav\d are \d+ m apart "
+                        r"at t = \d+ s|arrives at )", problem), problem
+
+
+def test_a_scenario_without_a_common_arrival_exits_1_naming_the_uavs(write_scenario, tmp_path):
+    """uav3 starts 1.1 km from the target, uav2 6.6 km away: with segments of
+    at most 500 m and 12-20 m/s no schedule brings them in together."""
+    path = write_scenario(
+        "apart.toml",
+        ("seg_length_m = [400.0, 3500.0]", "seg_length_m = [400.0, 500.0]"),
+        ("start = { east_m = 417.0, north_m = -1667.0 }", "start = { east_m = -1083.0, north_m = 817.0 }"),
+    )
+    out = tmp_path / "p"
+    r = invoke("plan", path, "--generations", "20", "-o", out, "-q")
+    assert r.exit_code == 1, r.output
+    assert "no common arrival exists on these paths" in r.stderr
+    assert re.search(r"uav\d cannot arrive before \d+\.\d s \(\d+ m at up to 20 m/s\) and uav3 not after", r.stderr), r.stderr
+    assert (out / "plan.json").is_file()  # written for inspection

@@ -128,3 +128,23 @@ def test_timeline_csv_round_trip(tmp_path):
         bad = tmp_path / "bad.csv"
         bad.write_text("t_s,uav\n0,u1\n", encoding="utf-8")
         read_timeline_csv(bad, ("u1",), frame)
+
+
+def test_crossing_the_terminal_zone_mid_route_is_not_exempt():
+    """UAV a flies straight through the terminal zone on its first leg, then
+    turns away and comes back; b holds 900 m south of the target meanwhile.
+    While a is in the zone mid-route the pair breaks d_safe = 1250 m; only on
+    a's final approach would the zone exempt it."""
+    target = np.array([0.0, 0.0])
+    a = Flight.ramp(np.array([[-4000.0, 0.0], [3000.0, 0.0], [3000.0, 4000.0], [0.0, 0.0]]),
+                    np.array([20.0, 20.0, 20.0, 20.0]))
+    b = Flight.ramp(np.array([[-50.0, -900.0], [50.0, -900.0]]), np.array([0.5, 0.5]))  # 200 s near (0, -900)
+    ta, tb = a.track(1.0), b.track(1.0)
+    new = pair_separations([ta, tb], [None, None], target, 722.0, 1.0, final_approach_s=[a.t_s[-2], b.t_s[-2]])[0]
+    anyleg = pair_separations([ta, tb], [None, None], target, 722.0, 1.0, final_approach_s=[0.0, 0.0])[0]
+    in_zone = np.hypot(*[np.interp(new.t_s, ta["t_s"], ta[c]) for c in ("east_m", "north_m")]) < 722.0
+    close = new.distance_m < 1250.0
+    assert np.any(close & in_zone)  # a passes within d_safe of b while inside the zone, mid-route
+    assert not np.any(new.exempt & close)  # ...and that is not exempt
+    assert new.min_outside()[0] < 1250.0
+    assert np.any(anyleg.exempt & close)  # the old any-leg rule would have let it pass

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
-from rasterio.transform import from_origin
+from affine import Affine
 
 from uavmission.frame import EnuFrame, GeoPoint
 from uavmission.plandir import (FrameRecord, Origin, PlanDocument, ScenarioRecord, Target, TerrainRecord,
@@ -55,6 +55,8 @@ SCENARIOS = {
     "unseen-vestfold": (3, 4, "vestfold.tif"),
     "unseen-lisbon": (2, 3, "LisbonElevation.tif"),
 }
+# How far inside the raster the target and the starts are, at least (default 1.5 km).
+INSIDE_M = {"unseen-lisbon": 800.0}
 
 
 def test_every_unseen_scenario_file_is_listed():
@@ -108,16 +110,18 @@ def test_unseen_scenarios_use_the_paper_planner_settings(stem):
 
 @pytest.mark.parametrize("stem", [s for s, v in SCENARIOS.items() if v[2] is not None])
 def test_geotiff_points_are_well_inside_the_raster(stem, shared_data):
-    """Target and starts: a 1.5 km disc around each is on the DEM (the
-    terrain treats what is off it as an obstacle), read with rasterio."""
+    """Target and starts: a disc of 1.5 km around each (Lisbon: 0.8 km, the
+    DEM's river is only 1.7 km wide off Belem) is on the DEM, read with
+    rasterio: the terrain treats what is off it as an obstacle."""
     sc = _resolved(stem, shared_data)
     src = terrain_check.GeoTiffSource(sc.geotiff_path())
-    disc = terrain_check.disc_offsets(1500.0, 100.0)
+    inside_m = INSIDE_M.get(stem, 1500.0)
+    disc = terrain_check.disc_offsets(inside_m, 50.0)
     for p in np.vstack([sc.target_m[None], sc.starts_m]):
         e, n = p[0] + disc[:, 0], p[1] + disc[:, 1]
         lat, lon = sc.frame.horizontal_to_geodetic(e, n)
         z, inside = src(e, n, lat, lon)
-        assert inside.all(), f"{stem}: {p} is within 1.5 km of the DEM's edge"
+        assert inside.all(), f"{stem}: {p} is within {inside_m:g} m of the DEM's edge"
         assert z[0] < sc.doc.flight.alt_m - sc.doc.flight.vertical_clearance_m  # open water at the point
 
 
@@ -178,8 +182,10 @@ def test_terrain_check_synthetic_land_path_reported_sea_path_not(tmp_path):
     v = land[0]
     e, n = frame.horizontal_to_enu(v.lat_deg, v.lon_deg)
     assert (float(e), float(n)) == pytest.approx((v.east_m, v.north_m), abs=1e-3)
-    # The margin counts: the sea path kept 300 m or more from land; with a 600 m margin it is reported.
-    assert terrain_check.check_plan_dir(d, margin_m=600.0, spacing_m=25.0, ring_step_m=25.0)
+    # The margin counts: the sea path keeps 1.1 km from land; with a 1.3 km margin it is reported.
+    wide = terrain_check.check_plan_dir(d, margin_m=1300.0, spacing_m=25.0, ring_step_m=25.0)
+    assert {v.uav for v in wide} == {"over_land", "over_sea"}
+    assert min(v.distance_m for v in wide if v.uav == "over_sea") > 1000.0
     # The CLI: exit 1 and one line per violation; 0 when clean.
     assert terrain_check.main([str(d)]) == 1
 
@@ -201,7 +207,7 @@ def test_terrain_check_geotiff_land_sea_and_off_the_dem(tmp_path):
     z[90:110, 90:110] = 100.0  # about 0.9 km x 1.1 km, centred on the origin
     west, north = 25.60 - 100 * res, 37.20 + 100 * res
     with rasterio.open(tif, "w", driver="GTiff", width=200, height=200, count=1, dtype="float32",
-                       crs="EPSG:4326", transform=from_origin(west, north, res, res)) as ds:
+                       crs="EPSG:4326", transform=Affine(res, 0.0, west, 0.0, -res, north)) as ds:
         ds.write(z, 1)
     case1 = load_scenario(None).doc
     sc = case1.model_copy(update={"terrain": GeoTiffTerrainSpec(source="geotiff", path=str(tif))})
@@ -254,7 +260,7 @@ def test_unseen_plan_checked_against_the_raw_terrain(stem, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         p = plan(sc)
-        write_plan_dir(p, tmp_path / "plan", images=False)
+        write_plan_dir(p, tmp_path / "plan", images=False, missions=False)
     found = terrain_check.check_plan_dir(tmp_path / "plan")
     if p.feasible:
         assert all(v.distance_m > 0.0 and v.reason == "terrain" for v in found), found[:3]

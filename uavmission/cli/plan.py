@@ -66,16 +66,20 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
         click.echo(_table(s, out_dir, missions=mission_error is None))
     if mission_error is not None:
         raise mission_error
-    if not result.feasible:
-        click.echo(f"uavmission: error: {sc.name}: no feasible plan (an obstacle is crossed or d_safe is broken); "
-                   f"outputs written to {out_dir} for inspection", err=True)
+    if s["problems"]:
+        # Never a success for a broken plan: name the UAV and the constraint of each failure.
+        for problem in s["problems"]:
+            click.echo(f"uavmission: error: {sc.name}: {problem}", err=True)
+        click.echo(f"uavmission: error: {sc.name}: the plan is not coordinated; outputs written to {out_dir} "
+                   f"for inspection", err=True)
         sys.exit(EXIT_RUNTIME)
 
 
 def _table(s: dict, out_dir: Path, missions: bool = True) -> str:
     t = s["terms"]
     lines = [
-        f"scenario {s['scenario']}  seed {s['seed']}  {'FEASIBLE' if s['feasible'] else 'NOT FEASIBLE'}",
+        f"scenario {s['scenario']}  seed {s['seed']}  "
+        f"{'COORDINATED' if s['coordinated'] else 'FEASIBLE, NOT COORDINATED' if s['feasible'] else 'NOT FEASIBLE'}",
         f"cost {s['cost']:.4f}   f1 {t['f1']:.4f}  f2 {t['f2']:g}  f3 {t['f3']:.4f}  f4 {t['f4']:g}  f5 {t['f5']:.5f}",
         f"first feasible generation {s['generations_to_feasible']}   {s['evaluations']} evaluations in "
         f"{s['optimizer_s']:.2f} s",

@@ -12,6 +12,7 @@ import numpy as np
 
 from .. import __version__
 from ..plandir import PLAN_SCHEMA, PlanDocument
+from .diagnose import plan_problems
 from .run import Plan, mission_separation_m
 
 
@@ -26,9 +27,16 @@ def summary(plan: Plan) -> dict[str, Any]:
     t = plan.terms
     ff = plan.result.first_feasible_generation
     sep = plan.min_separation_m
+    problems = plan_problems(plan)
     return {
         "scenario": plan.scenario.name,
         "feasible": plan.feasible,
+        # Feasible, apart at the missions' speeds and arriving within the tolerance.
+        "coordinated": not problems,
+        "problems": problems,
+        "arrival_tolerance_s": plan.scenario.doc.coordination.arrival_tolerance_s,
+        "algorithm": plan.scenario.doc.de.algorithm,
+        "attempts": plan.attempts,
         "cost": _f(plan.cost),
         "terms": {f"f{i + 1}": _f(t[i]) for i in range(5)},
         "arrival_spread_pct": _f(plan.arrival_spread_pct, 4),

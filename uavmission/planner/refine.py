@@ -46,6 +46,21 @@ def _speeds(c, alpha, vmin, vmax):
     return np.where(a >= 0, c + a * (vmax - c), c + a * (c - vmin))
 
 
+def arrival_range_s(problem: CoordinationProblem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Earliest and latest arrival ``(n_uav,)`` each UAV can make on the paths
+    of ``x (n_var,)``: its free-waypoint speeds all the way to its top
+    (bottom) speed, start and target speeds as the scenario fixes them."""
+    x = np.asarray(x, dtype=float).ravel()
+    L = problem.decode(x).leg_length_m
+    c = x.reshape(problem.n_uav, problem.n_free, 3)[:, :, 2]
+
+    def at(alpha: float) -> np.ndarray:
+        v = _speeds(c, np.full(problem.n_uav, alpha), problem.vmin[:, None], problem.vmax[:, None])
+        return _arrival(L, np.concatenate([problem.v0[:, None], v, problem.vf[:, None]], axis=1))
+
+    return at(1.0), at(-1.0)
+
+
 def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: float = 0.01,
                    n_candidates: int = 33, stagger_frac: float = 0.0045) -> Refinement:
     """Re-time the legs of ``x (n_var,)`` so that all UAVs arrive together.
@@ -59,17 +74,11 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
     before = float(arr.max() - arr.min())
     if problem.n_uav < 2 or before <= tolerance_s:
         return Refinement(x, before, before, False, "arrivals already together")
-    doc = problem.scenario.doc
-    vmin = np.array([u.speed_min_m_s for u in doc.uav])
-    vmax = np.array([u.speed_max_m_s for u in doc.uav])
+    vmin, vmax = problem.vmin, problem.vmax
     X = x.reshape(problem.n_uav, problem.n_free, 3)
     L = paths.leg_length_m  # (n_uav, n_leg)
     c = X[:, :, 2]
-    # Earliest and latest arrival each UAV can make on its path.
-    full = lambda alpha: _arrival(L, np.concatenate(
-        [problem.v0[:, None], _speeds(c, np.full(problem.n_uav, alpha), vmin[:, None], vmax[:, None]),
-         problem.vf[:, None]], axis=1))
-    earliest, latest = full(1.0), full(-1.0)
+    earliest, latest = arrival_range_s(problem, x)
     lo_T, hi_T = float(earliest.max()), float(latest.min())
     if lo_T > hi_T:
         return Refinement(x, before, before, False,
