@@ -33,6 +33,11 @@ def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationPr
         if not bool(terrain.contains(p[0], p[1])):
             raise sc.loaded.error(key, f"{where} is outside the terrain; {allowed}")
         r, c = terrain.cell_index(p[0], p[1])
+        if terrain.blocked is not None and terrain.blocked[r, c]:
+            spec = sc.doc.terrain
+            raise sc.loaded.error(key, f"{where} is off the DEM's data (outside its footprint or nodata), which "
+                                       f"counts as an obstacle (terrain.outside = {getattr(spec, 'outside', None)!r}, "
+                                       f"terrain.nodata = {getattr(spec, 'nodata', None)!r}); move it onto the DEM")
         for jj in range(sc.n_uav) if j is None else [j]:
             if problem.masks[jj, r, c]:
                 elev = terrain.elevation_m[r, c]
