@@ -126,6 +126,72 @@ def test_geotiff_points_are_well_inside_the_raster(stem, shared_data):
 
 
 # --------------------------------------------------------------------------
+# A feasible plan exists: built by hand, checked with the planner's cost and the raw terrain
+
+# Where each UAV's last free waypoint goes: (radius from the target, per UAV an azimuth in degrees
+# CCW from east, or its free waypoints given outright); the free waypoints before it are evenly
+# spaced on the straight line from the start.  Not listed: straight in, the last free waypoint
+# 250 m outside the terminal radius (or at an even share of the distance, whichever is farther).
+HAND_SLOTS = {
+    # Five slots 72 deg apart 1.5 km out; uav5 passes east of the islet through the channel.
+    "unseen-5uav-islands": (1500.0, [180.0, 108.0, 36.0, 252.0, [(822.0, -311.0), (641.0, 365.0), (255.0, 825.0)]]),
+    "unseen-okushiri": (2000.0, [135.0, 45.0, 315.0, 225.0]),  # uav1 comes down the coast to the NW slot
+    "unseen-vestfold": (1500.0, [240.0, 120.0, 0.0]),  # two of the slots toward the coast
+}
+
+
+def hand_free_waypoints(sc, n_free: int) -> np.ndarray:
+    """``(n_uav, n_free, 2)``: the free waypoints of the plan by hand."""
+    spec = HAND_SLOTS.get(sc.name)
+    t = sc.target_m
+    out = []
+    for j, s in enumerate(sc.starts_m):
+        if spec is None:
+            d = float(np.hypot(*(t - s)))
+            slot = t + (s - t) * max(sc.terminal_radius_m + 250.0, d / (n_free + 1)) / d
+        elif np.isscalar(spec[1][j]):
+            a = math.radians(spec[1][j])
+            slot = t + spec[0] * np.array([math.cos(a), math.sin(a)])
+        else:
+            out.append(np.array(spec[1][j], dtype=float))
+            continue
+        out.append(s + (slot - s) * (np.arange(1, n_free + 1)[:, None] / n_free))
+    return np.array(out)
+
+
+def design_vector(sc, problem, free_wp: np.ndarray) -> np.ndarray:
+    """The design vector of given free waypoints, each UAV at one speed
+    (its path length over a common flight time, within its limits)."""
+    n_uav, n_free = free_wp.shape[:2]
+    full = np.concatenate([sc.starts_m[:, None], free_wp, np.repeat(sc.target_m[None, None], n_uav, 0)], axis=1)
+    length = np.hypot(*np.diff(full, axis=1).transpose(2, 0, 1)).sum(axis=1)
+    t_common = float(np.median(length)) / 16.0
+    x = np.empty((n_uav, n_free, 3))
+    for j in range(n_uav):
+        d = np.diff(full[j, :n_free + 1], axis=0)
+        heading = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+        x[j, :, 0] = np.hypot(d[:, 0], d[:, 1])
+        x[j, :, 1] = np.concatenate([[heading[0]], (np.diff(heading) + 180.0) % 360.0 - 180.0])
+        x[j, :, 2] = np.clip(length[j] / t_common, 12.0, 20.0)
+    return x.ravel()
+
+
+@pytest.mark.parametrize("stem", sorted(SCENARIOS))
+def test_unseen_scenario_has_a_feasible_plan_by_hand(stem, shared_data, tmp_path):
+    sc = _resolved(stem, shared_data)
+    problem = CoordinationProblem(sc, build_terrain(sc))
+    x = design_vector(sc, problem, hand_free_waypoints(sc, problem.n_free))
+    assert np.all(x >= problem.lower - 1e-9) and np.all(x <= problem.upper + 1e-9)
+    terms = problem.terms(x[None])[0]
+    assert terms[1] == 0.0 and terms[3] == 0.0, f"f2 = {terms[1]}, f4 = {terms[3]}"
+    # The independent check agrees: nowhere within the margin of raw terrain, nowhere off it.
+    paths = problem.decode(x)
+    d = _plan_dir(tmp_path, sc.doc, {u.name: paths.waypoints_m[j].tolist() for j, u in enumerate(sc.doc.uav)},
+                  file=str(MISSIONS / f"{stem}.toml"))
+    assert terrain_check.check_plan_dir(d, spacing_m=20.0, ring_step_m=20.0) == []
+
+
+# --------------------------------------------------------------------------
 # tools/terrain_check.py on hand-made plan directories
 
 

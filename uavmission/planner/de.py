@@ -111,11 +111,14 @@ class DifferentialEvolution:
         Repair only once the population holds a feasible individual (the
         paper's DE finds feasible geometry fastest with free timing; the
         repair then synchronises it).
+    initial : ndarray, shape (k, n_var), optional
+        Starting points that replace the first ``k <= population`` members of
+        the random initial population (drawn all the same, so the streams stay).
     """
 
     def __init__(self, problem: Problem, *, population: int = 50, F: float = 1.05,
                  Cr: float = 0.85, seed: int = 0, repair: Callable[[np.ndarray], np.ndarray] | None = None,
-                 repair_once_feasible: bool = False):
+                 repair_once_feasible: bool = False, initial: np.ndarray | None = None):
         lower = np.asarray(problem.lower, dtype=float)
         upper = np.asarray(problem.upper, dtype=float)
         if lower.ndim != 1 or lower.shape != upper.shape:
@@ -138,7 +141,13 @@ class DifferentialEvolution:
         n_var = lower.size
         self.repair = repair
         self.repair_once_feasible = bool(repair_once_feasible)
-        self.X = self._repaired(lower + self._rng["init"].random((self.np_, n_var)) * (upper - lower))
+        X0 = lower + self._rng["init"].random((self.np_, n_var)) * (upper - lower)
+        if initial is not None:
+            initial = np.clip(np.atleast_2d(np.asarray(initial, dtype=float)), lower, upper)
+            if initial.shape[1] != n_var or initial.shape[0] > self.np_:
+                raise ValueError(f"initial points have shape {initial.shape}; at most ({self.np_}, {n_var}) fit")
+            X0[:initial.shape[0]] = initial
+        self.X = self._repaired(X0)
         self.cost, self.feas = self._evaluate(self.X)
         self.nfev = self.np_
         self.nit = 0

@@ -15,6 +15,7 @@ from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import InfeasiblePlanWarning
 from .refine import Refinement, time_on_target
 from ..scenario import ResolvedScenario
+from .seeding import route_population
 from .simulator import Timeline, min_separation_m, simulate
 from ..terrain import Terrain, build_terrain
 
@@ -93,6 +94,7 @@ class Plan:
         return np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0
 
 
+ROUTE_STREAM = 1  # entropy word of the route seeding's random stream (beside the seed)
 TOT_TOLERANCE_S = 0.1  # arrivals within this count as together (issue: time on target)
 
 
@@ -147,9 +149,13 @@ def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, g
     ``coordinated``: feasible, apart at the missions' speeds and arriving
     within the scenario's ``arrival_tolerance_s``."""
     de = sc.doc.de
+    retime = de.algorithm == "retime"
+    # A fifth of the initial population starts on the shortest routes around the obstacles.
+    initial = (route_population(problem, np.random.default_rng(np.random.SeedSequence([seed, ROUTE_STREAM])),
+                                max(1, population // 5)) if retime else None)
     solver = DifferentialEvolution(problem, population=population, F=de.F, Cr=de.Cr, seed=seed,
-                                   repair=problem.retime if de.algorithm == "retime" else None,
-                                   repair_once_feasible=True)
+                                   repair=problem.retime if retime else None, repair_once_feasible=True,
+                                   initial=initial)
     result = solver.solve(generations, callback=callback)
     x, refinement = result.x, None
     if sc.doc.coordination.time_on_target:
