@@ -417,11 +417,13 @@ def test_missions_outside_the_profile_limits_keep_the_plan_and_exit_2(tmp_path, 
     assert (out / "uav1.plan").is_file()
 
 
-def test_unfinished_plan_names_each_uav_and_constraint(tmp_path):
-    """Three generations are not enough: exit 1, and every failure names the
-    UAV and what it breaks (a leg and where, a pair and when, an arrival)."""
+def test_unfinished_plan_names_each_uav_and_constraint(tmp_path, write_scenario):
+    """Three generations of the paper's DE are not enough: exit 1, and every
+    failure names the UAV and what it breaks (a leg and where, a pair and
+    when, an arrival)."""
     out = tmp_path / "p"
-    r = invoke("plan", MISSIONS / "paper-case1.toml", "--generations", "3", "-o", out, "-q")
+    src = write_scenario("paper.toml", ("seed = 0", 'seed = 0\nalgorithm = "paper"'))
+    r = invoke("plan", src, "--generations", "3", "-o", out, "-q")
     assert r.exit_code == 1, r.output
     problems = read_json(out / "plan.json")["summary"]["problems"]
     assert problems

@@ -13,6 +13,7 @@ target; the start and target speeds are fixed by the scenario.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,10 +96,13 @@ class CoordinationProblem:
         self.n_var = self.n_uav * self.n_free * 3
         masks = []
         cache: dict[float, np.ndarray] = {}
+        # The grid knows the terrain at cell centres only: a path through a free cell can pass up
+        # to half a cell diagonal closer to terrain than the centre is, so obstacles grow by that too.
+        self.growth_m = doc.flight.margin_m + 0.5 * math.sqrt(2.0) * terrain.cell_m
         for alt in scenario.alt_m:
             if float(alt) not in cache:
                 cache[float(alt)] = terrain.obstacles(float(alt), doc.flight.vertical_clearance_m,
-                                                      doc.flight.margin_m).astype(np.uint8)
+                                                      self.growth_m).astype(np.uint8)
             masks.append(cache[float(alt)])
         self.masks = np.ascontiguousarray(np.stack(masks))
         lo = np.empty((self.n_uav, self.n_free, 3))

@@ -46,8 +46,8 @@ def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationPr
                     key,
                     f"{where} is inside an obstacle for {sc.doc.uav[jj].name!r} (terrain {elev:.0f} m, "
                     f"obstacles are terrain >= alt_m - vertical_clearance_m = "
-                    f"{sc.alt_m[jj] - sc.doc.flight.vertical_clearance_m:.0f} m, grown by margin_m = "
-                    f"{sc.doc.flight.margin_m:.0f} m); move it to open water",
+                    f"{sc.alt_m[jj] - sc.doc.flight.vertical_clearance_m:.0f} m, grown by {problem.growth_m:.0f} m: "
+                    f"margin_m = {sc.doc.flight.margin_m:.0f} m plus half a grid cell's diagonal); move it to open water",
                 )
 
 
@@ -95,6 +95,7 @@ class Plan:
 
 
 ROUTE_STREAM = 1  # entropy word of the route seeding's random stream (beside the seed)
+SPREAD_GOAL_FRACTION = 0.001  # the restarts aim at arrivals within 0.1 % of the flight time
 TOT_TOLERANCE_S = 0.1  # arrivals within this count as together (issue: time on target)
 
 
@@ -162,9 +163,12 @@ def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, g
         x, refinement = _refine_best(problem, result)
     terms = problem.terms(x[None])
     arrival = problem.decode(x).arrival_s
-    coordinated = (bool(problem.feasible(terms)[0]) and mission_separation_m(problem, x) >= problem.d_safe_m
-                   and float(arrival.max() - arrival.min()) <= sc.doc.coordination.arrival_tolerance_s)
-    return result, x, refinement, coordinated
+    spread = float(arrival.max() - arrival.min())
+    apart = bool(problem.feasible(terms)[0]) and mission_separation_m(problem, x) >= problem.d_safe_m
+    # Coordinated: within the scenario's tolerance; and the restarts aim at 0.1 % of the flight.
+    coordinated = apart and spread <= sc.doc.coordination.arrival_tolerance_s
+    together = coordinated and spread <= SPREAD_GOAL_FRACTION * float(arrival.max())
+    return result, x, refinement, (not coordinated, not together, spread)
 
 
 def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | None = None,
@@ -185,13 +189,17 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     check_points(sc, terrain, problem)
     t0 = time.perf_counter()
     attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
+    best = None
     for k in range(attempts):
-        result, x, refinement, coordinated = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
-                                                         callback)
+        result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
+                                                  callback)
         log.info("%s: attempt %d: %s (%d evaluations)%s", sc.name, k + 1, result.message, result.nfev,
                  "" if refinement is None else f"; time-on-target refinement: {refinement.message}")
-        if coordinated:
+        if best is None or rank < best[0]:
+            best = (rank, result, x, refinement)
+        if not any(rank[:2]):
             break
+    _, result, x, refinement = best
     optimizer_s = time.perf_counter() - t0
     if not result.feasible:
         warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
@@ -205,4 +213,4 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
                       InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
-                attempts=k + 1)
+                attempts=k + 1)  # runs made (the plan is the best of them)

@@ -1,12 +1,16 @@
-"""Obstacle-aware starting points for the DE: shortest routes on the grid.
+"""Obstacle-aware starting points for the DE: routes through approach gates.
 
-For every UAV the shortest 8-connected route from its start to the target
-over the free cells of its grown-obstacle mask (Dijkstra,
-:func:`scipy.sparse.csgraph.dijkstra`, one run from the target per mask) is
-resampled at equal arc-length fractions into the path's free waypoints and
-encoded as segments (length, turn), clipped to the bounds.  Part of the
-initial population starts there instead of at random, so the search begins
-from routes that go around the islands rather than through them.
+The team must arrive together, so near the target the UAVs converge; a
+pair is exempt from d_safe only inside the terminal zone on a UAV's final
+approach.  So each UAV's seed route ends with a straight final approach from
+a *gate* 1.2 terminal radii from the target, the gates spread uniformly
+around it (the offset that keeps every gate and final approach in open water
+and the UAVs' order around the target), and reaches its gate by the
+shortest 8-connected route over the free cells of its grown-obstacle mask
+(Dijkstra, :func:`scipy.sparse.csgraph.dijkstra`).  Routes are resampled
+into the path's free waypoints (the last one at the gate) and encoded as
+segments (length, turn), clipped to the bounds.  Part of the initial
+population starts there instead of at random.
 """
 
 from __future__ import annotations
@@ -19,10 +23,8 @@ from scipy.sparse import csgraph
 
 from .cost import CoordinationProblem
 
-__all__ = ["shortest_routes_m", "route_population"]
+__all__ = ["approach_gates_m", "shortest_routes_m", "route_population"]
 
-# The final approach starts this many terminal radii from the target.
-_FINAL_LEG_ZONE_FACTOR = 1.2
 _STEPS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -44,56 +46,144 @@ def _grid_graph(free: np.ndarray, cell_m: float) -> sparse.csr_matrix:
     return sparse.csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
 
-def shortest_routes_m(problem: CoordinationProblem) -> list[np.ndarray | None]:
-    """Each UAV's shortest route ``(m, 2)`` (ENU, start first, target last)
-    around its obstacles, or None where the grid connects no route."""
+def _dijkstra(free: np.ndarray, cell_m: float, node: int) -> np.ndarray:
+    """Predecessors of the shortest routes to ``node`` over the free cells."""
+    _, pred = csgraph.dijkstra(_grid_graph(free, cell_m), directed=False, indices=node, return_predecessors=True)
+    return pred
+
+
+def _chain(pred: np.ndarray, start: int, goal: int) -> list[int] | None:
+    if start != goal and pred[start] < 0:
+        return None
+    chain = [start]
+    while chain[-1] != goal:
+        chain.append(int(pred[chain[-1]]))
+    return chain
+
+
+def _segment_free(problem: CoordinationProblem, j: int, a: np.ndarray, b: np.ndarray) -> bool:
+    """No blocked sample (half a cell apart) on the straight segment ``a``–``b``."""
+    t = problem.terrain
+    m = max(1, int(np.ceil(np.hypot(*(b - a)) / problem.sample_spacing_m)))
+    pts = a + (np.arange(m + 1)[:, None] / m) * (b - a)
+    if not np.all(t.contains(pts[:, 0], pts[:, 1])):
+        return False
+    r, c = t.cell_index(pts[:, 0], pts[:, 1])
+    return not np.any(problem.masks[j][r, c])
+
+
+def approach_gates_m(problem: CoordinationProblem, factor: float = 1.2, n_offsets: int = 36) -> np.ndarray | None:
+    """Gates ``(n_uav, 2)``: points ``factor`` terminal radii from the target,
+    uniformly spread around it in the UAVs' own order, at the offset whose
+    gates and straight final approaches are all in open water (None if none is)."""
+    n, tgt = problem.n_uav, problem.target
+    r_gate = factor * problem.terminal_radius_m
+    if n < 2 or r_gate <= 0:
+        return None
+    bearing = np.arctan2(problem.starts[:, 1] - tgt[1], problem.starts[:, 0] - tgt[0])
+    order = np.argsort(bearing)
+    best = None
+    for phi in np.linspace(0.0, 2 * np.pi / n, n_offsets, endpoint=False):
+        theta = phi + 2 * np.pi * np.arange(n) / n
+        # Rotation of the sorted UAVs onto the sorted gates that turns them least.
+        for shift in range(n):
+            az = np.empty(n)
+            az[order] = np.roll(theta, shift)
+            miss = float(np.abs((az - bearing + np.pi) % (2 * np.pi) - np.pi).sum())
+            gates = tgt + r_gate * np.stack([np.cos(az), np.sin(az)], axis=1)
+            if best is not None and miss >= best[0]:
+                continue
+            if all(_segment_free(problem, j, gates[j], tgt) for j in range(n)):
+                best = (miss, gates)
+    return None if best is None else best[1]
+
+
+def shortest_routes_m(problem: CoordinationProblem) -> tuple[list[np.ndarray | None], bool]:
+    """Each UAV's seed route ``(m, 2)`` (ENU, start first, target last): the
+    shortest route to its approach gate, then straight in; without gates,
+    the shortest route to the target.  None where the grid connects none.
+    Also whether the routes go through gates."""
     t = problem.terrain
     ny, nx = t.shape
+    gates = approach_gates_m(problem)
+    goals = [problem.target] * problem.n_uav if gates is None else list(gates)
     routes: list[np.ndarray | None] = []
-    cache: dict[bytes, tuple[np.ndarray, int]] = {}
-    tr, tc = t.cell_index(problem.target[0], problem.target[1])
-    target_node = int(tr) * nx + int(tc)
+    cache: dict[tuple[bytes, int], np.ndarray] = {}
     for j in range(problem.n_uav):
-        mask = problem.masks[j]
-        key = mask.tobytes()
+        gr, gc = t.cell_index(goals[j][0], goals[j][1])
+        goal = int(gr) * nx + int(gc)
+        key = (problem.masks[j].tobytes(), goal)
         if key not in cache:
-            free = mask == 0
-            free[int(tr), int(tc)] = True
-            _, pred = csgraph.dijkstra(_grid_graph(free, t.cell_m), directed=False, indices=target_node,
-                                       return_predecessors=True)
-            cache[key] = (pred, target_node)
-        pred, _ = cache[key]
+            free = problem.masks[j] == 0
+            free[int(gr), int(gc)] = True
+            cache[key] = _dijkstra(free, t.cell_m, goal)
         sr, sc_ = t.cell_index(problem.starts[j, 0], problem.starts[j, 1])
-        node = int(sr) * nx + int(sc_)
-        if node != target_node and pred[node] < 0:
+        chain = _chain(cache[key], int(sr) * nx + int(sc_), goal)
+        if chain is None:
             routes.append(None)
             continue
-        chain = [node]
-        while chain[-1] != target_node:
-            chain.append(int(pred[chain[-1]]))
         r, c = np.divmod(np.array(chain[1:-1], dtype=np.int64), nx)
         centres = np.stack([t.east0_m + (c + 0.5) * t.cell_m, t.north0_m + (r + 0.5) * t.cell_m], axis=1)
-        routes.append(np.vstack([problem.starts[j], centres.reshape(-1, 2), problem.target]))
-    return routes
+        tail = [problem.target] if gates is None else [goals[j], problem.target]
+        routes.append(np.vstack([problem.starts[j], centres.reshape(-1, 2), *tail]))
+    return routes, gates is not None
 
 
-def _encode(route: np.ndarray, n_free: int, lo: np.ndarray, hi: np.ndarray, final_leg_m: float) -> np.ndarray:
-    """A route resampled into ``n_free`` free waypoints as ``(n_free, 3)``
-    (length, angle, speed), clipped to ``lo``/``hi`` ``(n_free, 3)``.
+def _visible_corners(problem: CoordinationProblem, j: int, route: np.ndarray) -> np.ndarray:
+    """The route pulled tight: from each vertex straight to the farthest one
+    still in open water (``(k, 2)``, first and last kept)."""
+    out = [route[0]]
+    i = 0
+    while i < len(route) - 1:
+        k = len(route) - 1
+        while k > i + 1 and not _segment_free(problem, j, route[i], route[k]):
+            k -= 1
+        out.append(route[k])
+        i = k
+    return np.array(out)
 
-    The last free waypoint lies ``final_leg_m`` before the target along the
-    route (where the route is long enough), the others evenly before it: a
-    UAV is exempt from d_safe in the terminal zone only on its final
-    approach, so that approach should begin outside the zone."""
-    seg = np.hypot(*np.diff(route, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    even = s[-1] * np.arange(1, n_free + 1) / (n_free + 1)
-    last = s[-1] - final_leg_m
-    # A final leg longer than even spacing gives, where the rest still fits the segments' lower bound.
-    fits = last >= n_free * lo[0, 0] and final_leg_m > s[-1] - even[-1]
-    at = last * np.arange(1, n_free + 1) / n_free if fits else even
-    pts = np.stack([np.interp(at, s, route[:, 0]), np.interp(at, s, route[:, 1])], axis=1)
-    wp = np.vstack([route[:1], pts])
+
+def _split_longest(points: np.ndarray, n_interior: int) -> np.ndarray:
+    """Add midpoints to the longest segments until ``n_interior`` points lie between the ends."""
+    pts = list(points)
+    while len(pts) - 2 < n_interior:
+        seg = [float(np.hypot(*(pts[k + 1] - pts[k]))) for k in range(len(pts) - 1)]
+        k = int(np.argmax(seg))
+        pts.insert(k + 1, 0.5 * (pts[k] + pts[k + 1]))
+    return np.array(pts)
+
+
+def _resample(route: np.ndarray, n_interior: int) -> np.ndarray:
+    """``n_interior`` points at equal arc length between the route's ends, with the ends."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    at = s[-1] * np.arange(1, n_interior + 1) / (n_interior + 1)
+    mid = np.stack([np.interp(at, s, route[:, 0]), np.interp(at, s, route[:, 1])], axis=1)
+    return np.vstack([route[:1], mid, route[-1:]])
+
+
+def seed_waypoints_m(problem: CoordinationProblem, j: int, route: np.ndarray, gated: bool) -> np.ndarray:
+    """Start and free waypoints ``(n_free + 1, 2)`` of UAV ``j`` along ``route``.
+
+    With a gate (``route[-2]``) the last free waypoint is the gate; the route
+    to it is pulled tight around the obstacles and its corners become the
+    other free waypoints (the longest legs split where there are fewer
+    corners than waypoints; resampled evenly where there are more)."""
+    n_free = problem.n_free
+    pre = route[:-1] if gated else route
+    n_mid = n_free - 1 if gated else n_free
+    tight = _visible_corners(problem, j, pre)
+    if len(tight) - 2 <= n_mid:
+        pts = _split_longest(tight, n_mid)
+    else:
+        pts = _resample(pre, n_mid)
+    return pts if gated else pts[:-1]
+
+
+def _encode(wp: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Start and free waypoints ``(n_free + 1, 2)`` as genes ``(n_free, 3)``
+    (length, turn, mid speed), clipped to ``lo``/``hi`` ``(n_free, 3)``; a
+    clipped gene moves the waypoints after it, as the decoder will."""
+    n_free = wp.shape[0] - 1
     out = np.empty((n_free, 3))
     heading_prev = 0.0
     p = wp[0].copy()
@@ -114,16 +204,73 @@ def _encode(route: np.ndarray, n_free: int, lo: np.ndarray, hi: np.ndarray, fina
 
 def route_population(problem: CoordinationProblem, rng: np.random.Generator, n: int,
                      spread: float = 0.1) -> np.ndarray:
-    """``(n, n_var)`` design vectors around the shortest routes: the routes
-    themselves first, then with each gene moved by up to ``spread`` of its
-    range.  A UAV without a route gets random genes."""
+    """``(n, n_var)`` design vectors around the seed routes, each gene moved
+    by up to ``spread`` of its range (the first by a tenth of that: so each
+    seed starts from its own variant).  A UAV without a route gets random genes."""
     lo = problem.lower.reshape(problem.n_uav, problem.n_free, 3)
     hi = problem.upper.reshape(problem.n_uav, problem.n_free, 3)
     base = lo + rng.random(lo.shape) * (hi - lo)
-    for j, route in enumerate(shortest_routes_m(problem)):
+    routes, gated = shortest_routes_m(problem)
+    wps: dict[int, np.ndarray] = {}
+    for j, route in enumerate(routes):
         if route is not None:
-            base[j] = _encode(route, problem.n_free, lo[j], hi[j], _FINAL_LEG_ZONE_FACTOR * problem.terminal_radius_m)
+            wps[j] = seed_waypoints_m(problem, j, route, gated)
+            base[j] = _encode(wps[j], lo[j], hi[j])
+    _lengthen_for_a_common_arrival(problem, base, wps, gated)
     X = np.repeat(base.reshape(1, -1), n, axis=0)
     width = (problem.upper - problem.lower) * spread
-    X[1:] += rng.uniform(-1.0, 1.0, (n - 1, X.shape[1])) * width
+    width = np.where(np.arange(n)[:, None] == 0, width / 10.0, width)  # the first stays close to the routes
+    X += rng.uniform(-1.0, 1.0, X.shape) * width
     return np.clip(X, problem.lower, problem.upper)
+
+
+def _zigzag(wp: np.ndarray, h: float, gated: bool) -> np.ndarray:
+    """The free waypoints before the gate moved ``h`` sideways, alternately left and right."""
+    out = wp.copy()
+    end = len(wp) - 1 if gated else len(wp)
+    for k in range(1, end):
+        d = wp[min(k + 1, len(wp) - 1)] - wp[k - 1]
+        normal = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-9)
+        out[k] = wp[k] + (h if k % 2 else -h) * normal
+    return out
+
+
+def _lengthen_for_a_common_arrival(problem: CoordinationProblem, genes: np.ndarray, wps: dict[int, np.ndarray],
+                                   gated: bool) -> None:
+    """A UAV whose route is too short to arrive as late as the slowest one
+    can arrive early gets a zigzag just long enough (bisection on its
+    width, in open water), so the seed has a common arrival time; in place
+    on ``genes (n_uav, n_free, 3)``."""
+    from .refine import arrival_range_s
+
+    lo = problem.lower.reshape(genes.shape)
+    hi = problem.upper.reshape(genes.shape)
+    early, late = arrival_range_s(problem, genes.ravel())
+    need = float(early.max())
+    for j, wp in wps.items():
+        if late[j] >= need or len(wp) < 3:
+            continue
+
+        def late_with(h: float) -> float | None:
+            zz = _zigzag(wp, h, gated)
+            if not all(_segment_free(problem, j, zz[k], zz[k + 1]) for k in range(len(zz) - 1)):
+                return None
+            trial = genes.copy()
+            trial[j] = _encode(zz, lo[j], hi[j])
+            return float(arrival_range_s(problem, trial.ravel())[1][j])
+
+        # The narrowest of a few widths that is wide enough, then bisection below it.
+        widths = float(np.hypot(*(wp[-1] - wp[0]))) * np.arange(1, 17) / 16
+        ok = [h for h in widths if (late_with(h) or -1.0) >= need]
+        if not ok:
+            continue  # no zigzag in open water makes it: the DE has to
+        b = ok[0]
+        a = b - widths[0]
+        for _ in range(30):
+            m = 0.5 * (a + b)
+            lm = late_with(m)
+            if lm is not None and lm >= need:
+                b = m
+            else:
+                a = m
+        genes[j] = _encode(_zigzag(wp, b, gated), lo[j], hi[j])
