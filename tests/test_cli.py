@@ -336,7 +336,8 @@ def test_images_are_valid_pngs(case1_run, name):
 
 
 def test_rerun_replaces_files_and_keeps_user_files(tmp_path, write_scenario):
-    src = write_scenario("case1.toml")
+    # The paper's DE, whose plans differ from seed to seed after 5 generations.
+    src = write_scenario("case1.toml", ("seed = 0", 'seed = 0\nalgorithm = "paper"'))
     out = tmp_path / "out"
     r1 = invoke("plan", src, "-o", out, "--generations", "5", "--seed", "3", "-q")
     assert r1.exit_code in (0, 1), r1.output

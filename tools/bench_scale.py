@@ -26,12 +26,8 @@ Each scenario is planned with its own settings (the paper's DE: population
 
 from __future__ import annotations
 
-import os
 
-# One core: set before numpy/numba are imported.
-for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-             "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
-    os.environ[_var] = "1"
+import _one_core  # noqa: E402,F401  (one core: before numpy/numba are imported)
 
 import argparse  # noqa: E402
 import platform  # noqa: E402

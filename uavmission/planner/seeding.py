@@ -204,9 +204,10 @@ def _encode(wp: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 def route_population(problem: CoordinationProblem, rng: np.random.Generator, n: int,
                      spread: float = 0.1) -> np.ndarray:
-    """``(n, n_var)`` design vectors around the seed routes, each gene moved
-    by up to ``spread`` of its range (the first by a tenth of that: so each
-    seed starts from its own variant).  A UAV without a route gets random genes."""
+    """``(n, n_var)`` design vectors around the seed routes: the routes
+    themselves first (deterministic: the same for every seed), then with each
+    gene moved by up to ``spread`` of its range.  A UAV without a route gets
+    random genes."""
     lo = problem.lower.reshape(problem.n_uav, problem.n_free, 3)
     hi = problem.upper.reshape(problem.n_uav, problem.n_free, 3)
     base = lo + rng.random(lo.shape) * (hi - lo)
@@ -219,8 +220,7 @@ def route_population(problem: CoordinationProblem, rng: np.random.Generator, n: 
     _lengthen_for_a_common_arrival(problem, base, wps, gated)
     X = np.repeat(base.reshape(1, -1), n, axis=0)
     width = (problem.upper - problem.lower) * spread
-    width = np.where(np.arange(n)[:, None] == 0, width / 10.0, width)  # the first stays close to the routes
-    X += rng.uniform(-1.0, 1.0, X.shape) * width
+    X[1:] += rng.uniform(-1.0, 1.0, (n - 1, X.shape[1])) * width  # the first is the routes themselves
     return np.clip(X, problem.lower, problem.upper)
 
 

@@ -177,7 +177,7 @@ class _TlogScan:
             total = hdr + plen + 2
         elif marker == 0xFD:
             if ofs + 8 + 12 > size:
-                return None
+                return "short"  # a MAVLink 2 header cut off by the end of the data
             plen = data[ofs + 9]
             flags = data[ofs + 10]
             hdr = 10
