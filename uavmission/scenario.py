@@ -187,7 +187,7 @@ class DESpec(_Strict):
     algorithm: Literal["retime", "paper"] = "retime"
     # The default algorithm runs the DE again (from a seed derived from `seed`) while its
     # plan is not coordinated, at most this many times.
-    restarts: int = Field(default=2, ge=0, le=20)
+    restarts: int = Field(default=5, ge=0, le=20)
 
 
 class UavSpec(_Strict):

@@ -428,3 +428,21 @@ def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations,
                 else:
                     out[p, base + 3 * k + 2] = c[k] + a * (c[k] - vmin[j])
 
+
+
+@njit(cache=True)
+def population_spread(X, starts, target, v0, vf, n_free, out):
+    """Arrival spread (latest − earliest arrival, s) ``out (pop,)`` of every row of ``X``."""
+    n_uav = starts.shape[0]
+    n_wp = n_free + 2
+    wp = np.empty((n_uav, n_wp, 2))
+    v = np.empty((n_uav, n_wp))
+    seg_len = np.empty((n_uav, n_wp - 1))
+    seg_dur = np.empty((n_uav, n_wp - 1))
+    seg_acc = np.empty((n_uav, n_wp - 1))
+    t_start = np.empty((n_uav, n_wp - 1))
+    arrival = np.empty(n_uav)
+    for p in range(X.shape[0]):
+        decode_one(X[p], starts, target, v0, vf, n_free, wp, v)
+        leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+        out[p] = arrival.max() - arrival.min()

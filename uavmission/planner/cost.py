@@ -24,6 +24,7 @@ from ..scenario import ResolvedScenario
 from ..terrain import Terrain
 
 N_TERMS = 5
+SYNC_WEIGHT_PER_S = 100.0  # cost per second of arrival spread beyond the tolerance (as w4 per step of f4)
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +128,9 @@ class CoordinationProblem:
         self.d_safe_m = doc.coordination.d_safe_m
         self.terminal_radius_m = scenario.terminal_radius_m
         self.dt_s = doc.coordination.dt_s
+        self.arrival_tolerance_s = doc.coordination.arrival_tolerance_s
+        # Coordination is a requirement of the default algorithm: desynchronising is no way out of d_safe.
+        self.sync_weight = SYNC_WEIGHT_PER_S if doc.de.algorithm == "retime" else 0.0
         self.sample_penalty = c.obstacle_sample_penalty
         self.path_penalty = c.obstacle_path_penalty
 
@@ -165,9 +169,17 @@ class CoordinationProblem:
         return (terms[:, 1] == 0.0) & (terms[:, 3] == 0.0)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``X (pop, n_var)`` → ``(cost (pop,), feasible (pop,) bool)``."""
+        """``X (pop, n_var)`` → ``(cost (pop,), feasible (pop,) bool)``; with
+        ``sync_weight`` (the default algorithm) the cost also grows by that
+        much per second of arrival spread beyond the arrival tolerance."""
         terms = self.terms(X)
-        return self.cost(terms), self.feasible(terms)
+        cost = self.cost(terms)
+        if self.sync_weight > 0:
+            X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
+            spread = np.empty(X.shape[0])
+            _kernels.population_spread(X, self.starts, self.target, self.v0, self.vf, self.n_free, spread)
+            cost = cost + self.sync_weight * np.maximum(spread - self.arrival_tolerance_s, 0.0)
+        return cost, self.feasible(terms)
 
     def decode(self, x: np.ndarray) -> Paths:
         """One design vector ``(n_var,)`` → its :class:`Paths`."""

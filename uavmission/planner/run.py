@@ -15,7 +15,7 @@ from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import InfeasiblePlanWarning
 from .refine import Refinement, time_on_target
 from ..scenario import ResolvedScenario
-from .seeding import route_population
+from .seeding import GATE_FACTORS, route_population
 from .simulator import Timeline, min_separation_m, simulate
 from ..terrain import Terrain, build_terrain
 
@@ -145,7 +145,7 @@ def attempt_seed(seed: int, attempt: int) -> int:
 
 
 def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, generations: int, population: int,
-                callback: Callable[[Generation], object] | None):
+                callback: Callable[[Generation], object] | None, gate_factor: float = GATE_FACTORS[0]):
     """One DE run and its refinement: ``(result, x, refinement, coordinated)``;
     ``coordinated``: feasible, apart at the missions' speeds and arriving
     within the scenario's ``arrival_tolerance_s``."""
@@ -153,7 +153,7 @@ def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, g
     retime = de.algorithm == "retime"
     # A fifth of the initial population starts on the shortest routes around the obstacles.
     initial = (route_population(problem, np.random.default_rng(np.random.SeedSequence([seed, ROUTE_STREAM])),
-                                max(1, population // 5)) if retime else None)
+                                max(1, population // 5), gate_factor=gate_factor) if retime else None)
     solver = DifferentialEvolution(problem, population=population, F=de.F, Cr=de.Cr, seed=seed,
                                    repair=problem.retime if retime else None, repair_once_feasible=True,
                                    initial=initial)
@@ -177,7 +177,8 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     """Optimise the scenario; the keyword overrides replace its ``[de]`` values.
 
     The default algorithm restarts the DE (``[de] restarts`` times at most,
-    each from a seed derived from ``seed``) while its plan is not coordinated:
+    each from a seed derived from ``seed`` and with seed routes through gates
+    at the next radius of ``GATE_FACTORS``) while its plan is not coordinated:
     infeasible, too close at the missions' speeds, or not arriving within the
     arrival tolerance.  The paper's algorithm runs once."""
     de = sc.doc.de
@@ -192,7 +193,7 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     best = None
     for k in range(attempts):
         result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
-                                                  callback)
+                                                  callback, GATE_FACTORS[k % len(GATE_FACTORS)])
         log.info("%s: attempt %d: %s (%d evaluations)%s", sc.name, k + 1, result.message, result.nfev,
                  "" if refinement is None else f"; time-on-target refinement: {refinement.message}")
         if best is None or rank < best[0]:

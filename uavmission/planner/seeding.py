@@ -3,14 +3,15 @@
 The team must arrive together, so near the target the UAVs converge; a
 pair is exempt from d_safe only inside the terminal zone on a UAV's final
 approach.  So each UAV's seed route ends with a straight final approach from
-a *gate* 1.2 terminal radii from the target, the gates spread uniformly
+a *gate* outside the terminal zone (:data:`GATE_FACTORS`), the gates spread uniformly
 around it (the offset that keeps every gate and final approach in open water
 and the UAVs' order around the target), and reaches its gate by the
 shortest 8-connected route over the free cells of its grown-obstacle mask
 (Dijkstra, :func:`scipy.sparse.csgraph.dijkstra`).  Routes are resampled
 into the path's free waypoints (the last one at the gate) and encoded as
 segments (length, turn), clipped to the bounds.  Part of the initial
-population starts there instead of at random.
+population starts there instead of at random; each restart of the DE tries
+another gate radius (:data:`GATE_FACTORS`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ from .cost import CoordinationProblem
 
 __all__ = ["approach_gates_m", "shortest_routes_m", "route_population"]
 
+# Gate radii, in terminal radii from the target, of the seed routes of successive DE runs: how
+# far out the final approach begins is a trade (room to converge against room for the route)
+# that no single radius wins everywhere.
+GATE_FACTORS = (1.2, 1.5, 1.35)
 _STEPS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -98,14 +103,14 @@ def approach_gates_m(problem: CoordinationProblem, factor: float = 1.2, n_offset
     return None if best is None else best[1]
 
 
-def shortest_routes_m(problem: CoordinationProblem) -> tuple[list[np.ndarray | None], bool]:
+def shortest_routes_m(problem: CoordinationProblem, gate_factor: float = 1.2) -> tuple[list[np.ndarray | None], bool]:
     """Each UAV's seed route ``(m, 2)`` (ENU, start first, target last): the
     shortest route to its approach gate, then straight in; without gates,
     the shortest route to the target.  None where the grid connects none.
     Also whether the routes go through gates."""
     t = problem.terrain
     ny, nx = t.shape
-    gates = approach_gates_m(problem)
+    gates = approach_gates_m(problem, gate_factor)
     goals = [problem.target] * problem.n_uav if gates is None else list(gates)
     routes: list[np.ndarray | None] = []
     cache: dict[tuple[bytes, int], np.ndarray] = {}
@@ -202,16 +207,16 @@ def _encode(wp: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return out
 
 
-def route_population(problem: CoordinationProblem, rng: np.random.Generator, n: int,
-                     spread: float = 0.1) -> np.ndarray:
-    """``(n, n_var)`` design vectors around the seed routes: the routes
-    themselves first (deterministic: the same for every seed), then with each
-    gene moved by up to ``spread`` of its range.  A UAV without a route gets
-    random genes."""
+def route_population(problem: CoordinationProblem, rng: np.random.Generator, n: int, *,
+                     gate_factor: float = 1.2, spread: float = 0.1) -> np.ndarray:
+    """``(n, n_var)`` design vectors around the seed routes through gates
+    ``gate_factor`` terminal radii from the target: the routes themselves
+    first (deterministic: the same for every seed), then with each gene moved
+    by up to ``spread`` of its range.  A UAV without a route gets random genes."""
     lo = problem.lower.reshape(problem.n_uav, problem.n_free, 3)
     hi = problem.upper.reshape(problem.n_uav, problem.n_free, 3)
     base = lo + rng.random(lo.shape) * (hi - lo)
-    routes, gated = shortest_routes_m(problem)
+    routes, gated = shortest_routes_m(problem, gate_factor)
     wps: dict[int, np.ndarray] = {}
     for j, route in enumerate(routes):
         if route is not None:
