@@ -293,3 +293,44 @@ def test_refinement_keeps_paths_and_feasibility():
     # ...and the speeds did change, towards a common arrival.
     assert not np.allclose(p.paths.speeds_m_s, raw.speeds_m_s)
     assert np.ptp(p.paths.arrival_s) < np.ptp(raw.arrival_s)
+
+
+def test_retime_keeps_paths_and_brings_the_team_in_together():
+    """The default algorithm's repair: same waypoints, speeds within each
+    UAV's limits, and one common arrival wherever the arrival ranges meet."""
+    from uavmission.planner.refine import arrival_range_s
+
+    P = problem1()
+    X = random_population(P, 200, seed=5)
+    R = P.retime(X)
+    meet = 0
+    for x, r in zip(X, R):
+        a, b = P.decode(x), P.decode(r)
+        np.testing.assert_allclose(b.waypoints_m, a.waypoints_m, rtol=0, atol=1e-9)
+        assert np.all(b.speeds_m_s >= P.vmin[:, None] - 1e-9) and np.all(b.speeds_m_s <= P.vmax[:, None] + 1e-9)
+        early, late = arrival_range_s(P, x)
+        if early.max() <= late.min():
+            meet += 1
+            assert np.ptp(b.arrival_s) < 1e-6
+        else:  # as close as each can: the spread is what the ranges leave
+            assert np.ptp(b.arrival_s) <= early.max() - late.min() + 1e-6
+    assert 20 < meet < 200  # both kinds were exercised
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_route_seeds_go_around_the_islands(case):
+    """The seed routes of the default algorithm: within the bounds, clear of
+    the grown obstacles, final approaches begun outside the terminal zone
+    (all but where a turn limit keeps a route from its gate)."""
+    from uavmission.planner.seeding import route_population
+
+    P = problem(case)
+    X = route_population(P, np.random.default_rng(0), 10)
+    assert X.shape == (10, P.n_var)
+    assert np.all((X >= P.lower) & (X <= P.upper))
+    seed = P.retime(X[:1])
+    assert P.terms(seed)[0, 1] == 0.0  # f2: no obstacle sample
+    paths = P.decode(seed[0])
+    last_free = np.hypot(*(paths.waypoints_m[:, -2] - P.target).T)
+    # At the gate, outside the zone, where the turn limits (+-30 deg a waypoint) let the route reach it.
+    assert np.count_nonzero(last_free > P.terminal_radius_m) >= 2

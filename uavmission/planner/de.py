@@ -140,6 +140,7 @@ class DifferentialEvolution:
         self._rng = {name: np.random.Generator(np.random.PCG64(s)) for name, s in zip(STREAMS, children)}
         n_var = lower.size
         self.repair = repair
+        self.first_feasible: int | None = None  # generation of the first feasible member
         self.repair_once_feasible = bool(repair_once_feasible)
         X0 = lower + self._rng["init"].random((self.np_, n_var)) * (upper - lower)
         if initial is not None:
@@ -151,12 +152,12 @@ class DifferentialEvolution:
         self.cost, self.feas = self._evaluate(self.X)
         self.nfev = self.np_
         self.nit = 0
-        self.first_feasible: int | None = 0 if self.feas.any() else None
+        self.first_feasible = 0 if self.feas.any() else None
         self.best_history = [float(self.cost.min())]
         self.worst_history = [float(self.cost.max())]
 
     def _repaired(self, X: np.ndarray) -> np.ndarray:
-        if self.repair is None or (self.repair_once_feasible and getattr(self, "first_feasible", None) is None):
+        if self.repair is None or (self.repair_once_feasible and self.first_feasible is None):
             return X
         return np.clip(self.repair(X), self.lower, self.upper)
 
