@@ -435,14 +435,14 @@ def test_unfinished_plan_names_each_uav_and_constraint(tmp_path, write_scenario)
 
 
 def test_a_scenario_without_a_common_arrival_exits_1_naming_the_uavs(write_scenario, tmp_path):
-    """uav3 starts 1.1 km from the target, uav2 9.1 km away: with free
+    """uav3 starts 1.1 km from the target, uav2 8.5 km away: with free
     segments of at most 500 m uav3's path stays under 4.1 km (at most about
-    330 s at 12 m/s) and uav2's over 9.1 km (at least 450 s at 20 m/s), so no
+    330 s at 12 m/s) and uav2's over 8.5 km (at least 425 s at 20 m/s), so no
     schedule brings them in together."""
     path = write_scenario(
         "apart.toml",
         ("seg_length_m = [400.0, 3500.0]", "seg_length_m = [400.0, 500.0]"),
-        ("start = { east_m = 3333.0, north_m = 2917.0 }", "start = { east_m = 4800.0, north_m = -4800.0 }"),
+        ("start = { east_m = 3333.0, north_m = 2917.0 }", "start = { east_m = 4500.0, north_m = -4500.0 }"),
         ("start = { east_m = 417.0, north_m = -1667.0 }", "start = { east_m = -1083.0, north_m = 817.0 }"),
     )
     out = tmp_path / "p"

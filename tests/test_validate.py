@@ -216,9 +216,12 @@ def test_validation_png_is_written(case1):
 # ------------------------------------------------------- hand-edited missions
 
 def test_leg_speed_20_percent_off_fails_timing_and_names_uav_and_leg(case1):
+    commanded = []
+
     def faster(items):
         sp = speed_items(items)[2]  # leg 2's DO_CHANGE_SPEED
         sp["params"][1] *= 1.2
+        commanded.append(sp["params"][1])
 
     edit_plan_file(case1 / "uav2.plan", faster)
     r = invoke(case1, "--json", "--no-plot")
@@ -234,7 +237,8 @@ def test_leg_speed_20_percent_off_fails_timing_and_names_uav_and_leg(case1):
     assert timing["value"] == pytest.approx((t[3] - t[2]) / 6.0, abs=0.05)
     for other in ("uav1", "uav3"):
         assert check(doc, other, "timing")["passed"]
-    assert check(doc, "uav2", "speed")["passed"]  # 20 % more is still within the profile: timing catches it
+    # Within ArduPlane's AIRSPEED_MAX (22 m/s, + the 0.5 m/s tolerance) only timing catches it.
+    assert check(doc, "uav2", "speed")["passed"] == (commanded[0] <= 22.5)
     assert not check(doc, "all", "arrival_spread")["passed"]
     # The table names the UAV and the leg too.
     table = invoke(case1, "--no-plot").stdout

@@ -105,7 +105,12 @@ class CoordinationProblem:
                 cache[float(alt)] = terrain.obstacles(float(alt), doc.flight.vertical_clearance_m,
                                                       self.growth_m).astype(np.uint8)
             masks.append(cache[float(alt)])
-        self.masks = np.ascontiguousarray(np.stack(masks))
+        # Off the map is an obstacle (f2), so it is grown too: the cells within the growth of its edge.
+        ny, nx = terrain.shape
+        edge = np.minimum.outer(np.minimum(np.arange(ny), ny - 1 - np.arange(ny)),
+                                np.minimum(np.arange(nx), nx - 1 - np.arange(nx)))
+        border = ((edge + 1) * terrain.cell_m <= self.growth_m).astype(np.uint8)
+        self.masks = np.ascontiguousarray(np.stack([m | border for m in masks]))
         lo = np.empty((self.n_uav, self.n_free, 3))
         hi = np.empty_like(lo)
         for j, u in enumerate(doc.uav):

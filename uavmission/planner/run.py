@@ -39,6 +39,11 @@ def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationPr
             raise sc.loaded.error(key, f"{where} is off the DEM's data (outside its footprint or nodata), which "
                                        f"counts as an obstacle (terrain.outside = {getattr(spec, 'outside', None)!r}, "
                                        f"terrain.nodata = {getattr(spec, 'nodata', None)!r}); move it onto the DEM")
+        ny, nx = terrain.shape
+        edge_m = (min(r, c, ny - 1 - r, nx - 1 - c) + 1) * terrain.cell_m
+        if edge_m <= problem.growth_m:
+            raise sc.loaded.error(key, f"{where} is within {problem.growth_m:.0f} m of the terrain's edge (off the map "
+                                       f"is an obstacle, grown like the others); {allowed}")
         for jj in range(sc.n_uav) if j is None else [j]:
             if problem.masks[jj, r, c]:
                 elev = terrain.elevation_m[r, c]
