@@ -25,6 +25,7 @@ import os
 import _one_core  # noqa: E402,F401  (one core: before numpy/numba are imported)
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import inspect  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -64,7 +65,10 @@ def _int_list(text: str) -> list[int]:
 
 def load_problem(case: int) -> tuple[str, CoordinationProblem]:
     path = ROOT / "missions" / f"paper-case{case}.toml"
-    sc = resolve(load_scenario(path))
+    loaded = load_scenario(path)
+    # The paper's cost (f1..f5 alone): the default algorithm's arrival-spread penalty is not part of it.
+    doc = loaded.doc.model_copy(update={"de": loaded.doc.de.model_copy(update={"algorithm": "paper"})})
+    sc = resolve(dataclasses.replace(loaded, doc=doc))
     return sc.name, CoordinationProblem(sc, build_terrain(sc))
 
 
