@@ -264,11 +264,7 @@ def test_plan_is_bit_identical_for_a_seed():
 @pytest.mark.slow
 def paper_algorithm(path):
     """The scenario at ``path`` planned with the paper's DE (``[de] algorithm = "paper"``)."""
-    import dataclasses
-
-    loaded = load_scenario(path)
-    doc = loaded.doc.model_copy(update={"de": loaded.doc.de.model_copy(update={"algorithm": "paper"})})
-    return resolve(dataclasses.replace(loaded, doc=doc))
+    return resolve(load_scenario(path).with_settings(de={"algorithm": "paper"}))
 
 
 def test_refinement_keeps_paths_and_feasibility():

@@ -22,10 +22,9 @@ from __future__ import annotations
 
 import os
 
-import _one_core  # noqa: E402,F401  (one core: before numpy/numba are imported)
+from _bench import int_list  # noqa: E402  (first: one core before numpy/numba are imported)
 
 import argparse  # noqa: E402
-import dataclasses  # noqa: E402
 import inspect  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -53,22 +52,10 @@ CR = 0.85
 GENERATIONS = 200  # uavmission: generations after the initial population
 
 
-def _int_list(text: str) -> list[int]:
-    try:
-        vals = [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers, e.g. 1,4") from None
-    if not vals:
-        raise argparse.ArgumentTypeError("empty list")
-    return vals
-
-
 def load_problem(case: int) -> tuple[str, CoordinationProblem]:
     path = ROOT / "missions" / f"paper-case{case}.toml"
-    loaded = load_scenario(path)
     # The paper's cost (f1..f5 alone): the default algorithm's arrival-spread penalty is not part of it.
-    doc = loaded.doc.model_copy(update={"de": loaded.doc.de.model_copy(update={"algorithm": "paper"})})
-    sc = resolve(dataclasses.replace(loaded, doc=doc))
+    sc = resolve(load_scenario(path).with_settings(de={"algorithm": "paper"}))
     return sc.name, CoordinationProblem(sc, build_terrain(sc))
 
 
@@ -146,8 +133,8 @@ def _summary(problem, x, wall, nfev, nit, message="") -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", type=_int_list, default=[1, 2, 3, 4], help="paper cases, e.g. 1,4 (default 1,2,3,4)")
-    ap.add_argument("--seeds", type=_int_list, default=[0, 1, 2], help="DE seeds, e.g. 0,1,2 (default 0,1,2)")
+    ap.add_argument("--cases", type=int_list, default=[1, 2, 3, 4], help="paper cases, e.g. 1,4 (default 1,2,3,4)")
+    ap.add_argument("--seeds", type=int_list, default=[0, 1, 2], help="DE seeds, e.g. 0,1,2 (default 0,1,2)")
     ap.add_argument("--seconds", type=float, default=2.0, help="minimum timing per case for (a) (default 2)")
     ap.add_argument("--no-de", action="store_true", help="skip part (b)")
     args = ap.parse_args(argv)

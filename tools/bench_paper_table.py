@@ -22,10 +22,9 @@ when more than half of them do), next to the paper's own numbers.  Markdown::
 from __future__ import annotations
 
 
-import _one_core  # noqa: E402,F401  (one core: before numpy/numba are imported)
+from _bench import int_list  # noqa: E402  (first: one core before numpy/numba are imported)
 
 import argparse  # noqa: E402
-import dataclasses  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -41,7 +40,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from uavmission.planner.run import plan  # noqa: E402
-from uavmission.scenario import DESpec, LoadedScenario, load_scenario, resolve  # noqa: E402
+from uavmission.scenario import LoadedScenario, load_scenario, resolve  # noqa: E402
 from uavmission.terrain import build_terrain  # noqa: E402
 
 # What the paper reports (../shared/paper/coordinated-uav-path-planning-de.md).  The paper has
@@ -59,24 +58,9 @@ PAPER_GENERATIONS_TO_FEASIBLE = {1: "< 30", 2: "< 30", 3: "< 30", 4: "< 30 (Fig.
 VARIANTS = ("raw DE", "default planner")
 
 
-def _int_list(text: str) -> list[int]:
-    try:
-        vals = [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers, e.g. 1,4") from None
-    if not vals:
-        raise argparse.ArgumentTypeError("empty list")
-    return vals
-
-
 def raw_de(loaded: LoadedScenario) -> LoadedScenario:
-    """The paper's DE as published: no time-on-target refinement and, where
-    the model knows the key, ``[de] algorithm = "paper"``."""
-    doc = loaded.doc
-    update = {"coordination": doc.coordination.model_copy(update={"time_on_target": False})}
-    if "algorithm" in DESpec.model_fields:
-        update["de"] = doc.de.model_copy(update={"algorithm": "paper"})
-    return dataclasses.replace(loaded, doc=doc.model_copy(update=update))
+    """The paper's DE as published: ``[de] algorithm = "paper"``, no time-on-target refinement."""
+    return loaded.with_settings(de={"algorithm": "paper"}, coordination={"time_on_target": False})
 
 
 def run(loaded: LoadedScenario, seeds: list[int]) -> list[dict]:
@@ -116,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=20, help="number of seeds (default 20)")
     ap.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
-    ap.add_argument("--cases", type=_int_list, default=[1, 2, 3, 4], help="paper cases, e.g. 1,4")
+    ap.add_argument("--cases", type=int_list, default=[1, 2, 3, 4], help="paper cases, e.g. 1,4")
     args = ap.parse_args(argv)
     if args.seeds < 1 or args.first_seed < 0:
         ap.error("--seeds must be >= 1 and --first-seed >= 0")
@@ -124,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         if c not in PAPER_SPREAD_PCT:
             ap.error(f"--cases: the paper has cases 1-4, not {c}")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    raw_key = 'time_on_target = false' + (', algorithm = "paper"' if "algorithm" in DESpec.model_fields else "")
+    raw_key = 'time_on_target = false, algorithm = "paper"'
     print(f"python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
           f"NUMBA_NUM_THREADS={numba.config.NUMBA_NUM_THREADS}; seeds {seeds[0]}..{seeds[-1]}; "
           f"raw DE = the scenario with {raw_key}")

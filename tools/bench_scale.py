@@ -27,7 +27,7 @@ Each scenario is planned with its own settings (the paper's DE: population
 from __future__ import annotations
 
 
-import _one_core  # noqa: E402,F401  (one core: before numpy/numba are imported)
+from _bench import int_list  # noqa: E402  (first: one core before numpy/numba are imported)
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
@@ -58,16 +58,6 @@ CASES = {
     "24x8": "unseen-24uav-8wp",
 }
 DEFAULT_CASES = "case1,5uav,8x5,24x8"
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        vals = [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers, e.g. 0,1,2") from None
-    if not vals or min(vals) < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected seeds >= 0, e.g. 0,1,2")
-    return vals
 
 
 def scenario_path(name: str) -> Path:
@@ -140,7 +130,7 @@ def table(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=_int_list, default=[0], help="DE seeds, e.g. 0,1,2 (default 0)")
+    ap.add_argument("--seeds", type=int_list, default=[0], help="DE seeds, e.g. 0,1,2 (default 0)")
     ap.add_argument("--cases", default=DEFAULT_CASES,
                     help=f"comma-separated: {', '.join(CASES)}, missions/ stems or files (default {DEFAULT_CASES})")
     args = ap.parse_args(argv)

@@ -14,7 +14,7 @@ try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -287,6 +287,15 @@ class LoadedScenario:
 
     def error(self, key: str, msg: str) -> ScenarioError:
         return ScenarioError(f"{self.label}: {key}: {msg}")
+
+    def with_settings(self, **sections: dict[str, Any]) -> "LoadedScenario":
+        """The same scenario with some keys of its sections replaced, e.g.
+        ``with_settings(de={"algorithm": "paper"})`` (the values are validated)."""
+        update = {}
+        for name, changes in sections.items():
+            section = getattr(self.doc, name)
+            update[name] = type(section).model_validate({**section.model_dump(), **changes})
+        return replace(self, doc=self.doc.model_copy(update=update))
 
 
 def builtin_scenarios() -> list[str]:
