@@ -451,3 +451,14 @@ def test_a_scenario_without_a_common_arrival_exits_1_naming_the_uavs(write_scena
     assert "no common arrival exists on these paths" in r.stderr
     assert re.search(r"uav\d cannot arrive before \d+\.\d s \(\d+ m at up to 20 m/s\) and uav3 not after", r.stderr), r.stderr
     assert (out / "plan.json").is_file()  # written for inspection
+
+
+def test_no_images_writes_the_plan_and_missions_without_pngs(tmp_path, write_scenario):
+    src = write_scenario("case1.toml")
+    out = tmp_path / "out"
+    r1 = invoke("plan", src, "-o", out, "--generations", "5", "-q")
+    assert {"map.png", "convergence.png"} <= {p.name for p in out.iterdir()}, r1.output
+    r2 = invoke("plan", src, "-o", out, "--generations", "5", "-q", "--no-images")
+    assert r2.exit_code in (0, 1), r2.output
+    # No images, and none left over from the first run (they would show another plan).
+    assert {p.name for p in out.iterdir()} == PLAN_FILES - {"map.png", "convergence.png"}

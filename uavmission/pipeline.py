@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .errors import MissionError
+
 from .missions.export import write_plan_dir as _write_plan_dir
-from .planner.output import plan_files
+from .planner.output import IMAGE_FILES, plan_files
 from .planner.run import Plan
 
 __all__ = ["write_plan_dir"]
@@ -23,4 +25,16 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
     vehicle's limits) the rest is written and
     :class:`~uavmission.errors.MissionError` raised."""
     doc, files = plan_files(plan, images=images)
-    return _write_plan_dir(doc, out_dir, files, missions=missions)
+    try:
+        written = _write_plan_dir(doc, out_dir, files, missions=missions)
+    except MissionError:  # plan.json was written all the same
+        _drop_old_images(out_dir, images)
+        raise
+    _drop_old_images(out_dir, images)
+    return written
+
+
+def _drop_old_images(out_dir: str | Path, images: bool) -> None:
+    if not images:  # images of an earlier plan would show another plan than plan.json's
+        for name in IMAGE_FILES:
+            Path(out_dir, name).unlink(missing_ok=True)

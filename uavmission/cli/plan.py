@@ -18,9 +18,11 @@ from .common import EXIT_RUNTIME, handle_errors, output_options, setup_logging
 @click.option("--seed", type=click.IntRange(min=0), help="Seed of every random stream [default: the scenario's].")
 @click.option("--generations", type=click.IntRange(min=0), help="DE generations [default: the scenario's].")
 @click.option("--population", type=click.IntRange(min=4), help="DE population size [default: the scenario's].")
+@click.option("--images/--no-images", default=True, show_default=True,
+              help="Draw map.png and convergence.png (about 0.3 s of the command).")
 @output_options(json_help="Print a JSON summary on stdout instead of the table.", quiet_help="No progress bar, only errors.")
 @handle_errors
-def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, quiet):
+def plan_cmd(scenario, output, seed, generations, population, images, as_json, verbose, quiet):
     """Plan coordinated paths for SCENARIO (a .toml file; default: the
     built-in paper case 1) and write plan.json, timeline.csv, map.png,
     convergence.png and the missions of the scenario's [mission] section
@@ -55,7 +57,7 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
         bar.close()
     mission_error = None
     try:
-        write_plan_dir(result, out_dir)
+        write_plan_dir(result, out_dir, images=images)
     except MissionError as exc:  # the plan is written; report it, then the error
         mission_error = exc
     s = summary(result)
@@ -63,7 +65,7 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
         s["output"] = str(out_dir)
         click.echo(json.dumps(s, indent=2))
     elif not quiet:
-        click.echo(_table(s, out_dir, missions=mission_error is None))
+        click.echo(_table(s, out_dir, missions=mission_error is None, images=images))
     if mission_error is not None:
         raise mission_error
     if s["problems"]:
@@ -75,7 +77,7 @@ def plan_cmd(scenario, output, seed, generations, population, as_json, verbose, 
         sys.exit(EXIT_RUNTIME)
 
 
-def _table(s: dict, out_dir: Path, missions: bool = True) -> str:
+def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -> str:
     t = s["terms"]
     lines = [
         f"scenario {s['scenario']}  seed {s['seed']}  "
@@ -90,6 +92,6 @@ def _table(s: dict, out_dir: Path, missions: bool = True) -> str:
     ]
     for u in s["uavs"]:
         lines.append(f"{u['name']:<12}{u['sysid']:>6}{u['arrival_s']:>12.2f}{u['length_m']:>12.1f}{u['approach_deg']:>14.1f}")
-    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv, map.png, convergence.png"
+    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv" + (", map.png, convergence.png" if images else "")
                   + (", missions" if missions else "") + ")"]
     return "\n".join(lines)

@@ -141,6 +141,10 @@ def timeline_csv(plan: Plan) -> str:
     return plan.timeline.with_geodetic(plan.scenario.frame, plan.scenario.alt_m).csv_text()
 
 
+#: The images ``plan_files`` draws (``images=True``).
+IMAGE_FILES = ("map.png", "convergence.png")
+
+
 def plan_files(plan: Plan, *, images: bool = True) -> tuple[PlanDocument, dict[str, Callable[[Path], None]]]:
     """``plan.json``'s document and the writers of the planner's other files:
     ``timeline.csv`` and (``images``) ``map.png`` and ``convergence.png``

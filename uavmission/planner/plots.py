@@ -130,7 +130,7 @@ def plot_map(plan: "Plan", path) -> None:
     """
     sc = plan.scenario
     target = np.asarray(sc.target_m, dtype=float)
-    fig = Figure(figsize=(10.0, 10.0), dpi=100, layout="constrained")
+    fig = Figure(figsize=(10.0, 10.0), dpi=100)
     ax = fig.add_subplot()
     _terrain_layer(fig, ax, plan.terrain)
     handles: list = []
@@ -145,8 +145,17 @@ def plot_map(plan: "Plan", path) -> None:
     handles.append(sea_patch())
     _map_limits(ax, plan)
     style_map_axes(ax)
-    # Below the map, so it never hides a start or a path.
-    fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=9.5, frameon=False)
+    # Below the map, so it never hides a start or a path.  A fixed layout
+    # (no constrained layout: it costs more than the drawing); the figure
+    # grows by the legend's rows.
+    rows = -(-len(handles) // 2)
+    legend_in, title_in, map_in = 0.25 + 0.2 * rows, 0.8, 7.7
+    height_in = map_in + legend_in + title_in + 0.5
+    fig.set_size_inches(10.0, height_in)
+    fig.subplots_adjust(left=0.09, right=0.97, bottom=(legend_in + 0.45) / height_in,
+                        top=1.0 - title_in / height_in)
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=2, fontsize=9.5,
+               frameon=False)
     _map_title(fig, plan)
     save_png(fig, path, dpi=100)
 
@@ -156,7 +165,8 @@ def plot_convergence(result: "DEResult", path, title: str = "") -> None:
     best = np.asarray(result.best_history, dtype=float)
     worst = np.asarray(result.worst_history, dtype=float)
     gen = np.arange(best.size)
-    fig = Figure(figsize=(8.0, 5.0), dpi=100, layout="constrained")
+    fig = Figure(figsize=(8.0, 5.0), dpi=100)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.11, top=0.9)  # fixed: constrained layout is slow
     ax = fig.add_subplot()
     # Markers only when there are few generations (a single point needs one).
     mk = dict(marker="o", ms=4) if best.size <= 30 else {}
