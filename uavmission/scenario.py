@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
+from pydantic import (AllowInfNan, BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator,
                       model_validator)
 
 from .errors import ScenarioError
@@ -30,7 +30,24 @@ DEFAULT_SCENARIO = "paper-case1"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+# Strict, finite scalars: "60" is not 60, true is not 1, and NaN or infinity is
+# never a number (NaN would pass every comparison-based check by failing it).
+Real = Annotated[float, Strict(), AllowInfNan(False)]
+Int = Annotated[int, Strict()]
+Bool = Annotated[bool, Strict()]
+Text = Annotated[str, Strict()]
+#: Largest horizontal distance (m) any key may give: a 2,000 km square.
+MAX_DISTANCE_M = 1.0e6
+#: Highest and lowest altitude (m above sea level) a UAV may fly at.
+ALT_RANGE_M = (-500.0, 20_000.0)
+#: Highest speed (m/s) a UAV may be given.
+MAX_SPEED_M_S = 300.0
+#: A name that is one safe file-name component: letters, digits, ``_ . -``, not
+#: starting with a dot (so never ``.`` or ``..``).
+SAFE_NAME = r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*$"
 
 
 def _interval(v: tuple[float, float], what: str = "") -> tuple[float, float]:
@@ -42,16 +59,16 @@ def _interval(v: tuple[float, float], what: str = "") -> tuple[float, float]:
     return (float(lo), float(hi))
 
 
-Interval = tuple[float, float]
+Interval = tuple[Real, Real]
 
 
 class PointSpec(_Strict):
     """A horizontal point in ENU metres or in WGS 84 degrees (not both)."""
 
-    east_m: float | None = None
-    north_m: float | None = None
-    lat_deg: float | None = Field(default=None, ge=-90, le=90)
-    lon_deg: float | None = Field(default=None, ge=-180, le=180)
+    east_m: Real | None = Field(default=None, ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)
+    north_m: Real | None = Field(default=None, ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)
+    lat_deg: Real | None = Field(default=None, ge=-90, le=90)
+    lon_deg: Real | None = Field(default=None, ge=-180, le=180)
 
     @model_validator(mode="after")
     def _one_form(self):
@@ -65,9 +82,9 @@ class PointSpec(_Strict):
 
 
 class OriginSpec(_Strict):
-    lat_deg: float = Field(gt=-90, lt=90)
-    lon_deg: float = Field(ge=-180, le=180)
-    alt_m: float = 0.0
+    lat_deg: Real = Field(gt=-90, lt=90)
+    lon_deg: Real = Field(ge=-180, le=180)
+    alt_m: Real = Field(default=0.0, ge=ALT_RANGE_M[0], le=ALT_RANGE_M[1])
 
 
 class FrameSpec(_Strict):
@@ -75,22 +92,22 @@ class FrameSpec(_Strict):
 
 
 class Constants(_Strict):
-    a: float
-    b: float
-    c: float
-    d: float
-    e: float
-    f: float
-    g: float
+    a: Real = Field(ge=-1e6, le=1e6)
+    b: Real = Field(ge=-1e6, le=1e6)
+    c: Real = Field(ge=-1e6, le=1e6)
+    d: Real = Field(ge=-1e6, le=1e6)
+    e: Real = Field(ge=-1e6, le=1e6)
+    f: Real = Field(ge=-1e6, le=1e6)
+    g: Real = Field(ge=-1e6, le=1e6)
 
 
 class SyntheticTerrainSpec(_Strict):
     source: Literal["synthetic"]
-    side_m: float = Field(gt=0)
-    cells: int = Field(ge=8, le=4096)
+    side_m: Real = Field(gt=0, le=2 * MAX_DISTANCE_M)
+    cells: Int = Field(ge=8, le=4096)
     domain: Interval = (-6.0, 6.0)
-    sea_level: float = 0.0
-    height_scale_m: float = Field(default=100.0, gt=0)
+    sea_level: Real = Field(default=0.0, ge=-1e3, le=1e3, description="level of eq. (20)'s surface that is the sea")
+    height_scale_m: Real = Field(default=100.0, gt=0, le=10_000)
     constants: Constants
 
     @field_validator("domain")
@@ -99,6 +116,8 @@ class SyntheticTerrainSpec(_Strict):
         lo, hi = _interval(v)
         if lo == hi:
             raise ValueError("empty interval: low equals high")
+        if max(abs(lo), abs(hi)) > 1e3:
+            raise ValueError("the domain of eq. (20) must lie within [-1000, 1000]")
         return (lo, hi)
 
 
@@ -107,9 +126,9 @@ class GeoTiffTerrainSpec(_Strict):
     ``nodata``: what nodata/NaN pixels are ("obstacle" or "sea")."""
 
     source: Literal["geotiff"]
-    path: str
-    cell_m: float | None = Field(default=None, gt=0)
-    extent_m: tuple[float, float, float, float] | None = None
+    path: Text = Field(min_length=1, max_length=4096)
+    cell_m: Real | None = Field(default=None, ge=0.1, le=1e5)
+    extent_m: tuple[Real, Real, Real, Real] | None = None
     # Nothing is known off the DEM: an obstacle unless the scenario says sea.
     outside: Literal["obstacle", "sea"] = "obstacle"
     # Real coastal DEMs (REMA, the project's own) store the sea as nodata.
@@ -120,6 +139,8 @@ class GeoTiffTerrainSpec(_Strict):
     def _extent(cls, v):
         if v is not None and not (v[2] > v[0] and v[3] > v[1]):
             raise ValueError("extent_m is [west, south, east, north] with east > west and north > south")
+        if v is not None and max(abs(x) for x in v) > MAX_DISTANCE_M:
+            raise ValueError(f"extent_m must lie within +-{MAX_DISTANCE_M:.0f} m of the origin")
         return v
 
 
@@ -127,13 +148,13 @@ TerrainSpec = Annotated[Union[SyntheticTerrainSpec, GeoTiffTerrainSpec], Field(d
 
 
 class FlightSpec(_Strict):
-    alt_m: float = Field(description="flight altitude, metres above sea level")
-    vertical_clearance_m: float = Field(default=0.0, ge=0)
-    margin_m: float = Field(default=0.0, ge=0)
+    alt_m: Real = Field(ge=ALT_RANGE_M[0], le=ALT_RANGE_M[1], description="flight altitude, metres above sea level")
+    vertical_clearance_m: Real = Field(default=0.0, ge=0, le=10_000)
+    margin_m: Real = Field(default=0.0, ge=0, le=1e5)
 
 
 class PathSpec(_Strict):
-    free_waypoints: int = Field(default=3, ge=1, le=50)
+    free_waypoints: Int = Field(default=3, ge=1, le=50)
     seg_length_m: Interval
     seg_angle_deg: Interval = (-30.0, 30.0)
 
@@ -141,8 +162,8 @@ class PathSpec(_Strict):
     @classmethod
     def _len(cls, v):
         lo, hi = _interval(v)
-        if lo <= 0:
-            raise ValueError(f"segment lengths must be positive; low is {lo}")
+        if lo < 1.0 or hi > MAX_DISTANCE_M:
+            raise ValueError(f"segment lengths must lie within [1, {MAX_DISTANCE_M:.0f}] m; got [{lo}, {hi}]")
         return (lo, hi)
 
     @field_validator("seg_angle_deg")
@@ -155,51 +176,53 @@ class PathSpec(_Strict):
 
 
 class CoordinationSpec(_Strict):
-    d_safe_m: float = Field(gt=0)
-    terminal_radius_m: float | None = Field(default=None, ge=0)
-    dt_s: float = Field(default=1.0, gt=0, le=60)
-    time_on_target: bool = True  # re-time the legs after optimisation (refine.py)
+    d_safe_m: Real = Field(gt=0, le=1e5)
+    terminal_radius_m: Real | None = Field(default=None, ge=0, le=1e5)
+    dt_s: Real = Field(default=1.0, ge=0.001, le=60)
+    time_on_target: Bool = True  # re-time the legs after optimisation (refine.py)
     # The latest minus the earliest arrival a plan may have (else `plan` exits 1).
-    arrival_tolerance_s: float = Field(default=1.0, ge=0, le=3600)
+    arrival_tolerance_s: Real = Field(default=1.0, ge=0, le=3600)
 
 
 class CostSpec(_Strict):
     # Defaults make w2*f2 and w4*f4 dominate: a feasible plan costs about
     # 10 or less, an obstacle hit costs over 1000, a time step under d_safe 100.
-    w1: float = Field(default=1.0, ge=0)
-    w2: float = Field(default=10.0, ge=0)
-    w3: float = Field(default=8.0, ge=0)
-    w4: float = Field(default=100.0, ge=0)
-    w5: float = Field(default=300.0, ge=0)
-    obstacle_sample_penalty: float = Field(default=1.0, ge=0)
-    obstacle_path_penalty: float = Field(default=100.0, ge=0)
+    # Bounded so that the weighted sum of the terms never overflows a float.
+    w1: Real = Field(default=1.0, ge=0, le=1e6)
+    w2: Real = Field(default=10.0, ge=0, le=1e6)
+    w3: Real = Field(default=8.0, ge=0, le=1e6)
+    w4: Real = Field(default=100.0, ge=0, le=1e6)
+    w5: Real = Field(default=300.0, ge=0, le=1e6)
+    obstacle_sample_penalty: Real = Field(default=1.0, ge=0, le=1e6)
+    obstacle_path_penalty: Real = Field(default=100.0, ge=0, le=1e6)
 
 
 class DESpec(_Strict):
-    population: int = Field(default=50, ge=4, le=100_000)
-    F: float = Field(default=1.05, gt=0, le=2)
-    Cr: float = Field(default=0.85, ge=0, le=1)
-    generations: int = Field(default=200, ge=0, le=1_000_000)
-    seed: int = Field(default=0, ge=0)
+    # At most 2000: the mutation draws its donors from an (NP, NP) array of random keys.
+    population: Int = Field(default=50, ge=4, le=2000)
+    F: Real = Field(default=1.05, gt=0, le=2)
+    Cr: Real = Field(default=0.85, ge=0, le=1)
+    generations: Int = Field(default=200, ge=0, le=1_000_000)
+    seed: Int = Field(default=0, ge=0, le=2**63 - 1)
     # "retime": the paper's DE until an individual is feasible, then every trial
     # vector re-timed so the team arrives together whenever its paths allow (the
     # DE then searches geometry); "paper": the paper's DE as published.
     algorithm: Literal["retime", "paper"] = "retime"
     # The default algorithm runs the DE again (from a seed derived from `seed`) while its
     # plan is not coordinated, at most this many times.
-    restarts: int = Field(default=5, ge=0, le=20)
+    restarts: Int = Field(default=5, ge=0, le=20)
 
 
 class UavSpec(_Strict):
-    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
-    sysid: int = Field(ge=1, le=255)
+    name: Text = Field(min_length=1, max_length=64, pattern=SAFE_NAME)
+    sysid: Int = Field(ge=1, le=255)
     start: PointSpec
-    speed_initial_m_s: float = Field(gt=0)
-    speed_final_m_s: float = Field(gt=0)
-    speed_min_m_s: float = Field(gt=0)
-    speed_max_m_s: float = Field(gt=0)
+    speed_initial_m_s: Real = Field(gt=0, le=MAX_SPEED_M_S)
+    speed_final_m_s: Real = Field(gt=0, le=MAX_SPEED_M_S)
+    speed_min_m_s: Real = Field(ge=0.1, le=MAX_SPEED_M_S)
+    speed_max_m_s: Real = Field(ge=0.1, le=MAX_SPEED_M_S)
     first_angle_deg: Interval | None = None
-    alt_m: float | None = None
+    alt_m: Real | None = Field(default=None, ge=ALT_RANGE_M[0], le=ALT_RANGE_M[1])
 
     @field_validator("first_angle_deg")
     @classmethod
@@ -207,8 +230,8 @@ class UavSpec(_Strict):
         if v is None:
             return v
         lo, hi = _interval(v)
-        if hi - lo > 360:
-            raise ValueError("the interval spans more than 360 degrees")
+        if hi - lo > 360 or max(abs(lo), abs(hi)) > 720:
+            raise ValueError("the interval must span at most 360 degrees, within [-720, 720]")
         return (lo, hi)
 
     @model_validator(mode="after")
@@ -234,22 +257,33 @@ class MissionSpec(_Strict):
     profile: Literal["arduplane", "arducopter", "px4-fixedwing", "px4-multicopter"] = "arduplane"
     alt_frame: Literal["rel", "amsl"] = "rel"
     end_action: Literal["loiter", "rtl", "none"] = "loiter"
-    takeoff: bool = False
-    target_layer_m: float = Field(default=20.0, ge=0, le=500,
+    takeoff: Bool = False
+    target_layer_m: Real = Field(default=20.0, ge=0, le=500,
                                   description="altitude step between UAVs at the target")
     formats: list[Literal["plan", "waypoints", "geojson"]] = Field(
         default_factory=lambda: ["plan", "waypoints", "geojson"], min_length=1)
-    speed_min_m_s: float | None = Field(default=None, gt=0)
-    speed_max_m_s: float | None = Field(default=None, gt=0)
-    acceptance_radius_m: float | None = Field(default=None, gt=0)
-    loiter_radius_m: float | None = Field(default=None, ge=0)
+    speed_min_m_s: Real | None = Field(default=None, gt=0, le=MAX_SPEED_M_S)
+    speed_max_m_s: Real | None = Field(default=None, gt=0, le=MAX_SPEED_M_S)
+    acceptance_radius_m: Real | None = Field(default=None, gt=0, le=10_000)
+    loiter_radius_m: Real | None = Field(default=None, ge=0, le=100_000)
+
+
+class WindSection(_Strict):
+    """``[wind]``: a constant wind over the area (a field may follow).
+
+    ``from_deg`` is the direction the wind blows *from*, degrees clockwise from
+    true north, as in METAR (270: a west wind, blowing towards +east).  Use
+    :meth:`uavmission.flight.UniformWind.from_metar` for the ENU vector."""
+
+    speed_m_s: Real = Field(ge=0, le=60, description="wind speed over the ground, m/s")
+    from_deg: Real = Field(ge=0, le=360, description="direction it blows from, deg clockwise from true north")
 
 
 class Scenario(_Strict):
     """A scenario document as written (points not yet resolved to ENU)."""
 
-    name: str | None = Field(default=None, min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
-    description: str = ""
+    name: Text | None = Field(default=None, min_length=1, max_length=64, pattern=SAFE_NAME)
+    description: Text = Field(default="", max_length=10_000)
     frame: FrameSpec
     terrain: TerrainSpec
     flight: FlightSpec
@@ -259,6 +293,7 @@ class Scenario(_Strict):
     cost: CostSpec = CostSpec()
     de: DESpec = DESpec()
     mission: MissionSpec = MissionSpec()
+    wind: WindSection | None = None  # None: calm air
     uav: list[UavSpec] = Field(min_length=1, max_length=64)
 
     @model_validator(mode="after")
@@ -270,6 +305,18 @@ class Scenario(_Strict):
                 if val in seen:
                     raise ValueError(f"uav[{i}].{key} = {val!r} repeats uav[{seen[val]}].{key}; each UAV needs its own {key}")
                 seen[val] = i
+        return self
+
+    @model_validator(mode="after")
+    def _wind_below_airspeeds(self):
+        # An airspeed above the wind speed holds any track and makes headway on it.
+        if self.wind is not None:
+            for i, u in enumerate(self.uav):
+                if u.speed_min_m_s <= self.wind.speed_m_s:
+                    raise ValueError(
+                        f"wind.speed_m_s = {self.wind.speed_m_s:g} is not below uav[{i}] ({u.name!r}).speed_min_m_s = "
+                        f"{u.speed_min_m_s:g}: a UAV at its bottom airspeed could not hold a track into the wind; "
+                        f"allowed is wind.speed_m_s < {min(v.speed_min_m_s for v in self.uav):g} m/s")
         return self
 
 
@@ -294,7 +341,11 @@ class LoadedScenario:
         update = {}
         for name, changes in sections.items():
             section = getattr(self.doc, name)
-            update[name] = type(section).model_validate({**section.model_dump(), **changes})
+            raw = {**section.model_dump(), **changes}
+            try:
+                update[name] = type(section).model_validate(raw)
+            except ValidationError as exc:  # e.g. an option that overrides a key
+                raise ScenarioError(_format_errors(self.label, exc, raw, prefix=name)) from None
         return replace(self, doc=self.doc.model_copy(update=update))
 
 
@@ -331,6 +382,8 @@ def _parse(text: str, path: Path | None, label: str) -> LoadedScenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{label}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{label}: TOML nested too deeply; a scenario has tables of tables at most") from None
     try:
         doc = Scenario.model_validate(raw)
     except ValidationError as exc:
@@ -393,11 +446,13 @@ def _inner_model(annotation: Any, node: Any):
     return None
 
 
-def _format_errors(label: str, exc: ValidationError, raw: Any) -> str:
+def _format_errors(label: str, exc: ValidationError, raw: Any, prefix: str = "") -> str:
     lines = []
     for err in exc.errors(include_url=False):
         loc = tuple(err["loc"])
         where = _loc_str(loc, raw)
+        if prefix:
+            where = f"{prefix}.{where}"
         kind = err["type"]
         msg = err["msg"].removeprefix("Value error, ")
         if kind == "extra_forbidden":
@@ -409,7 +464,11 @@ def _format_errors(label: str, exc: ValidationError, raw: Any) -> str:
         elif kind == "union_tag_invalid" or kind == "union_tag_not_found":
             lines.append(f"{label}: {where}.source: must be \"synthetic\" or \"geotiff\" (got {err.get('input', {}).get('source') if isinstance(err.get('input'), dict) else None!r})")
         elif err.get("input") is not None and not isinstance(err["input"], dict):
-            lines.append(f"{label}: {where} = {err['input']!r}: {msg}")
+            shown = repr(err["input"])
+            if len(shown) > 120:  # a long list: its length says enough
+                n = f"{len(err['input'])} items, " if isinstance(err["input"], (list, tuple)) else ""
+                shown = f"{shown[:60]}... ({n}{len(shown)} characters)"
+            lines.append(f"{label}: {where} = {shown}: {msg}")
         elif loc:
             lines.append(f"{label}: {where}: {msg}")
         else:
@@ -495,4 +554,47 @@ def resolve(loaded: LoadedScenario) -> ResolvedScenario:
     r = doc.coordination.terminal_radius_m
     if r is None:
         r = default_terminal_radius_m(doc.coordination.d_safe_m, len(doc.uav))
+    check_work(loaded, target, starts)
     return ResolvedScenario(loaded, frame, target, starts, alts, np.array(first, dtype=float), float(r))
+
+
+#: Most time steps the simulated flights may take, summed over the UAVs (the
+#: timeline holds one row per UAV and step; about 70 bytes a row).
+MAX_TIMELINE_ROWS = 5_000_000
+#: Most numbers a DE population may hold (population x design variables).
+MAX_POPULATION_VALUES = 5_000_000
+
+
+def longest_flight_s(doc: Scenario, target_m: np.ndarray, starts_m: np.ndarray) -> np.ndarray:
+    """An upper bound on each UAV's flight time (shape ``(n_uav,)``): its longest
+    possible path (every free segment at its longest, and a last leg back past
+    the start) at its lowest speed."""
+    n_free = doc.path.free_waypoints
+    seg_hi = doc.path.seg_length_m[1]
+    dist = np.hypot(*(target_m[None, :] - starts_m).T)
+    longest_m = dist + 2.0 * n_free * seg_hi
+    vmin = np.array([u.speed_min_m_s for u in doc.uav], dtype=float)
+    return longest_m / vmin
+
+
+def check_work(loaded: LoadedScenario, target_m: np.ndarray, starts_m: np.ndarray) -> None:
+    """Refuse, before anything is allocated, a scenario whose simulation or
+    population would not fit: the estimate and the limit are in the message."""
+    doc = loaded.doc
+    t_max = longest_flight_s(doc, target_m, starts_m)
+    rows = float(np.sum(np.ceil(t_max / doc.coordination.dt_s) + 2.0))
+    if rows > MAX_TIMELINE_ROWS:
+        j = int(np.argmax(t_max))
+        raise loaded.error(
+            "coordination.dt_s",
+            f"{doc.coordination.dt_s:g} s: the flights could take {rows:.3g} time steps in all (uav[{j}] "
+            f"{doc.uav[j].name!r} up to {t_max[j]:.4g} s: {2 * doc.path.free_waypoints} segments of up to "
+            f"{doc.path.seg_length_m[1]:g} m and the last leg at speed_min_m_s = {doc.uav[j].speed_min_m_s:g} m/s); "
+            f"the limit is {MAX_TIMELINE_ROWS:,} steps: raise dt_s or the minimum speeds, or shorten "
+            "path.seg_length_m")
+    n_var = len(doc.uav) * (3 * doc.path.free_waypoints + 2)
+    values = doc.de.population * n_var
+    if values > MAX_POPULATION_VALUES:
+        raise loaded.error(
+            "de.population", f"{doc.de.population}: {doc.de.population} x {n_var} design variables = {values:,} "
+            f"numbers per population; the limit is {MAX_POPULATION_VALUES:,}")

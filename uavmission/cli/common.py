@@ -13,7 +13,9 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import signal
 import sys
+import threading
 import warnings
 
 import click
@@ -22,6 +24,17 @@ from ..errors import InputError, UavMissionError
 
 EXIT_RUNTIME = 1
 EXIT_INPUT = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
+EXIT_TERMINATED = 143  # 128 + SIGTERM
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is, so that it unwinds like Ctrl-C
+    (staging directories are removed on the way out)."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
 
 
 def setup_logging(verbose: int, quiet: bool) -> None:
@@ -47,6 +60,9 @@ def handle_errors(func):
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGTERM, _on_sigterm)
         try:
             return func(*args, **kwargs)
         except InputError as exc:
@@ -59,9 +75,15 @@ def handle_errors(func):
                 raise
             click.echo(f"uavmission: error: {exc}", err=True)
             sys.exit(EXIT_RUNTIME)
+        except _Terminated:
+            click.echo("uavmission: terminated", err=True)
+            sys.exit(EXIT_TERMINATED)
         except KeyboardInterrupt:
             click.echo("uavmission: interrupted", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
 
     return wrapper
 

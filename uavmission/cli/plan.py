@@ -38,11 +38,17 @@ def plan_cmd(scenario, output, seed, generations, population, images, as_json, v
     from ..scenario import load_scenario, resolve
 
     setup_logging(verbose, quiet)
-    sc = resolve(load_scenario(scenario))
+    loaded = load_scenario(scenario)
+    # The options go through the scenario's own schema and work limits.
+    overrides = {k: v for k, v in (("seed", seed), ("generations", generations), ("population", population))
+                 if v is not None}
+    if overrides:
+        loaded = loaded.with_settings(de=overrides)
+    sc = resolve(loaded)
     terrain = build_terrain(sc)
     check_points(sc, terrain, CoordinationProblem(sc, terrain))  # bad points fail before the bar
     out_dir = output if output is not None else Path("out") / sc.name
-    n_gen = sc.doc.de.generations if generations is None else generations
+    n_gen = sc.doc.de.generations
     bar = tqdm(total=n_gen, desc=sc.name, unit="gen", file=sys.stderr, disable=quiet or not n_gen,
                leave=False, dynamic_ncols=True)
 
@@ -51,8 +57,7 @@ def plan_cmd(scenario, output, seed, generations, population, images, as_json, v
         bar.set_postfix_str(f"best {gen.best:.4g}" + (" feasible" if gen.any_feasible else ""), refresh=False)
 
     try:
-        result = plan(sc, seed=seed, generations=generations, population=population, terrain=terrain,
-                      callback=progress)
+        result = plan(sc, terrain=terrain, callback=progress)
     finally:
         bar.close()
     mission_error = None
