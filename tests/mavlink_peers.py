@@ -246,7 +246,8 @@ class PymavlinkVehicle:
         self.signing_key = signing_key
         self.autopilot = autopilot
         self.item_timeout_s = item_timeout_s
-        self.mission: list = []  # the MISSION_ITEM_INT messages held
+        self.mission: list = []  # the MISSION_ITEM_INT messages held (mission type 0)
+        self.stored: dict[int, list] = {0: [], 1: [], 2: []}  # per mission type (1: geofence)
         self.items: list = []
         self.item_types: list[str] = []
         self.mission_types: list[int] = []
@@ -367,7 +368,7 @@ class PymavlinkVehicle:
             state["upload"] = {"count": msg.count, "next": 0, "items": [], "type": msg.mission_type, "gcs": gcs,
                                "deadline": time.monotonic() + self.item_timeout_s, "retries": 0}
             if msg.count == 0:
-                self.mission = []
+                self._store(msg.mission_type, [])
                 state["upload"] = None
                 self._ack(0, msg.mission_type, gcs)
             else:
@@ -397,21 +398,28 @@ class PymavlinkVehicle:
             elif b.request_out_of_range:
                 self._request(up["count"], up["type"], gcs)
             else:
-                self.mission = up["items"]
+                self._store(up["type"], up["items"])
                 state["upload"] = None
                 if not b.lose_final_ack:
                     self._ack(0, up["type"], gcs)
         elif t == "MISSION_REQUEST_LIST":
-            self._send(self.conn.mav.mission_count_encode(gcs[0], gcs[1], len(self.mission), msg.mission_type))
+            held = self.stored.get(msg.mission_type, [])
+            self._send(self.conn.mav.mission_count_encode(gcs[0], gcs[1], len(held), msg.mission_type))
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if 0 <= msg.seq < len(self.mission):
-                it = self.mission[msg.seq]
+            held = self.stored.get(msg.mission_type, [])
+            if 0 <= msg.seq < len(held):
+                it = held[msg.seq]
                 self._send(self.conn.mav.mission_item_int_encode(
                     gcs[0], gcs[1], it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1,
                     it.param2, it.param3, it.param4, it.x, it.y, it.z, it.mission_type))
         elif t == "MISSION_CLEAR_ALL":
-            self.mission = []
+            self._store(msg.mission_type, [])
             self._ack(0, msg.mission_type, gcs)
+
+    def _store(self, mission_type: int, items: list) -> None:
+        self.stored[mission_type] = items
+        if mission_type == 0:
+            self.mission = items
 
 
 # --------------------------------------------------------------- lossy proxy
@@ -512,6 +520,11 @@ class LossyUdpProxy:
 
 # --------------------------------------------------------------- QGC import
 
+def import_qgc_geofence(text: str, *, autopilot: str | None = None, timeout_s: float = 5.0) -> list[MissionItem]:
+    """MAVSDK's reading of a ``.plan``'s ``geoFence`` (``MissionImportData.geofence_items``), as items."""
+    return _import_qgc(text, autopilot, timeout_s, "geofence_items")
+
+
 def import_qgc_plan(text: str, *, autopilot: str | None = None, timeout_s: float = 5.0) -> list[MissionItem]:
     """MAVSDK's reading of a QGroundControl ``.plan`` document, as uavmission items.
 
@@ -533,6 +546,10 @@ def import_qgc_plan(text: str, *, autopilot: str | None = None, timeout_s: float
     Raises ``mavsdk.plugins.mission_raw.MissionRawError`` if MAVSDK refuses
     the plan (``FAILED_TO_PARSE_QGC_PLAN``).
     """
+    return _import_qgc(text, autopilot, timeout_s, "mission_items")
+
+
+def _import_qgc(text: str, autopilot: str | None, timeout_s: float, part: str) -> list[MissionItem]:
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.mission_raw import MissionRaw
     from pymavlink import mavutil
@@ -577,7 +594,7 @@ def import_qgc_plan(text: str, *, autopilot: str | None = None, timeout_s: float
             else:
                 time.sleep(0.02)
         data = MissionRaw(system).import_qgroundcontrol_mission_from_string(text)
-        return [mavsdk_item_to_mission_item(it) for it in data.mission_items]
+        return [mavsdk_item_to_mission_item(it) for it in getattr(data, part)]
     finally:
         gcs.destroy()
         stop.set()

@@ -262,7 +262,7 @@ def test_legacy_and_repeated_requests_are_answered_with_mission_item_int(case1):
         # Every MISSION_REQUEST was answered, twice each, and only with MISSION_ITEM_INT.
         assert set(v.item_types) == {"MISSION_ITEM_INT"}
         assert len(v.item_types) >= 2 * 11
-        assert set(v.mission_types) == {0}
+        assert set(v.mission_types) == {0, 1}  # the mission, then its geofence (an ArduPilot vehicle)
         assert first_difference(uav_items(case1, "uav2"), [_item(m) for m in v.mission]) is None
 
 
@@ -590,7 +590,7 @@ def test_lost_item_is_resent_by_the_ground_station(case1):
         assert_exit(r, 0)
         row = as_json(r)["vehicles"][0]
         assert row["verified"] and row["resends"] >= 1
-        assert [m.seq for m in v.items] == list(range(11))
+        assert [m.seq for m in v.items if m.mission_type == 0] == list(range(11))
 
 
 def test_upload_waits_for_a_vehicle_that_re_requests_slowly(case1):
@@ -604,7 +604,7 @@ def test_upload_waits_for_a_vehicle_that_re_requests_slowly(case1):
                    "--json")
         assert_exit(r, 0)
         assert as_json(r)["vehicles"][0]["verified"]
-        assert [m.seq for m in v.items] == list(range(11))
+        assert [m.seq for m in v.items if m.mission_type == 0] == list(range(11))
     assert ProtocolTiming().upload_item_wait_s >= 8.0
 
 
@@ -826,3 +826,66 @@ def test_a_bad_mission_in_a_row_is_bad_input(case1):
     row = result.rows[0]
     assert not row.verified and row.bad_input and result.bad_input
     assert "vehicle 2" in row.error and "items must be numbered" in row.error
+
+
+# ------------------------------------------------------------------ hardening: checked before the first byte
+
+@pytest.mark.parametrize("change, fragment", [
+    (dict(command=70000), "command 70000 does not fit MAVLink's uint16 (0..65535)"),
+    (dict(param2=1e39), "param2 1e+39 does not fit MAVLink's float32"),
+    (dict(frame=300), "frame 300 does not fit MAVLink's uint8 (0..255)"),
+])
+def test_an_item_that_does_not_fit_the_wire_is_refused_before_mission_count(case1, change, fragment):
+    import dataclasses
+
+    from uavmission.link.fleet import load_plan_missions, upload_fleet
+    from uavmission.link.transport import LinkGroup
+
+    m = load_plan_missions(case1, only=["uav2"])[0]
+    items = list(m.items)
+    items[4] = dataclasses.replace(items[4], **change)
+    port = free_udp_port()
+    with PymavlinkVehicle(2, port) as v, LinkGroup.open([f"udpout:{LOCAL}:{port}"]) as group:
+        result = upload_fleet(group, [dataclasses.replace(m, items=tuple(items))])
+        row = result.rows[0]
+        assert not row.verified and row.bad_input
+        assert "mission item 4" in row.error and fragment in row.error and "nothing was sent" in row.error
+        assert "MISSION_COUNT" not in v.received_types
+
+
+@pytest.mark.parametrize("option, value, fragment", [
+    ("--discover-timeout", "nan", "not a finite number"), ("--item-timeout", "nan", "not a finite number"),
+    ("--lead", "nan", "not a finite number"), ("--timeout", "inf", "not in the range"),
+    ("--confirm-timeout", "nan", "not a finite number")])
+def test_a_numeric_option_must_be_finite(case1, option, value, fragment):
+    cmd = "start" if option in ("--lead", "--confirm-timeout") else "upload"
+    r = invoke(cmd, case1, "--connect", "udpout:127.0.0.1:14550", option, value)
+    assert_exit(r, 2)
+    assert f"Invalid value for '{option}'" in r.stderr and fragment in r.stderr
+
+
+def test_a_host_name_that_does_not_resolve_says_so(case1, monkeypatch):
+    import socket as socket_module
+
+    real = socket_module.getaddrinfo
+
+    def fake(host, *args, **kw):
+        if host == "gcs-radio.invalid":
+            raise socket_module.gaierror(socket_module.EAI_NONAME, "Name or service not known")
+        return real(host, *args, **kw)
+
+    monkeypatch.setattr(socket_module, "getaddrinfo", fake)
+    r = invoke("upload", case1, "--connect", "udpout:gcs-radio.invalid:14550", "--discover-timeout", 0.5)
+    assert_exit(r, 2)
+    assert "cannot resolve the host name 'gcs-radio.invalid' (DNS: Name or service not known)" in r.stderr
+    assert "HEARTBEAT" not in r.stderr
+
+
+def test_upload_refuses_a_plan_file_swapped_in_from_another_uav(case1, tmp_path):
+    d = tmp_path / "plan"
+    shutil.copytree(case1, d)
+    shutil.copy(d / "uav1.plan", d / "uav2.plan")
+    r = invoke("upload", d, "--connect", "udpout:127.0.0.1:14550")
+    assert_exit(r, 2)
+    assert "uav2.plan: its home" in r.stderr and "is not uav2's" in r.stderr
+    assert "it is uav1's mission (copied over?)" in r.stderr

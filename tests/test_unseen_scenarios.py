@@ -222,7 +222,7 @@ def _plan_dir(tmp_path: Path, scenario, paths_m: dict[str, list[tuple[float, flo
         terrain=TerrainRecord(source="by hand", extent_m=(-5000.0, -5000.0, 5000.0, 5000.0), cell_m=100.0,
                               shape=(100, 100)),
         target=Target(east_m=float(end[0]), north_m=float(end[1]), lat_deg=float(tlat), lon_deg=float(tlon)),
-        d_safe_m=1250.0, terminal_radius_m=0.0, design_vector=[], summary={}, uavs=uavs,
+        d_safe_m=scenario.coordination.d_safe_m, dt_s=scenario.coordination.dt_s, terminal_radius_m=0.0, design_vector=[], summary={}, uavs=uavs,
         convergence={"best": [], "worst": []},
     )
     d = tmp_path / "plan"

@@ -48,6 +48,11 @@ class PlanDirError(InputError, ValueError):
 
 # ---------------------------------------------------------------- missions
 
+class WindError(InputError, ValueError):
+    """A wind the vehicle cannot fly in: an airspeed at or below the crosswind
+    of a leg (no crab angle holds the track), or a bad wind value."""
+
+
 class MissionError(InputError, ValueError):
     """A mission cannot be built as asked (a speed outside the vehicle's
     limits, an unknown profile, a damaged plan)."""
@@ -161,6 +166,11 @@ class FleetInputError(FleetError, InputError):
     item), not the link: exit code 2."""
 
 
+class PreflightError(InputError, ValueError):
+    """The vehicle's parameters say the mission would not fly as planned (a
+    speed outside its limits); names the vehicle, parameter, value and leg."""
+
+
 # ---------------------------------------------------------------- validate
 
 class ValidationInputError(InputError, ValueError):
@@ -182,6 +192,10 @@ class FlightLogError(ValidationInputError):
 
 class UavMissionWarning(UserWarning):
     """Root of every uavmission warning."""
+
+
+class PreflightWarning(UavMissionWarning):
+    """A vehicle parameter that may keep the mission from flying as planned (or could not be read)."""
 
 
 class InfeasiblePlanWarning(UavMissionWarning):

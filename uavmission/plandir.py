@@ -35,20 +35,28 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .atomic import write_files_atomically
 from .errors import PlanDirError
-from .flight import ramp_times_s
+from .flight import UniformWind, ramp_times_s
 from .frame import EnuFrame, GeoPoint
 from .scenario import Scenario
 
-__all__ = ["PLAN_SCHEMA", "MANIFEST_SCHEMA", "PlanDocument", "Manifest", "ManifestUav", "UavRecord", "Waypoint",
+__all__ = ["PLAN_SCHEMA", "MANIFEST_SCHEMA", "PlanDocument", "Manifest", "ManifestUav", "UavRecord", "Waypoint", "WindRecord",
            "load_plan_doc", "plan_json_text", "save_plan_doc", "UAV_NAME"]
 
 PLAN_SCHEMA = "uavmission.plan/1"
 MANIFEST_SCHEMA = "uavmission.missions/1"
 # UAV names become file names: letters, digits, '_', '.' and '-'.
-UAV_NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+UAV_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")  # never "." or ".."
 
 # Strict: a number in the file is a JSON number ("20" or true is damage, not 20 or 1).
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+# Positions a ground station and MAVLink can carry (float32 altitudes, int32 1e-7 degrees).
+Lat = Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False, strict=True)]
+Lon = Annotated[float, Field(ge=-180, le=180, allow_inf_nan=False, strict=True)]
+Alt = Annotated[float, Field(ge=-1000, le=100_000, allow_inf_nan=False, strict=True)]
+Enu = Annotated[float, Field(ge=-1e7, le=1e7, allow_inf_nan=False, strict=True)]
+Speed = Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False, strict=True)]
+Radius = Annotated[float, Field(ge=0, le=1e5, allow_inf_nan=False, strict=True)]
+Time = Annotated[float, Field(ge=0, le=1e7, allow_inf_nan=False, strict=True)]  # s since the common start
 Int = Annotated[int, Field(strict=True)]
 SysId = Annotated[int, Field(ge=1, le=255, strict=True)]
 
@@ -58,9 +66,9 @@ class _Model(BaseModel):
 
 
 class Origin(_Model):
-    lat_deg: Finite
-    lon_deg: Finite
-    alt_m: Finite
+    lat_deg: Lat
+    lon_deg: Lon
+    alt_m: Alt
 
 
 class FrameRecord(_Model):
@@ -81,10 +89,10 @@ class TerrainRecord(_Model):
 
 
 class Target(_Model):
-    east_m: Finite
-    north_m: Finite
-    lat_deg: Finite
-    lon_deg: Finite
+    east_m: Enu
+    north_m: Enu
+    lat_deg: Lat
+    lon_deg: Lon
 
 
 class ScenarioRecord(_Model):
@@ -98,13 +106,13 @@ class Waypoint(_Model):
 
     seq: Int
     kind: Literal["start", "waypoint", "target"]
-    east_m: Finite
-    north_m: Finite
-    lat_deg: Finite
-    lon_deg: Finite
-    alt_m: Finite
-    speed_m_s: Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
-    t_s: Finite
+    east_m: Enu
+    north_m: Enu
+    lat_deg: Lat
+    lon_deg: Lon
+    alt_m: Alt
+    speed_m_s: Speed
+    t_s: Time
 
 
 class UavRecord(_Model):
@@ -112,12 +120,12 @@ class UavRecord(_Model):
 
     name: str
     sysid: SysId
-    alt_m: Finite
-    home_alt_m: Finite = 0.0  # the ground (sea: 0) under the start point, AMSL
-    speed_min_m_s: Finite
-    speed_max_m_s: Finite
-    arrival_s: Finite
-    length_m: Finite
+    alt_m: Alt
+    home_alt_m: Alt = 0.0  # the ground (sea: 0) under the start point, AMSL
+    speed_min_m_s: Speed
+    speed_max_m_s: Speed
+    arrival_s: Time
+    length_m: Annotated[float, Field(ge=0, le=1e8, allow_inf_nan=False, strict=True)]
     approach_deg: Finite
     waypoints: Annotated[list[Waypoint], Field(min_length=2)]
 
@@ -180,16 +188,16 @@ class ProfileRecord(_Model):
     name: str
     autopilot: Literal["ardupilot", "px4"]
     speed_type: Int
-    speed_min_m_s: Finite
-    speed_max_m_s: Finite
-    acceptance_radius_m: Finite
-    loiter_radius_m: Finite
+    speed_min_m_s: Speed
+    speed_max_m_s: Speed
+    acceptance_radius_m: Radius
+    loiter_radius_m: Radius
 
 
 class Home(_Model):
-    lat_deg: Finite
-    lon_deg: Finite
-    alt_m: Finite | None = None
+    lat_deg: Lat
+    lon_deg: Lon
+    alt_m: Alt | None = None
 
 
 class ManifestUav(_Model):
@@ -203,10 +211,10 @@ class ManifestUav(_Model):
     files: dict[Literal["plan", "waypoints"], str]
     items: Annotated[int, Field(ge=1, strict=True)]
     start_seq: Annotated[int, Field(ge=0, strict=True)]
-    planned_start_s: Finite
-    planned_arrival_s: Finite
+    planned_start_s: Time
+    planned_arrival_s: Time
     home: Home
-    leg_speeds_m_s: list[Finite]
+    leg_speeds_m_s: list[Speed]
 
     @field_validator("files")
     @classmethod
@@ -245,8 +253,35 @@ class Manifest(_Model):
         return names
 
 
+class WindRecord(_Model):
+    """The wind a plan was made for (``wind`` of plan.json): one constant
+    vector over the area (``model`` "uniform"; a field may follow).
+    ``from_deg`` clockwise from true north, where it blows from (METAR);
+    ``east_m_s``/``north_m_s`` where it blows to (ENU)."""
+
+    model: Literal["uniform"] = "uniform"
+    speed_m_s: Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
+    from_deg: Annotated[float, Field(ge=0, le=360, allow_inf_nan=False, strict=True)]
+    east_m_s: Finite
+    north_m_s: Finite
+
+    @classmethod
+    def of(cls, speed_m_s: float, from_deg: float) -> "WindRecord":
+        w = UniformWind.from_metar(speed_m_s, from_deg)
+        return cls(speed_m_s=float(speed_m_s), from_deg=float(from_deg), east_m_s=round(w.east_m_s, 9),
+                   north_m_s=round(w.north_m_s, 9))
+
+    def uniform(self) -> UniformWind:
+        return UniformWind.from_metar(self.speed_m_s, self.from_deg)
+
+
 class PlanDocument(_Model):
-    """``plan.json``: what the planner decided, for every later stage."""
+    """``plan.json``: what the planner decided, for every later stage.
+
+    ``wind``: the wind the plan was made for (absent: calm air, as every
+    plan.json before it); filled from the resolved scenario's ``[wind]``
+    when not given.  With a wind the waypoints' ``speed_m_s`` are airspeeds
+    and ``t_s`` the times of the ground tracks in that wind."""
 
     schema_: Literal["uavmission.plan/1"] = Field(PLAN_SCHEMA, alias="schema")
     generator: str
@@ -254,20 +289,64 @@ class PlanDocument(_Model):
     frame: FrameRecord
     terrain: TerrainRecord
     target: Target
-    d_safe_m: Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
-    terminal_radius_m: Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
-    dt_s: Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)] = 1.0
+    # The scenario schema's ranges (scenario.CoordinationSpec).
+    d_safe_m: Annotated[float, Field(ge=1, le=1e5, allow_inf_nan=False, strict=True)]
+    terminal_radius_m: Annotated[float, Field(ge=0, le=1e5, allow_inf_nan=False, strict=True)]
+    dt_s: Annotated[float, Field(ge=0.001, le=60, allow_inf_nan=False, strict=True)] = 1.0
     design_vector: list[float]
     summary: dict[str, Any]  # informational (`uavmission plan --json`); no stage reads it
     uavs: Annotated[list[UavRecord], Field(min_length=1)]
     convergence: Convergence
     missions: Manifest | None = None
+    wind: WindRecord | None = None
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _wind_of_the_scenario(cls, raw: Any) -> Any:
+        if isinstance(raw, dict) and "wind" not in raw:
+            sc = raw.get("scenario")
+            res = sc.get("resolved") if isinstance(sc, dict) else None
+            w = res.get("wind") if isinstance(res, dict) else None
+            if isinstance(w, dict) and isinstance(w.get("speed_m_s"), (int, float)) and \
+                    isinstance(w.get("from_deg"), (int, float)):
+                try:
+                    raw = {**raw, "wind": WindRecord.of(float(w["speed_m_s"]), float(w["from_deg"])).model_dump()}
+                except ValueError:
+                    pass  # the scenario's own validation names the bad value
+        return raw
+
+    @property
+    def planned_wind(self) -> UniformWind | None:
+        """The wind the plan was made for, or None (calm air)."""
+        if self.wind is None or self.wind.speed_m_s == 0.0:
+            return None
+        return self.wind.uniform()
+
+    @model_validator(mode="after")
+    def _wind_agrees(self):
+        sw = self.scenario.resolved.wind
+        w = self.wind
+        # Recorded twice (the scenario's [wind] and the plan's): the copies must agree.
+        if w is not None and sw is not None and (w.speed_m_s, w.from_deg) != (sw.speed_m_s, sw.from_deg):
+            raise ValueError(f"wind = {w.speed_m_s:g} m/s from {w.from_deg:g} deg differs from scenario.resolved.wind "
+                             f"= {sw.speed_m_s:g} m/s from {sw.from_deg:g} deg")
+        if w is not None:
+            ref = UniformWind.from_metar(w.speed_m_s, w.from_deg)
+            if abs(ref.east_m_s - w.east_m_s) > 1e-6 or abs(ref.north_m_s - w.north_m_s) > 1e-6:
+                raise ValueError(f"wind: east_m_s = {w.east_m_s!r}, north_m_s = {w.north_m_s!r} are not "
+                                 f"{w.speed_m_s:g} m/s from {w.from_deg:g} deg ({ref.east_m_s:.6f}, {ref.north_m_s:.6f})")
+        return self
 
     @model_validator(mode="after")
     def _unique_uavs(self):
         _check_unique("uavs", self.uavs)
+        co = self.scenario.resolved.coordination
+        for key in ("d_safe_m", "dt_s"):  # recorded twice: the copies must agree
+            if getattr(self, key) != getattr(co, key):
+                raise ValueError(f"{key} = {getattr(self, key)!r} differs from scenario.resolved.coordination."
+                                 f"{key} = {getattr(co, key)!r}")
         if self.missions is not None:
             names = {u.name for u in self.uavs}
             for j, m in enumerate(self.missions.uavs):
@@ -293,9 +372,11 @@ class PlanDocument(_Model):
     def check_times(self, where: str = "plan.json", tol_s: float = 1e-3) -> None:
         """Re-time every UAV's waypoints with the flight model's ramp law and
         compare with the recorded ``t_s``: a hand-edited or damaged plan whose
-        times no longer follow from its points and speeds is refused."""
+        times no longer follow from its points and speeds is refused (in
+        the plan's wind: the speeds are airspeeds)."""
+        wind = self.planned_wind
         for j, u in enumerate(self.uavs):
-            _, _, sim = ramp_times_s(u.points_m, u.speeds_m_s)
+            _, _, sim = ramp_times_s(u.points_m, u.speeds_m_s, wind)
             t = u.t_s
             k = int(np.argmax(np.abs(sim - t)))
             if abs(sim[k] - t[k]) > tol_s:
@@ -382,6 +463,8 @@ def load_plan_doc(plan_dir: str | Path) -> PlanDocument:
         raise PlanDirError(f"{plan_dir}: no such plan directory (make one with `uavmission plan -o {plan_dir}`)")
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
+    except RecursionError:
+        raise PlanDirError(f"{path}: damaged, nested too deeply to be a plan.json") from None
     except FileNotFoundError:
         raise PlanDirError(f"{path}: missing; {plan_dir} is not a plan directory "
                            f"(make one with `uavmission plan -o {plan_dir}`)") from None
@@ -397,6 +480,8 @@ def load_plan_doc(plan_dir: str | Path) -> PlanDocument:
         return PlanDocument.model_validate(raw)
     except ValidationError as exc:
         raise PlanDirError(describe_error(str(path), exc)) from None
+    except RecursionError:
+        raise PlanDirError(f"{path}: damaged, nested too deeply to be a plan.json") from None
 
 
 def _finite_or_none(v: Any) -> Any:
@@ -413,6 +498,10 @@ def plan_json_text(doc: PlanDocument) -> str:
     """The text of ``plan.json`` (JSON has no inf/NaN: they are written as null)."""
     data = doc.model_dump(mode="python", by_alias=True)
     data["scenario"]["resolved"] = doc.scenario.resolved.model_dump(mode="json")
+    # Calm air writes no wind at all: a calm plan's file is the one it was before winds.
+    for d in (data, data["scenario"]["resolved"]):
+        if d.get("wind", 0) is None:
+            del d["wind"]
     return json.dumps(_finite_or_none(data), indent=2) + "\n"
 
 

@@ -104,7 +104,7 @@ class Constants(_Strict):
 class SyntheticTerrainSpec(_Strict):
     source: Literal["synthetic"]
     side_m: Real = Field(gt=0, le=2 * MAX_DISTANCE_M)
-    cells: Int = Field(ge=8, le=4096)
+    cells: Int = Field(ge=8, le=2048)  # the grid limit, terrain.MAX_GRID_CELLS
     domain: Interval = (-6.0, 6.0)
     sea_level: Real = Field(default=0.0, ge=-1e3, le=1e3, description="level of eq. (20)'s surface that is the sea")
     height_scale_m: Real = Field(default=100.0, gt=0, le=10_000)
@@ -176,7 +176,7 @@ class PathSpec(_Strict):
 
 
 class CoordinationSpec(_Strict):
-    d_safe_m: Real = Field(gt=0, le=1e5)
+    d_safe_m: Real = Field(ge=1.0, le=1e5)
     terminal_radius_m: Real | None = Field(default=None, ge=0, le=1e5)
     dt_s: Real = Field(default=1.0, ge=0.001, le=60)
     time_on_target: Bool = True  # re-time the legs after optimisation (refine.py)

@@ -294,6 +294,10 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     return (np.maximum(elev, 0.0).reshape(ny, nx), (~inside).reshape(ny, nx), nodata.reshape(ny, nx))
 
 
+#: Most cells a terrain grid may have (the synthetic one's ``cells`` is at most 2048 a side too).
+MAX_GRID_CELLS = 2048 * 2048
+
+
 def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
                     extent_m: tuple[float, float, float, float] | None = None,
                     outside: str = "obstacle", nodata: str = "sea") -> Terrain:
@@ -331,6 +335,12 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
     west, south, east, north = extent_m
     if not (east > west and north > south):
         raise TerrainError(f"{path}: the ENU extent {extent_m} is empty (is the ENU origin inside the DEM?)")
+    cells = ((east - west) / cell_m) * ((north - south) / cell_m)
+    if cells > MAX_GRID_CELLS:  # estimated before anything is allocated
+        raise TerrainError(
+            f"{path}: terrain.cell_m = {cell_m:g} m over the ENU extent {tuple(round(v) for v in extent_m)} gives "
+            f"{cells:.3g} grid cells; the limit is {MAX_GRID_CELLS:,} (2048 x 2048): raise terrain.cell_m or "
+            "give a smaller terrain.extent_m")
     nx = max(1, int(math.floor((east - west) / cell_m)))
     ny = max(1, int(math.floor((north - south) / cell_m)))
     elev, off, nod = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import os
 import signal
 import sys
@@ -86,6 +87,23 @@ def handle_errors(func):
                 signal.signal(signal.SIGTERM, previous)
 
     return wrapper
+
+
+class FiniteFloat(click.FloatRange):
+    """A float option that is finite and inside ``[min, max]``: NaN fails
+    every comparison, so ``click.FloatRange`` alone would let it through."""
+
+    name = "finite float"
+
+    def __init__(self, min: float | None = None, max: float = 1e6, *, min_open: bool = False,
+                 max_open: bool = False) -> None:
+        super().__init__(min=min, max=max, min_open=min_open, max_open=max_open)
+
+    def convert(self, value, param, ctx):
+        number = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number; allowed: {self._describe_range()}", param, ctx)
+        return super().convert(number, param, ctx)
 
 
 def output_options(*, json_help: str, quiet_help: str, verbose_help: str = "More log output (-vv for debug)."):

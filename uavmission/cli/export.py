@@ -7,7 +7,8 @@ from pathlib import Path
 
 import click
 
-from .common import handle_errors, output_options, setup_logging
+from ..scenario import MAX_SPEED_M_S
+from .common import FiniteFloat, handle_errors, output_options, setup_logging
 
 PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
 
@@ -22,15 +23,15 @@ PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
                    "(MAV_FRAME_GLOBAL).")
 @click.option("--end-action", type=click.Choice(["loiter", "rtl", "none"]), help="What each UAV does at the target.")
 @click.option("--takeoff/--no-takeoff", default=None, help="Start each mission with a NAV_TAKEOFF.")
-@click.option("--target-layer", "target_layer_m", type=click.FloatRange(0, 500),
+@click.option("--target-layer", "target_layer_m", type=FiniteFloat(0, 500),
               help="Altitude step (m) between UAVs at the target.")
-@click.option("--speed-min", "speed_min_m_s", type=click.FloatRange(min=0, min_open=True),
+@click.option("--speed-min", "speed_min_m_s", type=FiniteFloat(0, MAX_SPEED_M_S, min_open=True),
               help="The vehicle's minimum speed (m/s) if not the firmware default.")
-@click.option("--speed-max", "speed_max_m_s", type=click.FloatRange(min=0, min_open=True),
+@click.option("--speed-max", "speed_max_m_s", type=FiniteFloat(0, MAX_SPEED_M_S, min_open=True),
               help="The vehicle's maximum speed (m/s) if not the firmware default.")
-@click.option("--acceptance-radius", "acceptance_radius_m", type=click.FloatRange(min=0, min_open=True),
+@click.option("--acceptance-radius", "acceptance_radius_m", type=FiniteFloat(0, 10_000, min_open=True),
               help="Waypoint acceptance radius (m).")
-@click.option("--loiter-radius", "loiter_radius_m", type=click.FloatRange(min=0), help="Loiter radius (m).")
+@click.option("--loiter-radius", "loiter_radius_m", type=FiniteFloat(0, 100_000), help="Loiter radius (m).")
 @click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path),
               help="Output directory [default: PLAN_DIR].")
 @output_options(json_help="Print the manifest as JSON.", quiet_help="Only errors.", verbose_help="More log output.")

@@ -21,14 +21,17 @@ def cli() -> None:
 
 
 def _register() -> None:
+    from .coordinate import coordinate_cmd
     from .download import download_cmd
     from .export import export_cmd
     from .plan import plan_cmd
+    from .preflight import preflight_cmd
     from .start import start_cmd
     from .upload import upload_cmd
     from .validate import validate_cmd
 
-    for cmd in (plan_cmd, export_cmd, upload_cmd, download_cmd, start_cmd, validate_cmd):
+    for cmd in (plan_cmd, export_cmd, upload_cmd, download_cmd, start_cmd, validate_cmd, preflight_cmd,
+                coordinate_cmd):
         cli.add_command(cmd)
 
 _register()

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from .common import handle_errors, output_options, setup_logging
-from .upload import link_options, make_timing, parse_link_args
+from .upload import finite_option, link_options, make_timing, parse_link_args
 
 
 @click.command("start")
@@ -19,18 +19,31 @@ from .upload import link_options, make_timing, parse_link_args
 @click.option("--verify/--no-verify", default=True, show_default=True,
               help="Download each vehicle's mission first and refuse to start if it is not the planned one.")
 @click.option("--lead", "lead_s", type=click.FloatRange(min=0.0, max=10.0), default=0.2, show_default=True,
+              callback=finite_option,
               help="Seconds between the last vehicle being ready and the common start instant.")
+@click.option("--takeoff-timeout", "takeoff_timeout_s", type=click.FloatRange(min=1.0, max=600), default=120.0,
+              show_default=True, callback=finite_option,
+              help="Seconds a vehicle on the ground may take to take off and hold.")
+@click.option("--confirm-timeout", "confirm_timeout_s", type=click.FloatRange(min=0.5, max=60), default=5.0,
+              show_default=True, callback=finite_option,
+              help="Seconds after the start for each vehicle's HEARTBEAT to show AUTO/Mission.")
 @output_options(json_help="Print the result as JSON on stdout instead of the table.", quiet_help="Only errors.")
 @handle_errors
 def start_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries, attempts, discover_timeout_s,
-              source_system, only, verify, lead_s, as_json, verbose, quiet):
-    """Set every vehicle of PLAN_DIR to its first coordinated item
-    (MISSION_SET_CURRENT) and start them all at the same instant
-    (MAV_CMD_MISSION_START); report each acknowledgement and the skew.
-    No vehicle is started unless all are ready.  Arming and takeoff are
-    not done here."""
+              source_system, only, verify, lead_s, takeoff_timeout_s, confirm_timeout_s, as_json, verbose, quiet):
+    """Start every vehicle of PLAN_DIR on its first coordinated leg at the
+    same instant, as its firmware expects: each vehicle's mode, armed and
+    landed state is read from its HEARTBEAT first; a vehicle in the air is
+    set to its first coordinated item and sent MAV_CMD_MISSION_START at the
+    instant; one already in AUTO/Mission is only set to that item, at the
+    instant (earlier it would leave at once); one on the ground with a
+    NAV_TAKEOFF takes off and holds first.  No vehicle takes off or starts
+    unless all are ready.  Afterwards every vehicle's HEARTBEAT must show
+    AUTO/Mission; each acknowledgement and the skew are reported.  Exit 1
+    names any vehicle that did not start."""
     from ..errors import FleetError
-    from ..link.fleet import load_plan_missions, start_fleet
+    from ..link.fleet import load_plan_missions
+    from ..link.start import start_fleet
     from ..link.transport import LinkGroup
 
     setup_logging(verbose, quiet)
@@ -39,7 +52,7 @@ def start_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries
     missions = load_plan_missions(plan_dir, only=only)
     with LinkGroup.open(endpoints, signing=key, source_system=source_system) as group:
         result = start_fleet(group, missions, timing=timing, discover_timeout_s=discover_timeout_s, verify=verify,
-                             lead_s=lead_s)
+                             lead_s=lead_s, takeoff_timeout_s=takeoff_timeout_s, confirm_timeout_s=confirm_timeout_s)
     if as_json:
         click.echo(json.dumps({"plan_dir": str(plan_dir), "ok": result.ok, "commanded": result.commanded,
                                "sent_skew_ms": _r(result.sent_skew_ms), "ack_skew_ms": _r(result.ack_skew_ms),
@@ -59,16 +72,18 @@ def _r(v):
 
 
 def start_table(result) -> str:
-    lines = [f"{'uav':<12}{'sysid':>6}{'item':>6}  {'ack':<22}{'sent_ms':>9}{'ack_ms':>9}{'tries':>7}"]
+    lines = [f"{'uav':<10}{'sysid':>6}{'item':>5}  {'before':<24}{'sent':<32}{'ack':<14}{'ack_ms':>8}  mode after"]
     for r in result.rows:
         ack = r.result or ("not ready" if not r.ready else ("no answer" if result.commanded else "not started"))
-        sent = "-" if r.sent_ms is None else f"{r.sent_ms:.2f}"
         acked = "-" if r.ack_ms is None else f"{r.ack_ms:.2f}"
-        lines.append(f"{r.uav:<12}{r.sysid:>6}{r.start_seq:>6}  {ack:<22}{sent:>9}{acked:>9}{r.attempts:>7}")
+        before = f"{r.mode_before or '-'} ({r.case or '-'})"
+        lines.append(f"{r.uav:<10}{r.sysid:>6}{r.start_seq:>5}  {before:<24}{r.release or '-':<32}{ack:<14}"
+                     f"{acked:>8}  {r.mode_after or '-'}")
     lines.append("")
     if result.commanded:
-        lines.append(f"MAV_CMD_MISSION_START sent to {len(result.rows)} vehicles within "
-                     f"{result.sent_skew_ms:.2f} ms; acknowledged within "
+        sent = " / ".join(dict.fromkeys(r.release for r in result.rows if r.release))
+        lines.append(f"{sent} sent to {len(result.rows)} vehicles within {result.sent_skew_ms:.2f} ms; "
+                     f"{sum(r.started for r in result.rows)} started; start skew (acknowledgements) "
                      + (f"{result.ack_skew_ms:.2f} ms" if result.ack_skew_ms is not None else "- (no answer)"))
     else:
         lines.append("not started: not every vehicle was ready")

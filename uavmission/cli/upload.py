@@ -15,6 +15,16 @@ import click
 from .common import handle_errors, output_options, setup_logging
 
 
+def finite_option(ctx, param, value):
+    """A numeric option must be a finite number (click's ranges let NaN through: every comparison
+    with NaN is false), so `--discover-timeout nan` is refused, not waited on for ever."""
+    import math
+
+    if value is not None and isinstance(value, float) and not math.isfinite(value):
+        raise click.BadParameter(f"{value!r} is not a finite number", ctx=ctx, param=param)
+    return value
+
+
 def link_options(func):
     """``--connect``, ``--signing-key`` and the protocol timing options."""
     opts = [
@@ -25,16 +35,19 @@ def link_options(func):
                      help="MAVLink 2 signing: a one-word ASCII passphrase (hashed as MAVProxy's `signing "
                           "setup` does) or 64 hex digits [env UAVMISSION_SIGNING_KEY]."),
         click.option("--timeout", "timeout_s", type=click.FloatRange(min=0.01, max=600), default=1.5,
-                     show_default=True, help="Seconds to wait for a reply to MISSION_COUNT, MISSION_REQUEST_LIST "
-                                             "or a command before resending."),
+                     show_default=True, callback=finite_option,
+                     help="Seconds to wait for a reply to MISSION_COUNT, MISSION_REQUEST_LIST or a command "
+                          "before resending."),
         click.option("--item-timeout", "item_timeout_s", type=click.FloatRange(min=0.01, max=600), default=0.25,
-                     show_default=True, help="Seconds to wait for a mission item before asking again."),
+                     show_default=True, callback=finite_option,
+                     help="Seconds to wait for a mission item before asking again."),
         click.option("--retries", type=click.IntRange(0, 100), default=5, show_default=True,
                      help="Resends without an answer before a transfer gives up."),
         click.option("--attempts", type=click.IntRange(1, 20), default=3, show_default=True,
                      help="Whole transfers tried before a vehicle counts as failed."),
         click.option("--discover-timeout", "discover_timeout_s", type=click.FloatRange(min=0.1, max=600),
-                     default=5.0, show_default=True, help="Seconds to wait for a vehicle's first HEARTBEAT."),
+                     default=5.0, show_default=True, callback=finite_option,
+                     help="Seconds to wait for a vehicle's first HEARTBEAT."),
         click.option("--source-system", type=click.IntRange(1, 255), default=255, show_default=True,
                      help="This ground station's MAVLink system id."),
     ]
@@ -86,6 +99,18 @@ class ProgressBars:
             bar.close()
 
 
+def report_preflight(result) -> None:
+    """Log the preflight's warnings; raise :class:`PreflightError` (exit 2) naming every refusal."""
+    import logging
+
+    from ..errors import PreflightError
+
+    for f in result.warnings:
+        logging.getLogger("uavmission.cli.preflight").warning("preflight: %s", f.text)
+    if result.refusals:
+        raise PreflightError("preflight refused the mission: " + "; ".join(f.text for f in result.refusals))
+
+
 def signing_summary(links) -> dict | None:
     stats = [(link.name, link.signing_stats()) for link in links]
     if not any(s for _, s in stats):
@@ -104,10 +129,15 @@ def signing_summary(links) -> dict | None:
               help="The MAVLink implementation to upload with (mavsdk needs the optional extra: "
                    "pip install 'uavmission[mavsdk]').")
 @click.option("--clear", is_flag=True, help="Clear each vehicle's mission (MISSION_CLEAR_ALL) before the upload.")
+@click.option("--fence/--no-fence", default=True, show_default=True,
+              help="Upload each .plan's geofence (MAV_MISSION_TYPE_FENCE) too, and verify it (ArduPilot and PX4).")
+@click.option("--preflight/--no-preflight", default=True, show_default=True,
+              help="Check the vehicles' speed limits and radii first, as `uavmission preflight` does (pymavlink "
+                   "backend); a refusal stops the upload before anything is sent.")
 @output_options(json_help="Print the result as JSON on stdout instead of the table.", quiet_help="No progress bars, only errors.")
 @handle_errors
 def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries, attempts, discover_timeout_s,
-               source_system, only, backend, clear, as_json, verbose, quiet):
+               source_system, only, backend, clear, fence, preflight, as_json, verbose, quiet):
     """Upload the missions of PLAN_DIR (made by `uavmission plan` or
     `uavmission export`) to the vehicles with the UAVs' system ids, all at
     once, and verify each by downloading it back.  Exit code 0 only if every
@@ -138,8 +168,13 @@ def upload_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retrie
                                          source_system=source_system)
         else:
             with LinkGroup.open(endpoints, signing=key, source_system=source_system) as group:
+                if preflight:
+                    from ..link.preflight import preflight_fleet
+
+                    report_preflight(preflight_fleet(group, missions, timing=timing,
+                                                     discover_timeout_s=discover_timeout_s))
                 result = upload_fleet(group, missions, timing=timing, clear=clear,
-                                      discover_timeout_s=discover_timeout_s, progress=bars)
+                                      discover_timeout_s=discover_timeout_s, progress=bars, fence=fence)
                 signing = signing_summary(group.links)
     finally:
         bars.close()

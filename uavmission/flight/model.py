@@ -20,11 +20,14 @@ seconds, then holds ``v_cruise[k]``.  Two speed laws fill these in:
   flight that reaches every waypoint at the same time (leg length / leg
   duration, what the missions command).
 
-Ground speed: speeds are airspeeds flown in calm air unless a
-:class:`UniformWind` is given to :meth:`Flight.constant`, which then gives
-each leg's ground speed along its track (:func:`ground_speed_m_s`); the
-turn model (:mod:`uavmission.flight.turns`) integrates the same legs with a
-turn-rate limit.
+Ground speed: speeds are airspeeds, flown in calm air unless a
+:class:`~.wind.UniformWind` is given (:mod:`.wind`): then the ramp law's
+ground speed ramps along each leg between the ground speeds its end
+airspeeds give on the leg's track, and the constant law flies each leg at
+the ground speed of its airspeed (crabbing into the crosswind).  Calm air
+takes exactly the calm-air arithmetic (bit for bit).  The turn model
+(:mod:`uavmission.flight.turns`) integrates the same legs with a turn-rate
+limit.
 """
 
 from __future__ import annotations
@@ -33,8 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .wind import UniformWind, as_wind, check_airspeeds, ground_speed_m_s
+
 __all__ = ["UniformWind", "Flight", "leg_lengths_m", "ramp_durations_s", "ramp_times_s", "ground_speed_m_s",
-           "mean_leg_speeds"]
+           "mean_leg_speeds", "ramp_ground_speeds_m_s"]
 
 
 def leg_lengths_m(waypoints_m: np.ndarray) -> np.ndarray:
@@ -51,12 +56,35 @@ def ramp_durations_s(length_m: np.ndarray, speeds_m_s: np.ndarray) -> np.ndarray
     return 2.0 * np.asarray(length_m, dtype=float) / (v[..., :-1] + v[..., 1:])
 
 
-def ramp_times_s(waypoints_m: np.ndarray, speeds_m_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ramp_ground_speeds_m_s(waypoints_m: np.ndarray, speeds_m_s: np.ndarray, wind: UniformWind,
+                           who: str = "path") -> tuple[np.ndarray, np.ndarray]:
+    """The ramp law in wind: waypoint airspeeds ``(..., n_wp)`` on paths
+    ``(..., n_wp, 2)`` → the ground speeds at the start and at the end of each
+    leg ``(..., n_leg)``, each on that leg's track (the ground speed jumps at a
+    waypoint where the track turns; the airspeed does not).  A
+    :class:`~uavmission.errors.WindError` when an airspeed cannot hold a track."""
+    v = np.asarray(speeds_m_s, dtype=float)
+    along, cross = wind.leg_components(waypoints_m)
+    g_in = check_airspeeds(who, v[..., :-1].ravel(), along.ravel(), cross.ravel(), wind).reshape(along.shape)
+    g_out = check_airspeeds(who, v[..., 1:].ravel(), along.ravel(), cross.ravel(), wind).reshape(along.shape)
+    return g_in, g_out
+
+
+def ramp_times_s(waypoints_m: np.ndarray, speeds_m_s: np.ndarray,
+                 wind: UniformWind | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ramp-law timing of paths ``(..., n_wp, 2)`` with waypoint speeds
     ``(..., n_wp)``: leg lengths and durations ``(..., n_leg)`` and the time
-    at every waypoint ``(..., n_wp)`` (launch at 0)."""
+    at every waypoint ``(..., n_wp)`` (launch at 0).  With ``wind`` the
+    speeds are airspeeds and each leg's ground speed ramps linearly in time
+    between those its end airspeeds give on its track
+    (:func:`ramp_ground_speeds_m_s`): ``T = 2 L / (gs_a + gs_b)``."""
     L = leg_lengths_m(waypoints_m)
-    T = ramp_durations_s(L, speeds_m_s)
+    wind = as_wind(wind)
+    if wind is None:
+        T = ramp_durations_s(L, speeds_m_s)
+    else:
+        g_in, g_out = ramp_ground_speeds_m_s(waypoints_m, speeds_m_s, wind)
+        T = 2.0 * L / (g_in + g_out)
     t = np.concatenate([np.zeros(T.shape[:-1] + (1,)), np.cumsum(T, axis=-1)], axis=-1)
     return L, T, t
 
@@ -68,29 +96,6 @@ def mean_leg_speeds(waypoints_m: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarra
     L = leg_lengths_m(waypoints_m)
     T = np.diff(np.asarray(t_s, dtype=float))
     return L, T, L / T
-
-
-@dataclass(frozen=True)
-class UniformWind:
-    """A wind blowing *towards* ``(east_m_s, north_m_s)``, the same everywhere."""
-
-    east_m_s: float = 0.0
-    north_m_s: float = 0.0
-
-
-def ground_speed_m_s(airspeed_m_s: np.ndarray, track_rad: np.ndarray, wind: UniformWind | None) -> np.ndarray:
-    """Ground speed along a track (direction ``track_rad``, CCW from east) at
-    ``airspeed_m_s``: the heading crabs into the crosswind, so
-    ``gs = sqrt(v² − w_cross²) + w_along``; calm air (``wind`` None) keeps the
-    airspeed.  NaN where the crosswind is not below the airspeed."""
-    v = np.asarray(airspeed_m_s, dtype=float)
-    if wind is None:
-        return v
-    ue, un = np.cos(track_rad), np.sin(track_rad)
-    along = wind.east_m_s * ue + wind.north_m_s * un
-    cross = -wind.east_m_s * un + wind.north_m_s * ue
-    with np.errstate(invalid="ignore"):
-        return np.where(np.abs(cross) < v, np.sqrt(v * v - cross * cross) + along, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,12 +133,25 @@ class Flight:
     # ------------------------------------------------------------ speed laws
     @classmethod
     def ramp(cls, waypoints_m: np.ndarray, speeds_m_s: np.ndarray, *, alt_m: np.ndarray | None = None,
-             timing: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> "Flight":
+             timing: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+             wind: UniformWind | None = None) -> "Flight":
         """The paper's law: ``speeds_m_s (n_wp,)`` at the waypoints, linear in
         time along each leg.  ``timing``: ``(lengths, durations, t_s)`` of
-        :func:`ramp_times_s` when already computed."""
+        :func:`ramp_times_s` when already computed.  With ``wind`` the speeds
+        are airspeeds and the ground speed ramps along each leg between the
+        ground speeds of its end airspeeds (:func:`ramp_ground_speeds_m_s`)."""
         wp = np.asarray(waypoints_m, dtype=float)
         v = np.asarray(speeds_m_s, dtype=float)
+        wind = as_wind(wind)
+        if wind is not None:
+            g_in, g_out = ramp_ground_speeds_m_s(wp, v, wind)
+            L = leg_lengths_m(wp)
+            T = 2.0 * L / (g_in + g_out)
+            t = np.concatenate([[0.0], np.cumsum(T)])
+            ok = T > 0
+            acc = np.where(ok, (g_out - g_in) / np.where(ok, T, 1.0), 0.0)
+            return cls(wp, t, L, T, g_in, acc, np.full(L.shape, np.inf), g_out, float(g_out[-1]),
+                       None if alt_m is None else np.asarray(alt_m, dtype=float))
         L, T, t = ramp_times_s(wp, v) if timing is None else timing
         ok = T > 0
         acc = np.where(ok, (v[1:] - v[:-1]) / np.where(ok, T, 1.0), 0.0)
@@ -143,15 +161,19 @@ class Flight:
     @classmethod
     def constant(cls, waypoints_m: np.ndarray, leg_speeds_m_s: np.ndarray, *, v_start_m_s: float | None = None,
                  accel_limit_m_s2: float | None = None, wind: UniformWind | None = None,
-                 alt_m: np.ndarray | None = None) -> "Flight":
+                 alt_m: np.ndarray | None = None, who: str = "flight") -> "Flight":
         """The missions' law: leg ``k`` at ``leg_speeds_m_s[k]`` (an airspeed;
-        the ground speed along the leg with ``wind``), entered at
+        the ground speed along the leg with ``wind``; ``who`` names the flight
+        in a :class:`~uavmission.errors.WindError`), entered at
         ``accel_limit_m_s2`` (None: at once) from the speed in force
         (``v_start_m_s`` at launch, default the first leg's)."""
         wp = np.asarray(waypoints_m, dtype=float)
         L = leg_lengths_m(wp)
-        d = np.diff(wp, axis=0)
-        vc_all = ground_speed_m_s(np.asarray(leg_speeds_m_s, dtype=float), np.arctan2(d[:, 1], d[:, 0]), wind)
+        wind = as_wind(wind)
+        if wind is None:
+            vc_all = np.asarray(leg_speeds_m_s, dtype=float)
+        else:  # airspeeds: the ground speed on each leg's track, or a WindError naming the leg
+            vc_all = check_airspeeds(who, np.asarray(leg_speeds_m_s, dtype=float), *wind.leg_components(wp), wind)
         a_lim = np.inf if accel_limit_m_s2 is None else float(accel_limit_m_s2)
         v = float(vc_all[0]) if v_start_m_s is None else float(v_start_m_s)
         n = L.size

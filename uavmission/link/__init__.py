@@ -10,8 +10,13 @@
 * :mod:`~uavmission.link.mission_protocol` — the mission protocol (upload,
   download, clear) with the specification's timeouts and retries.
 * :mod:`~uavmission.link.signing` — MAVLink 2 signing keys and counters.
-* :mod:`~uavmission.link.fleet` — every vehicle at once: upload + verify,
-  coordinated start.
+* :mod:`~uavmission.link.fleet` — every vehicle at once: upload + verify;
+  :mod:`~uavmission.link.verify` — verification under each firmware's
+  storage rules.
+* :mod:`~uavmission.link.commands`, :mod:`~uavmission.link.modes` — commands,
+  modes and what a vehicle's HEARTBEAT says; :mod:`~uavmission.link.start` —
+  the coordinated start; :mod:`~uavmission.link.preflight` — the parameters
+  that decide whether the mission flies as planned.
 * :mod:`~uavmission.link.mavsdk_backend` — the same upload through MAVSDK's
   MissionRaw (``--backend mavsdk``).
 """
@@ -19,7 +24,8 @@
 from ..errors import (AckLost, CommandRejected, ConnectionStringError, FleetError, LinkError, LinkTimeout,  # noqa: F401
                      MissionProtocolError, MissionTransferError, SelectionError, SerialDeviceError, SigningKeyError,
                      TimingError, VehicleNotFound, VerificationError)
-from .fleet import FleetResult, StartResult, UavMission, load_plan_missions, start_fleet, upload_fleet  # noqa: F401
+from .fleet import FleetResult, UavMission, load_plan_missions, upload_fleet  # noqa: F401
+from .start import StartResult, start_fleet  # noqa: F401
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission  # noqa: F401
 from .signing import SigningKey, parse_signing_key, passphrase_to_key  # noqa: F401
 from .endpoints import Endpoint, parse_connection  # noqa: F401

@@ -1,75 +1,44 @@
-"""The whole team at once: upload and verify, and the coordinated start.
+"""The whole team at once: the plan's missions, and upload + verify.
 
 :func:`load_plan_missions` reads the ``missions`` manifest of a plan
 directory's ``plan.json`` and each UAV's mission file (the ``.plan``, else
-the ``.waypoints``): what is uploaded is what the files say.
+the ``.waypoints``): what is uploaded is what the files say.  A file whose
+home is another UAV's (a file copied over from another UAV) is refused.
 
 :func:`upload_fleet` uploads every UAV's mission to the vehicle with its
 system id, all vehicles concurrently (a thread each; they may share one link
 or use several), then downloads each mission back and compares it item by
-item with :func:`uavmission.mission.first_difference` (ArduPilot's home at
+item under the storage rules of the vehicle's firmware
+(:func:`uavmission.link.verify.stored_difference`; ArduPilot's home at
 sequence 0 excepted: the vehicle overwrites it).  A vehicle's failure is its
 own row of the result; it does not stop or hide the others.
 
-:func:`start_fleet` starts the coordinated legs together.  First, for every
-vehicle (concurrently): the mission on board is downloaded and compared with
-the plan (unless ``verify=False``) and the current item is set to the UAV's
-first coordinated item (``start_seq`` in the manifest: the first leg's
-DO_CHANGE_SPEED).  Only when every vehicle is ready is any of them started:
-at one instant, one thread per vehicle sends MAV_CMD_MISSION_START, and each
-vehicle's COMMAND_ACK is reported with the skew between the sends and
-between the acknowledgements.
-
-Commands, by autopilot:
-
-* **Setting the current item** — the MISSION_SET_CURRENT message (seq =
-  ``start_seq``), confirmed by the MISSION_CURRENT the vehicle broadcasts
-  (ArduPilot and PX4 both still accept it; it is what MAVSDK's autopilot
-  side implements).  If no MISSION_CURRENT confirms it, the command
-  MAV_CMD_DO_SET_MISSION_CURRENT (224, param1 = ``start_seq``), which
-  supersedes the message (ArduPilot 4.4+, PX4 1.14+), is sent and its
-  COMMAND_ACK awaited.
-* **Starting** — MAV_CMD_MISSION_START (300) in COMMAND_LONG.
-  ArduPilot: param1 = param2 = 0 (ArduPilot denies any other first/last
-  item); it switches to AUTO and resumes the mission at the current item set
-  above (with ``MIS_RESTART`` = 0, its default).  The vehicle must be armed
-  (and a copter airborne, or its mission begin with a takeoff) beforehand.
-  PX4: param1 = ``start_seq`` (first item), param2 = the last item; PX4
-  switches to Mission mode at that item and arms the vehicle if it can.
-  Vehicles reporting another autopilot (e.g. MAVSDK's generic autopilot) are
-  sent what the manifest's ``autopilot`` asks for.
-
-``start`` does not arm or take off; it is meant for vehicles waiting in the
-air (loitering) or armed on the ground with a takeoff in their mission.
+The coordinated start is :mod:`uavmission.link.start`.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import (
-    AckLost, CommandRejected, InputError, LinkTimeout, PlanDirError, SelectionError, UavMissionError,
-    VerificationError,
-)
-from ..mavenums import (MAV_CMD_DO_SET_MISSION_CURRENT, MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED,
-                        MAV_RESULT_IN_PROGRESS, enum_name)
+from ..errors import AckLost, InputError, PlanDirError, SelectionError, UavMissionError, VerificationError
+from ..mavenums import MAV_MISSION_TYPE_FENCE
 from ..missions.formats import read_mission_file
 from ..plandir import load_plan_doc
-from ..missions.items import MissionItem, first_difference
+from ..missions.items import MissionItem, command_name, wire_problem
 from .mission_protocol import ProtocolTiming, clear_mission, download_mission, upload_mission
-from .transport import LinkGroup, Match, Vehicle
+from .transport import LinkGroup, Vehicle
+from .verify import fence_difference, firmware_of, stored_difference
 
 log = logging.getLogger(__name__)
 
 DISCOVER_TIMEOUT_S = 5.0
-# How long a command may stay MAV_RESULT_IN_PROGRESS before it counts as unanswered.
-COMMAND_IN_PROGRESS_LIMIT_S = 30.0
+# How far (metres, about 1e-5 deg) a mission file's home may lie from the manifest's before it is another UAV's.
+HOME_MATCH_DEG = 1e-5
 
 # progress(uav, stage, done, total); stage is "upload", "verify" or "clear"
 FleetProgress = Callable[[str, str, int, int], None]
@@ -86,6 +55,8 @@ class UavMission:
     items: tuple[MissionItem, ...]
     start_seq: int
     file: Path
+    home: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m AMSL (the manifest's)
+    fence: tuple[MissionItem, ...] = ()  # the .plan's geofence as MAV_MISSION_TYPE_FENCE items
 
     @property
     def home_at_seq0(self) -> bool:
@@ -111,7 +82,15 @@ def load_plan_missions(plan_dir: str | Path, *, only: Sequence[str] | None = Non
         if u.start_seq >= len(mf.items):
             raise PlanDirError(f"{where}: missions.uavs[{j}] ({u.name}): start_seq = {u.start_seq!r}; allowed is an "
                                f"item 0..{len(mf.items) - 1}")
-        out.append(UavMission(u.name, u.sysid, u.autopilot, u.profile, mf.items, u.start_seq, plan_dir / fname))
+        for it in mf.items:
+            problem = wire_problem(it)
+            if problem is not None:
+                raise PlanDirError(f"{plan_dir / fname}: item {it.seq} ({command_name(it.command)}): {problem}; "
+                                   f"it cannot be sent over MAVLink")
+        home = _manifest_home(u)
+        _check_home(plan_dir / fname, u.name, mf, home, [(o.name, _manifest_home(o)) for o in man.uavs])
+        out.append(UavMission(u.name, u.sysid, u.autopilot, u.profile, mf.items, u.start_seq, plan_dir / fname,
+                              home, mf.fence))
     if only:
         wanted = [w.strip() for o in only for w in str(o).split(",") if w.strip()]
         known = {m.name: m for m in out} | {str(m.sysid): m for m in out}
@@ -122,6 +101,25 @@ def load_plan_missions(plan_dir: str | Path, *, only: Sequence[str] | None = Non
         keep = {known[w].name for w in wanted}
         out = [m for m in out if m.name in keep]
     return out
+
+
+def _manifest_home(u) -> tuple[float, float, float] | None:
+    h = u.home
+    return float(h.lat_deg), float(h.lon_deg), float(h.alt_m if h.alt_m is not None else 0.0)
+
+
+def _check_home(path: Path, name: str, mf, home, homes) -> None:
+    """A mission file swapped in from another UAV: its home is not this UAV's."""
+    if home is None or mf.home is None:
+        return
+    if abs(mf.home[0] - home[0]) <= HOME_MATCH_DEG and abs(mf.home[1] - home[1]) <= HOME_MATCH_DEG:
+        return
+    other = next((n for n, h in homes if h is not None and n != name and abs(mf.home[0] - h[0]) <= HOME_MATCH_DEG
+                  and abs(mf.home[1] - h[1]) <= HOME_MATCH_DEG), None)
+    whose = f"it is {other}'s mission (copied over?)" if other else "it is not this UAV's mission"
+    raise PlanDirError(f"{path}: its home {mf.home[0]:.7f}, {mf.home[1]:.7f} is not {name}'s "
+                       f"{home[0]:.7f}, {home[1]:.7f} in plan.json: {whose}; re-run `uavmission export "
+                       f"{path.parent}`")
 
 
 # ------------------------------------------------------------------ upload
@@ -140,11 +138,13 @@ class VehicleResult:
     resends: int = 0
     note: str | None = None
     bad_input: bool = False  # the failure was bad input (e.g. a mission item), not the link
+    fence_items: int = 0  # geofence items uploaded and verified
 
     def as_dict(self) -> dict[str, Any]:
         return {"uav": self.uav, "sysid": self.sysid, "items": self.items,
                 "time_s": None if self.time_s is None else round(self.time_s, 3), "verified": self.verified,
-                "error": self.error, "link": self.link, "resends": self.resends, "note": self.note}
+                "error": self.error, "link": self.link, "resends": self.resends, "note": self.note,
+                "fence_items": self.fence_items}
 
 
 @dataclass(frozen=True)
@@ -170,7 +170,22 @@ def verify_mission(vehicle: Vehicle, m: UavMission, *, timing: ProtocolTiming,
     with the planned one (None if they are the same)."""
     got, _ = download_mission(vehicle, timing=timing, progress=progress)
     skip0 = m.home_at_seq0 or vehicle.info.autopilot == 3
-    return got, first_difference(m.items, got, skip_seq0=skip0)
+    firmware = firmware_of(vehicle.info.autopilot, vehicle.info.mav_type)
+    return got, stored_difference(m.items, got, firmware, skip_seq0=skip0)
+
+
+def upload_fence(vehicle: Vehicle, m: UavMission, *, timing: ProtocolTiming) -> int:
+    """Upload the UAV's geofence (MAV_MISSION_TYPE_FENCE) and verify it by download; the items sent."""
+    try:
+        upload_mission(vehicle, m.fence, timing=timing, mission_type=MAV_MISSION_TYPE_FENCE)
+    except AckLost as exc:
+        log.warning("%s: %s; downloading the geofence to see whether it landed", m.name, exc)
+    got, _ = download_mission(vehicle, timing=timing, mission_type=MAV_MISSION_TYPE_FENCE)
+    diff = fence_difference(m.fence, got)
+    if diff is not None:
+        raise VerificationError(f"vehicle {m.sysid} ({m.name}): the geofence downloaded back differs from "
+                                f"{m.file.name}'s: {diff}", sysid=m.sysid)
+    return len(m.fence)
 
 
 def _check_autopilot(vehicle: Vehicle, m: UavMission) -> None:
@@ -181,7 +196,8 @@ def _check_autopilot(vehicle: Vehicle, m: UavMission) -> None:
 
 
 def upload_one(group: LinkGroup, m: UavMission, *, timing: ProtocolTiming = ProtocolTiming(), clear: bool = False,
-               discover_timeout_s: float = DISCOVER_TIMEOUT_S, progress: FleetProgress | None = None) -> VehicleResult:
+               discover_timeout_s: float = DISCOVER_TIMEOUT_S, progress: FleetProgress | None = None,
+               fence: bool = True) -> VehicleResult:
     """Upload and verify one UAV's mission; failures become the row's error."""
     t0 = time.monotonic()
     vehicle = None
@@ -214,8 +230,15 @@ def upload_one(group: LinkGroup, m: UavMission, *, timing: ProtocolTiming = Prot
                                         f"{m.file.name}{what}: {diff}", sysid=m.sysid)
             log.warning("%s: the upload did not land (%s); starting it again (attempt %d of %d)", m.name, diff,
                         attempt + 1, timing.attempts)
+        fenced = 0
+        if fence and m.fence:
+            if firmware_of(vehicle.info.autopilot, vehicle.info.mav_type) == "exact":
+                log.info("%s: geofence not uploaded: vehicle %d reports %s, not ArduPilot or PX4", m.name,
+                         m.sysid, vehicle.info.autopilot_name)
+            else:
+                fenced = upload_fence(vehicle, m, timing=timing)
         return VehicleResult(m.name, m.sysid, len(m.items), time.monotonic() - t0, True, link=vehicle.link.name,
-                             resends=stats.resends if stats else 0, note=note)
+                             resends=stats.resends if stats else 0, note=note, fence_items=fenced)
     except UavMissionError as exc:
         log.debug("%s: %s", m.name, exc)
         return VehicleResult(m.name, m.sysid, len(m.items), time.monotonic() - t0, False, error=_naming(exc, m),
@@ -233,12 +256,13 @@ def _naming(exc: Exception, m: UavMission) -> str:
 
 def upload_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: ProtocolTiming = ProtocolTiming(),
                  clear: bool = False, discover_timeout_s: float = DISCOVER_TIMEOUT_S,
-                 progress: FleetProgress | None = None) -> FleetResult:
-    """Upload and verify every mission, all vehicles at once."""
+                 progress: FleetProgress | None = None, fence: bool = True) -> FleetResult:
+    """Upload and verify every mission (and, ``fence``, its geofence to ArduPilot and PX4), all vehicles at once."""
     if not missions:
         return FleetResult(())
     rows = run_all(group, [lambda m=m: upload_one(group, m, timing=timing, clear=clear,
-                                                  discover_timeout_s=discover_timeout_s, progress=progress)
+                                                  discover_timeout_s=discover_timeout_s, progress=progress,
+                                                  fence=fence)
                            for m in missions], "uavmission-upload")
     for r in rows:
         if r.verified:
@@ -271,194 +295,3 @@ def run_all(group, jobs: Sequence[Callable[[], Any]], name: str) -> list:
         raise
     pool.shutdown(wait=True)
     return results
-
-
-# ------------------------------------------------------------------ commands
-
-@dataclass(frozen=True)
-class CommandOutcome:
-    result: int
-    sent_at: float  # monotonic, first send
-    acked_at: float  # monotonic, arrival of the final COMMAND_ACK
-    attempts: int
-
-    @property
-    def result_name(self) -> str:
-        return enum_name("MAV_RESULT", self.result, strip_prefix=True)
-
-
-def command_long(vehicle: Vehicle, command: int, params: Sequence[float], *, timing: ProtocolTiming,
-                 what: str, at: float | None = None) -> CommandOutcome:
-    """Send a COMMAND_LONG (at the monotonic instant ``at``, if given) and
-    wait for its final COMMAND_ACK, resending with an incremented
-    ``confirmation`` on each timeout (the command protocol)."""
-    p = list(params) + [0.0] * (7 - len(params))
-    if at is not None:
-        vehicle.sleep_until(at)  # woken by a cancellation
-    sent_at = None
-    for attempt in range(timing.retries + 1):
-        msg = vehicle.mav.command_long_encode(vehicle.sysid, vehicle.compid, command, attempt, *p)
-        t = time.monotonic()
-        vehicle.send(msg)
-        sent_at = t if sent_at is None else sent_at
-        match = Match(("COMMAND_ACK",), where=lambda a: a.command == command, what=f"COMMAND_ACK for {what}")
-        in_progress_until = None
-        while True:
-            try:
-                t_ack, ack = vehicle.recv_timed(match, timing.timeout_s)
-            except LinkTimeout:
-                break  # resend
-            if ack.result != MAV_RESULT_IN_PROGRESS:
-                return CommandOutcome(ack.result, sent_at, t_ack, attempt + 1)
-            if in_progress_until is None:
-                in_progress_until = t_ack + COMMAND_IN_PROGRESS_LIMIT_S
-            elif t_ack > in_progress_until:
-                raise LinkTimeout(f"vehicle {vehicle.sysid}: {what} was still IN_PROGRESS after "
-                                  f"{COMMAND_IN_PROGRESS_LIMIT_S:g} s on {vehicle.link.name}",
-                                  sysid=vehicle.sysid, awaited=f"the final COMMAND_ACK for {what}",
-                                  timeout_s=COMMAND_IN_PROGRESS_LIMIT_S)
-    raise LinkTimeout(f"vehicle {vehicle.sysid}: no COMMAND_ACK for {what} within {timing.timeout_s:g} s, "
-                      f"{timing.retries + 1} times on {vehicle.link.name}{vehicle.link.signing_hint()}",
-                      sysid=vehicle.sysid, awaited=f"COMMAND_ACK for {what}",
-                      timeout_s=(timing.retries + 1) * timing.timeout_s)
-
-
-def set_current_item(vehicle: Vehicle, seq: int, *, timing: ProtocolTiming) -> str:
-    """Make ``seq`` the current mission item; returns how it was confirmed."""
-    vehicle.drain()
-    msg = vehicle.mav.mission_set_current_encode(vehicle.sysid, vehicle.compid, seq)
-    match = Match(("MISSION_CURRENT",), where=lambda c: c.seq == seq, what=f"MISSION_CURRENT with seq {seq}")
-    for _ in range(timing.retries + 1):
-        vehicle.send(msg)
-        try:
-            vehicle.recv(match, timing.timeout_s)
-            return "MISSION_CURRENT"
-        except LinkTimeout:
-            continue
-    out = command_long(vehicle, MAV_CMD_DO_SET_MISSION_CURRENT, [float(seq)], timing=timing,
-                       what=f"MAV_CMD_DO_SET_MISSION_CURRENT({seq})")
-    if out.result != MAV_RESULT_ACCEPTED:
-        raise CommandRejected(f"vehicle {vehicle.sysid} did not make item {seq} current: no MISSION_CURRENT "
-                              f"confirmed MISSION_SET_CURRENT, and MAV_CMD_DO_SET_MISSION_CURRENT was answered "
-                              f"{out.result_name}", sysid=vehicle.sysid, result=out.result,
-                              result_name=out.result_name)
-    return "COMMAND_ACK"
-
-
-# ------------------------------------------------------------------ start
-
-@dataclass(frozen=True)
-class StartRow:
-    uav: str
-    sysid: int
-    start_seq: int
-    ready: bool
-    result: str | None = None  # MAV_RESULT name of MISSION_START's COMMAND_ACK
-    sent_ms: float | None = None  # after the common instant
-    ack_ms: float | None = None  # after the common instant
-    attempts: int = 0
-    error: str | None = None
-    link: str | None = None
-
-    @property
-    def started(self) -> bool:
-        return self.result == "ACCEPTED"
-
-    def as_dict(self) -> dict[str, Any]:
-        r = lambda v: None if v is None else round(v, 3)  # noqa: E731
-        return {"uav": self.uav, "sysid": self.sysid, "start_seq": self.start_seq, "ready": self.ready,
-                "result": self.result, "sent_ms": r(self.sent_ms), "ack_ms": r(self.ack_ms),
-                "attempts": self.attempts, "error": self.error, "link": self.link}
-
-
-@dataclass(frozen=True)
-class StartResult:
-    rows: tuple[StartRow, ...]
-    commanded: bool  # False: not every vehicle was ready, none was started
-    sent_skew_ms: float | None = None
-    ack_skew_ms: float | None = None
-    go_wall_time: float | None = None  # time.time() of the common instant
-
-    @property
-    def ok(self) -> bool:
-        return self.commanded and all(r.started for r in self.rows)
-
-
-def mission_start_params(m: UavMission) -> list[float]:
-    """MAV_CMD_MISSION_START's param1, param2 for the UAV's autopilot."""
-    if m.autopilot == "px4":
-        return [float(m.start_seq), float(len(m.items) - 1)]
-    return [0.0, 0.0]
-
-
-def start_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: ProtocolTiming = ProtocolTiming(),
-                discover_timeout_s: float = DISCOVER_TIMEOUT_S, verify: bool = True,
-                lead_s: float = 0.2) -> StartResult:
-    """Put every vehicle on its first coordinated item and start them all at
-    one instant (see the module docstring for the commands)."""
-    vehicles: dict[str, Vehicle] = {}
-    errors: dict[str, str] = {}
-    lock = threading.Lock()
-
-    def prepare(m: UavMission) -> None:
-        try:
-            v = group.vehicle(m.sysid, discover_timeout_s)
-            with lock:
-                vehicles[m.name] = v
-            _check_autopilot(v, m)
-            if verify:
-                _, diff = verify_mission(v, m, timing=timing)
-                if diff is not None:
-                    raise VerificationError(f"vehicle {m.sysid} ({m.name}) holds another mission than "
-                                            f"{m.file.name}: {diff}; upload it first", sysid=m.sysid)
-            how = set_current_item(v, m.start_seq, timing=timing)
-            log.info("%s: item %d is current (confirmed by %s)", m.name, m.start_seq, how)
-        except UavMissionError as exc:
-            with lock:
-                errors[m.name] = _naming(exc, m)
-
-    try:
-        run_all(group, [lambda m=m: prepare(m) for m in missions], "uavmission-start")
-        if errors:
-            failed = ", ".join(errors)
-            rows = tuple(StartRow(m.name, m.sysid, m.start_seq, m.name not in errors,
-                                  error=errors.get(m.name, f"not started: {failed} not ready"),
-                                  link=vehicles[m.name].link.name if m.name in vehicles else None)
-                         for m in missions)
-            return StartResult(rows, commanded=False)
-
-        go = time.monotonic() + lead_s
-        go_wall = time.time() + lead_s
-        outcomes: dict[str, CommandOutcome | str] = {}
-
-        def fire(m: UavMission) -> None:
-            v = vehicles[m.name]
-            v.drain()
-            try:
-                outcomes[m.name] = command_long(v, MAV_CMD_MISSION_START, mission_start_params(m), timing=timing,
-                                                what="MAV_CMD_MISSION_START", at=go)
-            except UavMissionError as exc:
-                outcomes[m.name] = _naming(exc, m)
-
-        run_all(group, [lambda m=m: fire(m) for m in missions], "uavmission-go")
-    finally:
-        for v in vehicles.values():
-            v.close()
-
-    rows = []
-    for m in missions:
-        o = outcomes[m.name]
-        link = vehicles[m.name].link.name
-        if isinstance(o, str):
-            rows.append(StartRow(m.name, m.sysid, m.start_seq, True, error=o, link=link))
-            continue
-        err = None if o.result == MAV_RESULT_ACCEPTED else (
-            f"vehicle {m.sysid} answered MAV_CMD_MISSION_START with MAV_RESULT_{o.result_name}")
-        rows.append(StartRow(m.name, m.sysid, m.start_seq, True, result=o.result_name,
-                             sent_ms=(o.sent_at - go) * 1e3, ack_ms=(o.acked_at - go) * 1e3,
-                             attempts=o.attempts, error=err, link=link))
-    sent = [r.sent_ms for r in rows if r.sent_ms is not None]
-    acked = [r.ack_ms for r in rows if r.ack_ms is not None]
-    return StartResult(tuple(rows), commanded=True,
-                       sent_skew_ms=(max(sent) - min(sent)) if sent else None,
-                       ack_skew_ms=(max(acked) - min(acked)) if acked else None, go_wall_time=go_wall)

@@ -37,8 +37,9 @@ from ..errors import (
     BackendUnavailableError, InputError, LinkCancelled, LinkError, LinkTimeout, MissionTransferError, UavMissionError, VehicleNotFound,
     VerificationError,
 )
-from ..missions.items import MissionItem, e7_to_deg, first_difference
+from ..missions.items import MissionItem, e7_to_deg
 from .fleet import DISCOVER_TIMEOUT_S, FleetProgress, FleetResult, UavMission, VehicleResult, run_all
+from .verify import stored_difference
 from .mission_protocol import ProtocolTiming
 from .endpoints import Endpoint
 from .heartbeat import GCS_COMPONENT_ID, GCS_SYSTEM_ID
@@ -231,7 +232,10 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
 
         if progress:
             progress(m.name, "upload", 0, n)
-        mr.upload_mission_with_progress_async(MissionPlan([to_mavsdk_item(it) for it in m.items]), on_upload)
+        raw = [to_mavsdk_item(it) for it in m.items]
+        if raw and not any(r.current for r in raw):
+            raw[0].current = 1  # MAVSDK refuses a mission without a current item (CURRENT_INVALID); PX4 plans have none
+        mr.upload_mission_with_progress_async(MissionPlan(raw), on_upload)
         _wait(gs, done, budget_s, mr.cancel_mission_upload, m.sysid, "upload")
         if box["r"] != MissionRawResult.SUCCESS:
             raise _result_error(box["r"].name, m.sysid, "upload", n)
@@ -252,8 +256,12 @@ def upload_one_mavsdk(gs: MavsdkGroundStation, m: UavMission, *, timing: Protoco
         got = [from_mavsdk_item(it) for it in box["items"]]
         if progress:
             progress(m.name, "verify", n, n)
-        skip0 = m.home_at_seq0 or system.autopilot_type().name == "ARDUPILOT"
-        diff = first_difference(m.items, got, skip_seq0=skip0)
+        kind = system.autopilot_type().name
+        skip0 = m.home_at_seq0 or kind == "ARDUPILOT"
+        # The firmware's storage rules (verify.py); MAVSDK does not give the vehicle type: the profile's.
+        firmware = {"ARDUPILOT": "ardupilot-plane" if m.profile == "arduplane" else "ardupilot-copter",
+                    "PX4": "px4"}.get(kind, "exact")
+        diff = stored_difference(m.items, got, firmware, skip_seq0=skip0)
         if diff is not None:
             raise VerificationError(f"vehicle {m.sysid} ({m.name}): the mission downloaded back differs from "
                                     f"{m.file.name}: {diff}", sysid=m.sysid)

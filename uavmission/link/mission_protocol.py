@@ -62,7 +62,7 @@ from typing import Any, Callable, Sequence
 
 from ..mavenums import (MAV_MISSION_ACCEPTED, MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_TYPE_FENCE,
                         MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY, enum_name)
-from ..missions.items import MissionItem, command_name, e7_to_deg
+from ..missions.items import MissionItem, command_name, e7_to_deg, wire_problem
 from ..errors import AckLost, LinkTimeout, MissionError, MissionProtocolError, MissionTransferError, TimingError
 from .transport import Match, Vehicle
 
@@ -271,6 +271,10 @@ def upload_mission(vehicle: Vehicle, items: Sequence[MissionItem], *, timing: Pr
     for i, it in enumerate(items):
         if it.seq != i:
             raise MissionError(f"mission item {i} has seq {it.seq}; items must be numbered 0..{n - 1}")
+        problem = wire_problem(it)
+        if problem is not None:  # before the first byte: not a struct.error after MISSION_COUNT
+            raise MissionError(f"vehicle {vehicle.sysid}: mission item {i} ({command_name(it.command)}): {problem}; "
+                               f"nothing was sent")
     return _attempts(lambda: _cancelling(lambda: _upload_once(vehicle, items, timing, mission_type, progress),
                                          vehicle, mission_type), timing, "upload", vehicle.sysid)
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import copy
 import logging
 import select
+import socket
 import threading
 import time
 from collections import deque
@@ -162,6 +163,7 @@ class Link:
         from pymavlink.dialects.v20 import ardupilotmega
 
         ep = self.endpoint
+        _resolve(ep)
         kwargs: dict[str, Any] = dict(source_system=self.source_system, source_component=self.source_component)
         if ep.kind == "serial":
             kwargs["baud"] = ep.baud
@@ -413,6 +415,21 @@ class Link:
 
 class _Disconnected(Exception):
     pass
+
+
+def _resolve(ep: Endpoint) -> None:
+    """Resolve a network endpoint's host name first: pymavlink's udpout would
+    drop every datagram to a name that does not resolve without a word (and
+    the failure would look like a silent vehicle)."""
+    if ep.kind == "serial" or not ep.host:
+        return
+    try:
+        socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM if ep.kind.startswith("udp") else 0)
+    except socket.gaierror as exc:
+        raise ConnectionStringError(f"--connect {ep.text!r}: cannot resolve the host name {ep.host!r} (DNS: "
+                                    f"{exc.strerror}); check the name, or give an IP address") from None
+    except UnicodeError:
+        raise ConnectionStringError(f"--connect {ep.text!r}: {ep.host!r} is not a valid host name") from None
 
 
 def _detect_tcpin_eof(conn) -> None:

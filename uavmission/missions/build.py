@@ -2,8 +2,12 @@
 
 Each leg's DO_CHANGE_SPEED is the flight model's mean leg speed (leg length
 / planned leg duration, :func:`uavmission.flight.mean_leg_speeds`), so a
-vehicle holding it reaches every waypoint at the planned time.  The layout
-is described in :mod:`.items`.
+vehicle holding it reaches every waypoint at the planned time.  That is a
+ground speed: multicopter profiles (DO_CHANGE_SPEED type 1) command it as it
+is.  Fixed-wing profiles hold an airspeed (type 0), so in the plan's wind
+(``PlanDocument.wind``) each leg commands the airspeed whose ground speed on
+the leg's track is that mean (:func:`leg_speeds_m_s`); the profile's airspeed
+limits are checked on those values.  The layout is described in :mod:`.items`.
 """
 
 from __future__ import annotations
@@ -13,13 +17,14 @@ import math
 import numpy as np
 
 from ..errors import MissionError
-from ..flight import mean_leg_speeds
+from ..errors import WindError
+from ..flight import UniformWind, as_wind, leg_airspeeds_m_s, mean_leg_speeds
 from ..plandir import PlanDocument, UavRecord
 from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH,
                     NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, as_float32, deg_to_e7, e7_to_deg)
 from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
 
-__all__ = ["build_mission", "build_missions", "check_leg_speeds"]
+__all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s"]
 
 
 # plan.json rounds times to 1e-6 s and positions to 1e-3 m: a leg planned at a speed
@@ -47,23 +52,43 @@ def check_leg_speeds(uav: str, speeds: np.ndarray, prof: VehicleProfile) -> np.n
     return speeds
 
 
+def leg_speeds_m_s(u: UavRecord, prof: VehicleProfile, wind: UniformWind | None) -> np.ndarray:
+    """The DO_CHANGE_SPEED value of each leg ``(n_leg,)`` of ``u``: the mean
+    ground speed (leg length / planned duration), or for a fixed-wing profile
+    in ``wind`` the airspeed that flies it on the leg's track,
+    ``va = sqrt((gs − w_along)² + w_cross²)``."""
+    _, _, speeds = mean_leg_speeds(u.points_m, u.t_s)
+    wind = as_wind(wind)
+    if wind is None or not prof.fixed_wing:
+        return speeds
+    air = leg_airspeeds_m_s(speeds, *wind.leg_components(u.points_m))
+    bad = np.flatnonzero(~np.isfinite(air))
+    if bad.size:
+        k = int(bad[0])
+        raise WindError(f"{u.name} leg {k + 1} of {air.size}: its planned ground speed {speeds[k]:.2f} m/s is not above "
+                        f"the tailwind of the plan's wind {wind.text()}; no airspeed flies it (re-plan)")
+    return air
+
+
 def _target_alt_m(u: UavRecord, rank: int, options: MissionOptions, layer_base_m: float | None) -> float:
     if options.target_layer_m <= 0:
         return u.alt_m
     return (u.alt_m if layer_base_m is None else max(u.alt_m, layer_base_m)) + rank * options.target_layer_m
 
 
-def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_base_m: float | None = None) -> Mission:
+def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_base_m: float | None = None,
+                  wind: UniformWind | None = None) -> Mission:
     """The mission of UAV ``u``, the ``rank``-th of its plan.
 
     ``layer_base_m``: altitude (AMSL) of the lowest layer at the target (the
     highest flight altitude of the team, so layers never coincide when UAVs
     fly at different altitudes); UAV ``rank`` reaches the target at
     ``layer_base_m + rank * target_layer_m``.  Default: its own altitude.
+    ``wind``: the plan's (fixed-wing legs then command airspeeds,
+    :func:`leg_speeds_m_s`).
     """
     prof = options.profile
-    _, _, speeds = mean_leg_speeds(u.points_m, u.t_s)
-    speeds = check_leg_speeds(u.name, speeds, prof)
+    speeds = check_leg_speeds(u.name, leg_speeds_m_s(u, prof, wind), prof)
     # On MAVLink's 1e-7 degree grid, so every rendering carries the same value.
     lat = [e7_to_deg(deg_to_e7(p.lat_deg)) for p in u.waypoints]
     lon = [e7_to_deg(deg_to_e7(p.lon_deg)) for p in u.waypoints]
@@ -117,4 +142,5 @@ def build_missions(doc: PlanDocument, options: MissionOptions) -> list[Mission]:
     """Every UAV's mission of a plan (names and system ids are unique and
     file-safe: :class:`~uavmission.plandir.PlanDocument` checks them)."""
     base = max(u.alt_m for u in doc.uavs)
-    return [build_mission(u, j, options, layer_base_m=base) for j, u in enumerate(doc.uavs)]
+    wind = doc.planned_wind
+    return [build_mission(u, j, options, layer_base_m=base, wind=wind) for j, u in enumerate(doc.uavs)]

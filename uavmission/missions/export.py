@@ -19,13 +19,15 @@ planner's own files and the missions in one atomic write.
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable
 
 from ..atomic import write_files_atomically
-from ..errors import MissionError, PlanDirError
+from ..errors import MissionError, PlanDirError, UavMissionError
 from ..plandir import Manifest, ManifestUav, PlanDocument, load_plan_doc, plan_json_text
 from ..scenario import MissionSpec
+from .fence import fence_items, fence_polygons
 from .formats import geojson_text, plan_text, waypoints_text
 from .items import Mission
 from .profiles import MissionOptions, profile
@@ -40,7 +42,8 @@ Writer = Callable[[Path], None]
 def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: str | None = None,
                  end_action: str | None = None, takeoff: bool | None = None, target_layer_m: float | None = None,
                  speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
-                 acceptance_radius_m: float | None = None, loiter_radius_m: float | None = None) -> MissionOptions:
+                 acceptance_radius_m: float | None = None, loiter_radius_m: float | None = None,
+                 geofence: bool | None = None) -> MissionOptions:
     """Mission options: the scenario's ``[mission]`` section (as resolved in
     ``plan.json``), with each given keyword replacing its value."""
     m: MissionSpec = doc.scenario.resolved.mission
@@ -64,7 +67,8 @@ def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: st
         loiter_radius_m=pick(loiter_radius_m, "loiter_radius_m"))
     return MissionOptions(profile=prof, alt_frame=pick(alt_frame, "alt_frame"),
                           end_action=pick(end_action, "end_action"), takeoff=bool(pick(takeoff, "takeoff")),
-                          target_layer_m=float(pick(target_layer_m, "target_layer_m")))
+                          target_layer_m=float(pick(target_layer_m, "target_layer_m")),
+                          geofence=True if geofence is None else bool(geofence))
 
 
 def formats_from(doc: PlanDocument, formats: Iterable[str] | None = None) -> list[str]:
@@ -108,6 +112,8 @@ def mission_writers(doc: PlanDocument, options: MissionOptions,
                     formats: list[str]) -> tuple[list[Mission], dict[str, Writer], Manifest]:
     """Build the missions and the writers of their files (nothing written yet)."""
     missions = build_missions(doc, options)
+    if options.geofence:
+        missions = with_fences(doc, missions)
     writers: dict[str, Writer] = {}
 
     def text_writer(text: str) -> Writer:
@@ -121,6 +127,17 @@ def mission_writers(doc: PlanDocument, options: MissionOptions,
     if "geojson" in formats:
         writers["mission.geojson"] = text_writer(geojson_text(missions, (doc.target.lat_deg, doc.target.lon_deg)))
     return missions, writers, manifest(missions, options, formats)
+
+
+def with_fences(doc: PlanDocument, missions: list[Mission]) -> list[Mission]:
+    """Each mission with its UAV's geofence (the grown obstacles at its altitude, :mod:`.fence`);
+    without one, with a warning, if the terrain cannot be rebuilt."""
+    try:
+        polygons = fence_polygons(doc)
+    except UavMissionError as exc:
+        log.warning("no geofence: the terrain could not be rebuilt (%s)", exc)
+        return missions
+    return [replace(m, fence=fence_items(p)) for m, p in zip(missions, polygons)]
 
 
 def _old_manifest(out_dir: Path) -> Manifest | None:

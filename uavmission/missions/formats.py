@@ -25,6 +25,7 @@ from typing import Any
 
 from ..errors import MissionFileError
 from .profiles import AUTOPILOT_ARDUPILOTMEGA, AUTOPILOT_PX4
+from .fence import fence_items_of, polygons_from_items
 from .items import FRAME_MISSION, Mission, MissionItem
 
 WPL_HEADER = "QGC WPL 110"
@@ -39,6 +40,7 @@ class MissionFile:
     autopilot: str | None  # "ardupilot", "px4" or None if the file does not say
     home: tuple[float, float, float] | None  # lat_deg, lon_deg, alt_m AMSL
     vehicle_type: int | None = None
+    fence: tuple[MissionItem, ...] = ()  # the .plan's geoFence polygons as MAV_MISSION_TYPE_FENCE items
 
 
 # --------------------------------------------------------------------- .plan
@@ -63,12 +65,14 @@ def plan_document(m: Mission, ground_station: str = "uavmission") -> dict[str, A
     p = m.profile
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": {"circles": [], "polygons": [
+            {"inclusion": p.inclusion, "polygon": [[lat, lon] for lat, lon in p.vertices], "version": 1}
+            for p in polygons_from_items(m.fence)], "version": 2},
         "groundStation": ground_station,
         "mission": {
-            "cruiseSpeed": p.cruise_speed_m_s,
+            "cruiseSpeed": int(round(p.cruise_speed_m_s)),  # QGC writes 15, and Mission Planner reads an int
             "firmwareType": p.mav_autopilot,
-            "hoverSpeed": p.hover_speed_m_s,
+            "hoverSpeed": int(round(p.hover_speed_m_s)),
             "items": items,
             "plannedHomePosition": [m.home_lat_deg, m.home_lon_deg, m.home_alt_m],
             "vehicleType": p.mav_type,
@@ -114,6 +118,24 @@ def _check_position(path: Path, where: str, frame: int, lat: float, lon: float, 
                                f"(or null/NaN: keep the current altitude)")
 
 
+FLOAT32_MAX = 3.4028234663852886e38
+
+
+def _check_wire(path: Path, where: str, command: int, frame: int, params: list[float]) -> None:
+    """What MAVLink can carry (MISSION_ITEM_INT: command uint16, frame uint8,
+    param1-4 and z float32), checked when the file is read, so an upload never
+    fails after MISSION_COUNT has gone out."""
+    if not 0 <= command <= 65535:
+        raise MissionFileError(f"{path}: {where}: command {command} is not valid; allowed is 0..65535 "
+                               "(MAV_CMD, uint16)")
+    if not 0 <= frame <= 255:
+        raise MissionFileError(f"{path}: {where}: frame {frame} is not valid; allowed is 0..255 (MAV_FRAME, uint8)")
+    for k in (0, 1, 2, 3, 6):
+        if abs(params[k]) > FLOAT32_MAX:  # NaN compares False: it is allowed (QGC writes null)
+            raise MissionFileError(f"{path}: {where}: param{k + 1 if k < 4 else ' z (altitude)'} = {params[k]!r} "
+                                   "is beyond float32 (±3.4e38), what MAVLink carries")
+
+
 def read_plan(path: str | Path) -> MissionFile:
     """Parse a QGroundControl ``.plan`` file (simple items only)."""
     path = Path(path)
@@ -125,6 +147,8 @@ def read_plan(path: str | Path) -> MissionFile:
         raise MissionFileError(f"{path}: cannot read: {exc}") from None
     except json.JSONDecodeError as exc:
         raise MissionFileError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except RecursionError:
+        raise MissionFileError(f"{path}: nested too deeply to be a QGroundControl plan") from None
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
         raise MissionFileError(f"{path}: not a QGroundControl plan (fileType must be \"Plan\")")
     mission = doc.get("mission")
@@ -162,11 +186,13 @@ def read_plan(path: str | Path) -> MissionFile:
                 if math.isnan(p[k]):
                     p[k] = 0.0
         _check_position(path, f"mission.items[{i}]", frame, p[4], p[5], p[6])
+        _check_wire(path, f"mission.items[{i}]", cmd, frame, p)
         items.append(MissionItem(seq=len(items), command=cmd, frame=frame, param1=p[0], param2=p[1],
                                  param3=p[2], param4=p[3], lat_deg=p[4], lon_deg=p[5], alt_m=p[6],
                                  autocontinue=1 if raw.get("autoContinue", True) else 0))
     vt = mission.get("vehicleType")
-    return MissionFile(path, tuple(items), autopilot, home, vt if isinstance(vt, int) else None)
+    fence = fence_items_of(doc.get("geoFence"), str(path))
+    return MissionFile(path, tuple(items), autopilot, home, vt if isinstance(vt, int) else None, fence)
 
 
 # ---------------------------------------------------------------- .waypoints
@@ -184,16 +210,36 @@ def _wpl_row(it: MissionItem, seq: int) -> str:
     return "\t".join(cols)
 
 
+HOME_COMMENT = "# uavmission home"
+
+
 def waypoints_text(m: Mission) -> str:
-    """``QGC WPL 110`` text; row 0 is home, then the mission items."""
+    """``QGC WPL 110`` text; row 0 is home (ArduPilot), then the mission items.
+
+    For PX4, MAVProxy and Mission Planner upload row 0 as a real item, so a
+    home row (at ground level) would send the vehicle there first: row 0
+    repeats the mission's first item instead (flying it twice is harmless),
+    and the home goes into a ``#`` comment line (mavwp keeps such lines as
+    comments) that :func:`read_waypoints` reads."""
     rows = [WPL_HEADER]
     if m.profile.home_at_seq0:
         items = list(m.items)
     else:
-        items = [MissionItem(seq=0, command=16, frame=0, lat_deg=m.home_lat_deg, lon_deg=m.home_lon_deg,
-                             alt_m=m.home_alt_m, current=1, kind="home"), *m.items]
+        rows.append(f"{HOME_COMMENT} {m.home_lat_deg:.8f} {m.home_lon_deg:.8f} {m.home_alt_m:.6f} (AMSL); PX4 has "
+                    f"no home item: row 0 repeats item 1, as MAVProxy and Mission Planner upload row 0 too")
+        items = [m.items[0], *m.items]
     rows += [_wpl_row(it, i) for i, it in enumerate(items)]
     return "\n".join(rows) + "\n"
+
+
+def _home_comment(path: Path, line: str) -> tuple[float, float, float] | None:
+    if not line.startswith(HOME_COMMENT):
+        return None
+    try:
+        lat, lon, alt = (float(v) for v in line[len(HOME_COMMENT):].split()[:3])
+    except ValueError:
+        raise MissionFileError(f"{path}: {line!r}: expected '{HOME_COMMENT} LAT LON ALT'") from None
+    return lat, lon, alt
 
 
 def read_waypoints(path: str | Path, *, home_item: bool = True) -> MissionFile:
@@ -206,12 +252,15 @@ def read_waypoints(path: str | Path, *, home_item: bool = True) -> MissionFile:
         raise MissionFileError(f"{path}: no such mission file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise MissionFileError(f"{path}: cannot read: {exc}") from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    if not lines or not lines[0].startswith("QGC WPL 110"):
+    # Blank lines and the "#" comment lines mavwp writes are not rows; line numbers stay the file's.
+    numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
+    if not numbered or not numbered[0][1].startswith("QGC WPL 110"):
         raise MissionFileError(f"{path}: line 1 must be {WPL_HEADER!r} (a Mission Planner waypoint file)")
+    comments = [ln.strip() for _, ln in numbered[1:] if ln.lstrip().startswith("#")]
+    rows = [(k, ln) for k, ln in numbered[1:] if not ln.lstrip().startswith("#")]
     items: list[MissionItem] = []
     home = None
-    for ln_no, line in enumerate(lines[1:], start=2):
+    for row, (ln_no, line) in enumerate(rows):
         cols = line.split("\t") if "\t" in line else line.split()
         if len(cols) != 12:
             raise MissionFileError(f"{path}: line {ln_no}: {len(cols)} columns; a QGC WPL 110 row has 12")
@@ -224,8 +273,9 @@ def read_waypoints(path: str | Path, *, home_item: bool = True) -> MissionFile:
         if any(math.isinf(v) for v in vals[:4]):
             raise MissionFileError(f"{path}: line {ln_no}: a param is infinite")
         _check_position(path, f"line {ln_no}", frame, vals[4], vals[5], vals[6])
-        if seq != ln_no - 2:
-            raise MissionFileError(f"{path}: line {ln_no}: sequence {seq}, expected {ln_no - 2}")
+        _check_wire(path, f"line {ln_no}", cmd, frame, vals)
+        if seq != row:
+            raise MissionFileError(f"{path}: line {ln_no}: sequence {seq}, expected {row}")
         it = MissionItem(seq=seq, command=cmd, frame=frame, param1=vals[0], param2=vals[1], param3=vals[2],
                          param4=vals[3], lat_deg=vals[4], lon_deg=vals[5], alt_m=vals[6], current=cur,
                          autocontinue=auto)
@@ -236,6 +286,8 @@ def read_waypoints(path: str | Path, *, home_item: bool = True) -> MissionFile:
         items.append(MissionItem(**{**it.__dict__, "seq": len(items)}))
     if home is None:
         raise MissionFileError(f"{path}: no rows after the header (row 0 must be the home position)")
+    if not home_item:
+        home = next((h for h in (_home_comment(path, c) for c in comments) if h is not None), home)
     return MissionFile(path, tuple(items), "ardupilot" if home_item else "px4", home)
 
 

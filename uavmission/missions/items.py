@@ -112,6 +112,31 @@ class MissionItem:
         return (self.command, self.frame, *p[:4], self.x, self.y, p[4], self.autocontinue)
 
 
+FLOAT32_MAX = 3.4028234663852886e38
+_UINT = {"seq": 0xFFFF, "command": 0xFFFF, "frame": 0xFF, "current": 0xFF, "autocontinue": 0xFF}
+
+
+def wire_problem(it: MissionItem) -> str | None:
+    """Why ``it`` cannot be sent in MISSION_ITEM_INT (None if it can): the
+    integers must fit their fields (seq and command uint16; frame, current,
+    autocontinue uint8; x, y int32) and the floats float32 (NaN allowed,
+    as "unset")."""
+    for name, top in _UINT.items():
+        v = getattr(it, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= top:
+            return f"{name} {v!r} does not fit MAVLink's {'uint16' if top > 255 else 'uint8'} (0..{top})"
+    for name in ("param1", "param2", "param3", "param4", "alt_m"):
+        v = getattr(it, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+            return f"{name} {v!r} is not a number"
+        if math.isinf(v) or (not math.isnan(v) and abs(v) > FLOAT32_MAX):
+            return f"{name} {v!r} does not fit MAVLink's float32 (|v| <= {FLOAT32_MAX:.4g}, or NaN)"
+    for name, deg in (("latitude", it.lat_deg), ("longitude", it.lon_deg)):
+        if not math.isfinite(deg) or not -2 ** 31 <= deg_to_e7(deg) < 2 ** 31:
+            return f"{name} {deg!r} does not fit MAVLink's int32 of 1e-7 degrees"
+    return None
+
+
 def first_difference(a: Iterable[MissionItem], b: Iterable[MissionItem], *, skip_seq0: bool = False) -> str | None:
     """Describe the first item where missions ``a`` and ``b`` differ on the
     wire (``skip_seq0``: ignore ArduPilot's home at sequence 0), or None."""
@@ -146,6 +171,7 @@ class Mission:
     arrival_s: float  # planned, seconds after the coordinated start
     start_s: float = 0.0  # planned time at the start point (the simulator's launch: 0)
     leg_speeds_m_s: tuple[float, ...] = field(default=())
+    fence: tuple[MissionItem, ...] = field(default=())  # MAV_MISSION_TYPE_FENCE items (missions.fence)
 
     @property
     def nav_items(self) -> list[MissionItem]:

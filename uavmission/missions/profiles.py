@@ -123,6 +123,7 @@ class MissionOptions:
     end_action: Literal["loiter", "rtl", "none"] = "loiter"
     takeoff: bool = False
     target_layer_m: float = 20.0
+    geofence: bool = True  # the grown obstacles as exclusion polygons (missions.fence)
 
     def __post_init__(self):
         if self.alt_frame not in ALT_FRAMES:

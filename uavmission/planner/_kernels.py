@@ -72,6 +72,58 @@ def leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival):
 
 
 @njit(cache=True)
+def leg_timing_wind(wp, v, wind_e, wind_n, seg_len, seg_dur, seg_acc, seg_v0, t_start, arrival):
+    """:func:`leg_timing` in a uniform wind ``(wind_e, wind_n)`` (m/s, towards):
+    ``v`` are airspeeds; on each leg the ground speed ramps from
+    ``seg_v0[j, k]`` to ``seg_v0[j, k] + seg_acc[j, k] * seg_dur[j, k]``, the
+    ground speeds of its end airspeeds on its track (crabbing,
+    ``gs = w_along + sqrt(va² − w_cross²)``; the flight model's
+    ``ramp_ground_speeds_m_s``).  Returns False when an airspeed cannot hold
+    a track (the scenario's checks keep the airspeeds above the wind)."""
+    n_uav = wp.shape[0]
+    n_leg = wp.shape[1] - 1
+    ok = True
+    for j in range(n_uav):
+        t = 0.0
+        for k in range(n_leg):
+            de = wp[j, k + 1, 0] - wp[j, k, 0]
+            dn = wp[j, k + 1, 1] - wp[j, k, 1]
+            length = math.sqrt(de * de + dn * dn)
+            ga, gb = _leg_ground_speeds(de, dn, length, v[j, k], v[j, k + 1], wind_e, wind_n)
+            if not (ga > 0.0 and gb > 0.0):
+                ok = False
+                ga = 1e-3 if not ga > 0.0 else ga
+                gb = 1e-3 if not gb > 0.0 else gb
+            dur = 2.0 * length / (ga + gb)
+            seg_len[j, k] = length
+            seg_dur[j, k] = dur
+            seg_acc[j, k] = (gb - ga) / dur if dur > 0.0 else 0.0
+            seg_v0[j, k] = ga
+            t_start[j, k] = t
+            t += dur
+        arrival[j] = t
+    return ok
+
+
+@njit(cache=True)
+def _leg_ground_speeds(de, dn, length, va, vb, wind_e, wind_n):
+    """Ground speeds of airspeeds ``va``, ``vb`` on a leg ``(de, dn)`` of
+    ``length`` (NaN where the airspeed is not above the crosswind)."""
+    if length > 0.0:
+        ue = de / length
+        un = dn / length
+        along = wind_e * ue + wind_n * un
+        cross = wind_n * ue - wind_e * un
+    else:
+        along = 0.0
+        cross = math.sqrt(wind_e * wind_e + wind_n * wind_n)
+    c2 = cross * cross
+    ga = along + math.sqrt(va * va - c2) if va * va > c2 else math.nan
+    gb = along + math.sqrt(vb * vb - c2) if vb * vb > c2 else math.nan
+    return ga, gb
+
+
+@njit(cache=True)
 def position_at(j, t, wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, out):
     """Position of UAV ``j`` at time ``t`` into ``out[0:2]``; returns the leg
     index (``n_leg`` once arrived, the UAV then holds at the target)."""
@@ -205,20 +257,15 @@ def _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, ta
                    pos, leg, vmax, next_check):
     """f4: time steps with a pair of flying UAVs closer than d_safe, neither
     inside the terminal zone on its final approach (last leg).  A UAV leaves
-    the check on arrival.
+    the check on arrival.  ``v[j, k]``: the ground speed at the start of leg
+    ``k`` (calm air: the waypoint speeds); ``vmax (n_uav,)``: each UAV's top
+    ground speed (:func:`_top_speeds`).
 
     A pair more than d_safe apart cannot close in faster than the sum of the
     two UAVs' top speeds, so it need not be looked at again before then;
     this skips most steps without changing the count."""
-    n_uav, n_wp = v.shape
-    n_leg = n_wp - 1
+    n_uav, n_leg = seg_len.shape
     second_last = _second_last_arrival(arrival, t_max)
-    for j in range(n_uav):
-        vmax_j = 0.0
-        for k in range(n_wp):
-            if v[j, k] > vmax_j:
-                vmax_j = v[j, k]
-        vmax[j] = vmax_j
     n_pair = next_check.shape[0]
     d_safe2 = d_safe * d_safe
     r_term2 = r_term * r_term
@@ -314,9 +361,41 @@ def _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, ta
 
 
 @njit(cache=True)
+def _top_speeds(v, vmax):
+    """``vmax[j]``: the top of the speeds ``v (n_uav, m)``."""
+    n_uav, m = v.shape
+    for j in range(n_uav):
+        vmax_j = 0.0
+        for k in range(m):
+            if v[j, k] > vmax_j:
+                vmax_j = v[j, k]
+        vmax[j] = vmax_j
+
+
+@njit(cache=True)
+def _top_ground_speeds(seg_v0, seg_acc, seg_dur, vmax):
+    """``vmax[j]``: the top ground speed of UAV ``j``'s legs (start or end of one)."""
+    n_uav, n_leg = seg_v0.shape
+    for j in range(n_uav):
+        vmax_j = 0.0
+        for k in range(n_leg):
+            ve = seg_v0[j, k] + seg_acc[j, k] * seg_dur[j, k]
+            if seg_v0[j, k] > vmax_j:
+                vmax_j = seg_v0[j, k]
+            if ve > vmax_j:
+                vmax_j = ve
+        vmax[j] = vmax_j
+
+
+# long: one pass over the population with every term's work arrays allocated once.
+@njit(cache=True)
 def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, cell,
-                     spacing, sample_penalty, path_penalty, d_safe, r_term, dt, out):
-    """Cost terms ``out (pop, 5)`` = f1…f5 of eqs. (2)–(10) for every row of ``X``."""
+                     spacing, sample_penalty, path_penalty, d_safe, r_term, dt, wind_e, wind_n, out):
+    """Cost terms ``out (pop, 5)`` = f1…f5 of eqs. (2)–(10) for every row of ``X``.
+    ``(wind_e, wind_n)``: a uniform wind (m/s, towards; zero: calm air, the
+    paper's arithmetic): the speeds are airspeeds, f4 and f5 fly the ground
+    tracks (:func:`leg_timing_wind`); an airspeed that cannot hold its track
+    counts as an obstacle path (``path_penalty`` in f2)."""
     pop = X.shape[0]
     n_uav = starts.shape[0]
     n_wp = n_free + 2
@@ -334,18 +413,30 @@ def population_terms(X, starts, target, v0, vf, n_free, masks, east0, north0, ce
     leg = np.empty(n_uav, dtype=np.int64)
     vmax = np.empty(n_uav)
     next_check = np.empty(max(1, n_uav * (n_uav - 1) // 2))
+    calm = wind_e == 0.0 and wind_n == 0.0
+    seg_v0 = np.empty((n_uav, n_leg))
     for j in range(n_uav):
         de = target[0] - starts[j, 0]
         dn = target[1] - starts[j, 1]
         direct[j] = math.sqrt(de * de + dn * dn)
     for p in range(pop):
         decode_one(X[p], starts, target, v0, vf, n_free, wp, v)
-        leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+        flyable = True
+        if calm:
+            leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+            _top_speeds(v, vmax)
+            vstart = v
+        else:
+            flyable = leg_timing_wind(wp, v, wind_e, wind_n, seg_len, seg_dur, seg_acc, seg_v0, t_start, arrival)
+            _top_ground_speeds(seg_v0, seg_acc, seg_dur, vmax)
+            vstart = seg_v0
         out[p, 0] = _f1_excess_length(seg_len, direct)
         out[p, 1] = _f2_obstacles(wp, seg_len, masks, east0, north0, cell, spacing, sample_penalty, path_penalty)
+        if not flyable:
+            out[p, 1] += path_penalty
         out[p, 2] = _f3_uniformity(wp, target, n_free, ang)
         f5, t_max = _f5_spread(arrival)
-        out[p, 3] = _f4_violations(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, target, d_safe,
+        out[p, 3] = _f4_violations(wp, vstart, seg_len, seg_dur, seg_acc, t_start, arrival, t_max, target, d_safe,
                                    r_term, dt, pos, leg, vmax, next_check)
         out[p, 4] = f5
 
@@ -371,12 +462,48 @@ def _arrival_at(L, v0, vf, c, alpha, vmin, vmax):
 
 
 @njit(cache=True)
-def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations, out):
+def _arrival_at_wind(L, along, cross2, v0, vf, c, alpha, vmin, vmax):
+    """:func:`_arrival_at` in wind: ``along``, ``cross2 (n_free + 1,)`` the
+    wind along each leg and the square of the wind across it; each leg's
+    ground speeds are those of its end airspeeds, ``w_along + sqrt(va² − w_cross²)``
+    (an airspeed not above the crosswind: 1 mm/s, so far too late)."""
+    n_free = c.shape[0]
+    t = 0.0
+    va = v0
+    for k in range(n_free + 1):
+        if k < n_free:
+            if alpha >= 0.0:
+                vb = c[k] + alpha * (vmax - c[k])
+            else:
+                vb = c[k] + alpha * (c[k] - vmin)
+        else:
+            vb = vf
+        ga = along[k] + math.sqrt(va * va - cross2[k]) if va * va > cross2[k] else 1e-3
+        gb = along[k] + math.sqrt(vb * vb - cross2[k]) if vb * vb > cross2[k] else 1e-3
+        ga = ga if ga > 1e-3 else 1e-3
+        gb = gb if gb > 1e-3 else 1e-3
+        t += 2.0 * L[k] / (ga + gb)
+        va = vb
+    return t
+
+
+@njit(cache=True)
+def _uav_arrival(calm, L, along, cross2, v0, vf, c, alpha, vmin, vmax):
+    if calm:
+        return _arrival_at(L, v0, vf, c, alpha, vmin, vmax)
+    return _arrival_at_wind(L, along, cross2, v0, vf, c, alpha, vmin, vmax)
+
+
+# long: the repair's bisection per UAV, kept in one loop with its work arrays.
+@njit(cache=True)
+def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations, wind_e, wind_n, out):
     """Re-time every design vector of ``X (pop, n_var)`` into ``out``: its
     paths kept, each UAV's free-waypoint speeds scaled by one factor towards
     its top or bottom speed so that all arrive at one common time ``T`` (the
     mean of their arrivals, clipped to what every UAV can make; where no
-    common time exists, as close as each can).  ``vmin``, ``vmax``: ``(n_uav,)``."""
+    common time exists, as close as each can).  ``vmin``, ``vmax``: ``(n_uav,)``
+    airspeeds; ``(wind_e, wind_n)``: a uniform wind (zero: calm air), the
+    arrivals are those of the ground tracks in it (:func:`_arrival_at_wind`)."""
     pop = X.shape[0]
     n_uav = starts.shape[0]
     n_wp = n_free + 2
@@ -387,6 +514,9 @@ def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations,
     late = np.empty(n_uav)
     now = np.empty(n_uav)
     c = np.empty(n_free)
+    calm = wind_e == 0.0 and wind_n == 0.0
+    along = np.zeros((n_uav, n_free + 1))
+    cross2 = np.zeros((n_uav, n_free + 1))
     for p in range(pop):
         for i in range(X.shape[1]):
             out[p, i] = X[p, i]
@@ -396,11 +526,19 @@ def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations,
                 de = wp[j, k + 1, 0] - wp[j, k, 0]
                 dn = wp[j, k + 1, 1] - wp[j, k, 1]
                 L[j, k] = math.sqrt(de * de + dn * dn)
+                if not calm:
+                    if L[j, k] > 0.0:
+                        along[j, k] = (wind_e * de + wind_n * dn) / L[j, k]
+                        cr = (wind_n * de - wind_e * dn) / L[j, k]
+                    else:
+                        along[j, k] = 0.0
+                        cr = math.sqrt(wind_e * wind_e + wind_n * wind_n)
+                    cross2[j, k] = cr * cr
             for k in range(n_free):
                 c[k] = v[j, k + 1]
-            early[j] = _arrival_at(L[j], v0[j], vf[j], c, 1.0, vmin[j], vmax[j])
-            late[j] = _arrival_at(L[j], v0[j], vf[j], c, -1.0, vmin[j], vmax[j])
-            now[j] = _arrival_at(L[j], v0[j], vf[j], c, 0.0, vmin[j], vmax[j])
+            early[j] = _uav_arrival(calm, L[j], along[j], cross2[j], v0[j], vf[j], c, 1.0, vmin[j], vmax[j])
+            late[j] = _uav_arrival(calm, L[j], along[j], cross2[j], v0[j], vf[j], c, -1.0, vmin[j], vmax[j])
+            now[j] = _uav_arrival(calm, L[j], along[j], cross2[j], v0[j], vf[j], c, 0.0, vmin[j], vmax[j])
         lo = early.max()
         hi = late.min()
         T = now.mean()
@@ -416,7 +554,7 @@ def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations,
             a_hi = 1.0
             for _ in range(iterations):
                 a = 0.5 * (a_lo + a_hi)
-                if _arrival_at(L[j], v0[j], vf[j], c, a, vmin[j], vmax[j]) > Tj:
+                if _uav_arrival(calm, L[j], along[j], cross2[j], v0[j], vf[j], c, a, vmin[j], vmax[j]) > Tj:
                     a_lo = a  # too late: speed up
                 else:
                     a_hi = a
@@ -431,8 +569,9 @@ def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations,
 
 
 @njit(cache=True)
-def population_spread(X, starts, target, v0, vf, n_free, out):
-    """Arrival spread (latest − earliest arrival, s) ``out (pop,)`` of every row of ``X``."""
+def population_spread(X, starts, target, v0, vf, n_free, wind_e, wind_n, out):
+    """Arrival spread (latest − earliest arrival, s) ``out (pop,)`` of every row
+    of ``X``, in the wind ``(wind_e, wind_n)`` (zero: calm air)."""
     n_uav = starts.shape[0]
     n_wp = n_free + 2
     wp = np.empty((n_uav, n_wp, 2))
@@ -442,7 +581,12 @@ def population_spread(X, starts, target, v0, vf, n_free, out):
     seg_acc = np.empty((n_uav, n_wp - 1))
     t_start = np.empty((n_uav, n_wp - 1))
     arrival = np.empty(n_uav)
+    seg_v0 = np.empty((n_uav, n_wp - 1))
+    calm = wind_e == 0.0 and wind_n == 0.0
     for p in range(X.shape[0]):
         decode_one(X[p], starts, target, v0, vf, n_free, wp, v)
-        leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+        if calm:
+            leg_timing(wp, v, seg_len, seg_dur, seg_acc, t_start, arrival)
+        else:
+            leg_timing_wind(wp, v, wind_e, wind_n, seg_len, seg_dur, seg_acc, seg_v0, t_start, arrival)
         out[p] = arrival.max() - arrival.min()

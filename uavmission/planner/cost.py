@@ -9,6 +9,13 @@ for UAV ``j`` and free waypoint ``k``: the segment from waypoint ``k`` to
 counter-clockwise from east; otherwise relative to the previous segment) and
 the speed at its end.  The last leg runs from the last free waypoint to the
 target; the start and target speeds are fixed by the scenario.
+
+Wind (the scenario's ``[wind]``): the speeds are airspeeds (the bounds are
+the UAVs' airspeed limits) and the timing that f4, f5 and the retime repair
+see is that of the ground tracks in the wind, each leg's ground speed
+ramping between the ground speeds of its end airspeeds
+(:func:`uavmission.flight.ramp_times_s`).  Calm air keeps the paper's
+arithmetic bit for bit.
 """
 
 from __future__ import annotations
@@ -19,7 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from ..flight import Flight, ramp_times_s
+from ..flight import (Flight, UniformWind, as_wind, leg_ground_speeds_m_s, leg_lengths_m, ramp_durations_s,
+                      ramp_times_s)
 from ..scenario import ResolvedScenario
 from ..terrain import Terrain
 
@@ -47,6 +55,7 @@ class Paths:
     t_s: np.ndarray
     leg_length_m: np.ndarray
     leg_duration_s: np.ndarray
+    wind: UniformWind | None = None  # the wind flown in (None: calm); speeds_m_s are then airspeeds
 
     @property
     def arrival_s(self) -> np.ndarray:
@@ -57,18 +66,24 @@ class Paths:
         return self.leg_length_m.sum(axis=1)
 
     def flights(self) -> list[Flight]:
-        """Each UAV's :class:`~uavmission.flight.Flight` (the ramp law)."""
+        """Each UAV's :class:`~uavmission.flight.Flight` (the ramp law, in ``wind``)."""
+        if self.wind is not None:
+            return [Flight.ramp(self.waypoints_m[j], self.speeds_m_s[j], wind=self.wind)
+                    for j in range(self.speeds_m_s.shape[0])]
         return [Flight.ramp(self.waypoints_m[j], self.speeds_m_s[j],
                             timing=(self.leg_length_m[j], self.leg_duration_s[j], self.t_s[j]))
                 for j in range(self.speeds_m_s.shape[0])]
 
 
-def paths_from_waypoints(waypoints_m: np.ndarray, speeds_m_s: np.ndarray) -> Paths:
-    """Leg timing of waypoints ``(n_uav, n_wp, 2)`` and speeds ``(n_uav, n_wp)``, by the flight model."""
+def paths_from_waypoints(waypoints_m: np.ndarray, speeds_m_s: np.ndarray,
+                         wind: UniformWind | None = None) -> Paths:
+    """Leg timing of waypoints ``(n_uav, n_wp, 2)`` and speeds ``(n_uav, n_wp)``
+    (airspeeds in ``wind``), by the flight model."""
     wp = np.ascontiguousarray(waypoints_m, dtype=np.float64)
     v = np.ascontiguousarray(speeds_m_s, dtype=np.float64)
-    L, T, t = ramp_times_s(wp, v)
-    return Paths(wp, v, t, L, T)
+    wind = as_wind(wind)
+    L, T, t = ramp_times_s(wp, v, wind)
+    return Paths(wp, v, t, L, T, wind)
 
 
 class CoordinationProblem:
@@ -138,6 +153,12 @@ class CoordinationProblem:
         self.sync_weight = SYNC_WEIGHT_PER_S if doc.de.algorithm == "retime" else 0.0
         self.sample_penalty = c.obstacle_sample_penalty
         self.path_penalty = c.obstacle_path_penalty
+        # The wind the plan is flown in: speeds are airspeeds, f4 and f5 (and the
+        # retime repair) fly the ground tracks in it.  None: calm air.
+        w = doc.wind
+        self.wind = None if w is None else as_wind(UniformWind.from_metar(w.speed_m_s, w.from_deg))
+        self.wind_e_m_s = 0.0 if self.wind is None else float(self.wind.east_m_s)
+        self.wind_n_m_s = 0.0 if self.wind is None else float(self.wind.north_m_s)
 
     def terms(self, X: np.ndarray) -> np.ndarray:
         """Cost terms f1…f5 of a population: ``X (pop, n_var)`` → ``(pop, 5)``."""
@@ -149,7 +170,8 @@ class CoordinationProblem:
         _kernels.population_terms(
             X, self.starts, self.target, self.v0, self.vf, self.n_free, self.masks,
             t.east0_m, t.north0_m, t.cell_m, self.sample_spacing_m, self.sample_penalty,
-            self.path_penalty, self.d_safe_m, self.terminal_radius_m, self.dt_s, out,
+            self.path_penalty, self.d_safe_m, self.terminal_radius_m, self.dt_s, self.wind_e_m_s, self.wind_n_m_s,
+            out,
         )
         return out
 
@@ -161,8 +183,24 @@ class CoordinationProblem:
         X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
         out = np.empty_like(X)
         _kernels.retime_population(X, self.starts, self.target, self.v0, self.vf, self.n_free, self.vmin,
-                                   self.vmax, iterations, out)
+                                   self.vmax, iterations, self.wind_e_m_s, self.wind_n_m_s, out)
         return out
+
+    def arrival_s(self, waypoints_m: np.ndarray, speeds_m_s: np.ndarray) -> np.ndarray:
+        """Ramp-law arrival times of paths ``(..., n_wp, 2)`` at waypoint speeds
+        ``(..., n_wp)`` (the shapes broadcast, e.g. one UAV's path ``(1, n_wp, 2)``
+        against candidate speeds ``(n_cand, n_wp)``) → ``(...)``, flown in the
+        problem's wind (NaN where an airspeed cannot hold a track); in calm air
+        exactly ``ramp_durations_s(L, v).sum(-1)``.  For the refinement and the
+        diagnosis, which re-time paths."""
+        L = leg_lengths_m(waypoints_m)
+        if self.wind is None:
+            return ramp_durations_s(L, speeds_m_s).sum(axis=-1)
+        v = np.asarray(speeds_m_s, dtype=float)
+        along, cross = self.wind.leg_components(waypoints_m)
+        g_in = leg_ground_speeds_m_s(v[..., :-1], along, cross)
+        g_out = leg_ground_speeds_m_s(v[..., 1:], along, cross)
+        return (2.0 * L / (g_in + g_out)).sum(axis=-1)
 
     def cost(self, terms: np.ndarray) -> np.ndarray:
         """Weighted sum, eq. (1): ``(pop, 5)`` → ``(pop,)``."""
@@ -182,7 +220,8 @@ class CoordinationProblem:
         if self.sync_weight > 0:
             X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
             spread = np.empty(X.shape[0])
-            _kernels.population_spread(X, self.starts, self.target, self.v0, self.vf, self.n_free, spread)
+            _kernels.population_spread(X, self.starts, self.target, self.v0, self.vf, self.n_free, self.wind_e_m_s,
+                                       self.wind_n_m_s, spread)
             cost = cost + self.sync_weight * np.maximum(spread - self.arrival_tolerance_s, 0.0)
         return cost, self.feasible(terms)
 
@@ -193,4 +232,4 @@ class CoordinationProblem:
         wp = np.empty((self.n_uav, n_wp, 2))
         v = np.empty((self.n_uav, n_wp))
         _kernels.decode_one(x, self.starts, self.target, self.v0, self.vf, self.n_free, wp, v)
-        return paths_from_waypoints(wp, v)
+        return paths_from_waypoints(wp, v, self.wind)

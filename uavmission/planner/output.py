@@ -9,9 +9,11 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+from pydantic import ValidationError
 
 from .. import __version__
-from ..plandir import PLAN_SCHEMA, PlanDocument
+from ..errors import PlannerError
+from ..plandir import PLAN_SCHEMA, PlanDocument, describe_error
 from .diagnose import plan_problems
 from .run import Plan, mission_separation_m
 
@@ -107,7 +109,7 @@ def plan_document(plan: Plan) -> PlanDocument:
             "approach_deg": _f(plan.approach_deg[j], 3),
             "waypoints": points,
         })
-    return PlanDocument.model_validate({
+    record = {
         "schema": PLAN_SCHEMA,
         "generator": f"uavmission {__version__}",
         "scenario": {
@@ -133,7 +135,12 @@ def plan_document(plan: Plan) -> PlanDocument:
             "worst": [float(v) for v in plan.result.worst_history],
             "first_feasible_generation": plan.result.first_feasible_generation,
         },
-    })
+    }
+    try:
+        return PlanDocument.model_validate(record)
+    except ValidationError as exc:  # e.g. a leg so short that its times round together
+        raise PlannerError(f"{sc.name}: the plan cannot be recorded in plan.json: "
+                           f"{describe_error('plan.json', exc)}") from None
 
 
 def timeline_csv(plan: Plan) -> str:

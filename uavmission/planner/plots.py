@@ -15,7 +15,7 @@ from matplotlib import colors as mcolors
 from matplotlib.cm import ScalarMappable
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
 
 from ..plotstyle import (LAND_CMAP, OUTLINE_STYLES, cell_centres, draw_terrain, obstacle_outline, save_png,
                          sea_patch, style_map_axes, terminal_zone, uav_color)
@@ -166,7 +166,7 @@ def plot_convergence(result: "DEResult", path, title: str = "") -> None:
     worst = np.asarray(result.worst_history, dtype=float)
     gen = np.arange(best.size)
     fig = Figure(figsize=(8.0, 5.0), dpi=100)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.11, top=0.9)  # fixed: constrained layout is slow
+    fig.subplots_adjust(left=0.125, right=0.97, bottom=0.11, top=0.9)  # fixed: constrained layout is slow
     ax = fig.add_subplot()
     # Markers only when there are few generations (a single point needs one).
     mk = dict(marker="o", ms=4) if best.size <= 30 else {}
@@ -176,6 +176,9 @@ def plot_convergence(result: "DEResult", path, title: str = "") -> None:
     ax.plot(gen, np.where(best > 0, best, np.nan), "-", color="#1f4fd6", lw=1.8,
             label="best individual", **mk)
     ax.set_yscale("log")
+    # Plain labels (1, 10, 100, 0.1): the default 10^k labels go through mathtext, a third of the plot's time.
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _pos: f"{y:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
     ffg = result.first_feasible_generation
     if ffg is not None:
         ax.axvline(ffg, color="#2ca02c", ls="--", lw=1.4,

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..flight import ramp_durations_s
 from .cost import CoordinationProblem
 
 
@@ -36,11 +35,6 @@ class Refinement:
     message: str
 
 
-def _arrival(L: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Arrival times: ``L (..., n_leg)``, ``v (..., n_leg + 1)`` → ``(...)``."""
-    return ramp_durations_s(L, v).sum(axis=-1)
-
-
 def _speeds(c, alpha, vmin, vmax):
     a = alpha[..., None]
     return np.where(a >= 0, c + a * (vmax - c), c + a * (c - vmin))
@@ -51,12 +45,13 @@ def arrival_range_s(problem: CoordinationProblem, x: np.ndarray) -> tuple[np.nda
     of ``x (n_var,)``: its free-waypoint speeds all the way to its top
     (bottom) speed, start and target speeds as the scenario fixes them."""
     x = np.asarray(x, dtype=float).ravel()
-    L = problem.decode(x).leg_length_m
+    wp = problem.decode(x).waypoints_m
     c = x.reshape(problem.n_uav, problem.n_free, 3)[:, :, 2]
 
     def at(alpha: float) -> np.ndarray:
         v = _speeds(c, np.full(problem.n_uav, alpha), problem.vmin[:, None], problem.vmax[:, None])
-        return _arrival(L, np.concatenate([problem.v0[:, None], v, problem.vf[:, None]], axis=1))
+        # In the problem's wind (the ground tracks), exactly the ramp law in calm air.
+        return problem.arrival_s(wp, np.concatenate([problem.v0[:, None], v, problem.vf[:, None]], axis=1))
 
     return at(1.0), at(-1.0)
 
@@ -76,7 +71,6 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
         return Refinement(x, before, before, False, "arrivals already together")
     vmin, vmax = problem.vmin, problem.vmax
     X = x.reshape(problem.n_uav, problem.n_free, 3)
-    L = paths.leg_length_m  # (n_uav, n_leg)
     c = X[:, :, 2]
     earliest, latest = arrival_range_s(problem, x)
     lo_T, hi_T = float(earliest.max()), float(latest.min())
@@ -111,7 +105,7 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
             v = np.concatenate([np.full((nT, 1), problem.v0[j]),
                                 _speeds(c[j][None], a, vmin[j], vmax[j]),
                                 np.full((nT, 1), problem.vf[j])], axis=1)
-            t = _arrival(L[j][None], v)
+            t = problem.arrival_s(paths.waypoints_m[j][None], v)
             late = t > targets[:, j]
             a_lo = np.where(late, a, a_lo)  # too late: speed up
             a_hi = np.where(late, a_hi, a)

@@ -57,6 +57,21 @@ def _dijkstra(free: np.ndarray, cell_m: float, node: int) -> np.ndarray:
     return pred
 
 
+#: Largest side (cells) of the grid the routes are searched on: a finer terrain is searched on
+#: blocks of cells (a block is blocked if any of its cells is), so seeding stays a fraction of a
+#: second (and Ctrl-C is felt) however fine the terrain; the routes are then pulled tight on the
+#: terrain's own grid.
+ROUTE_GRID_CELLS = 512
+
+
+def _coarse(mask: np.ndarray, f: int) -> np.ndarray:
+    """``mask (ny, nx)`` in blocks of ``f`` x ``f`` cells: blocked if any cell is."""
+    ny, nx = mask.shape
+    pad = np.ones((-(-ny // f) * f, -(-nx // f) * f), dtype=bool)
+    pad[:ny, :nx] = mask != 0
+    return pad.reshape(pad.shape[0] // f, f, pad.shape[1] // f, f).any(axis=(1, 3))
+
+
 def _chain(pred: np.ndarray, start: int, goal: int) -> list[int] | None:
     if start != goal and pred[start] < 0:
         return None
@@ -82,7 +97,8 @@ def approach_gates_m(problem: CoordinationProblem, factor: float = 1.2, n_offset
     uniformly spread around it in the UAVs' own order, at the offset whose
     gates and straight final approaches are all in open water (None if none is)."""
     n, tgt = problem.n_uav, problem.target
-    r_gate = factor * problem.terminal_radius_m
+    # At least a shortest segment out: a gate on the target would leave a final leg of no length.
+    r_gate = max(factor * problem.terminal_radius_m, float(problem.scenario.doc.path.seg_length_m[0])) if problem.terminal_radius_m > 0 else 0.0
     if n < 2 or r_gate <= 0:
         return None
     bearing = np.arctan2(problem.starts[:, 1] - tgt[1], problem.starts[:, 0] - tgt[0])
@@ -109,26 +125,36 @@ def shortest_routes_m(problem: CoordinationProblem, gate_factor: float = 1.2) ->
     the shortest route to the target.  None where the grid connects none.
     Also whether the routes go through gates."""
     t = problem.terrain
-    ny, nx = t.shape
+    f = max(1, -(-max(t.shape) // ROUTE_GRID_CELLS))  # cells per block of the routing grid
+    cell_m = t.cell_m * f
     gates = approach_gates_m(problem, gate_factor)
     goals = [problem.target] * problem.n_uav if gates is None else list(gates)
     routes: list[np.ndarray | None] = []
-    cache: dict[tuple[bytes, int], np.ndarray] = {}
+    cache: dict[tuple[int, int], np.ndarray] = {}
+    blocked: dict[int, np.ndarray] = {}
     for j in range(problem.n_uav):
-        gr, gc = t.cell_index(goals[j][0], goals[j][1])
+        mask_id = next(i for i in range(j + 1) if np.array_equal(problem.masks[i], problem.masks[j]))
+        if mask_id not in blocked:
+            blocked[mask_id] = _coarse(problem.masks[j], f)
+        nx = blocked[mask_id].shape[1]
+        gr, gc = (v // f for v in t.cell_index(goals[j][0], goals[j][1]))
+        sr, sc_ = (v // f for v in t.cell_index(problem.starts[j, 0], problem.starts[j, 1]))
         goal = int(gr) * nx + int(gc)
-        key = (problem.masks[j].tobytes(), goal)
+        key = (mask_id, goal)
         if key not in cache:
-            free = problem.masks[j] == 0
+            free = ~blocked[mask_id]
             free[int(gr), int(gc)] = True
-            cache[key] = _dijkstra(free, t.cell_m, goal)
-        sr, sc_ = t.cell_index(problem.starts[j, 0], problem.starts[j, 1])
+            if f > 1:  # a start's block may hold some obstacle cells: the start itself is free
+                for i in range(problem.n_uav):
+                    r0, c0 = (v // f for v in t.cell_index(problem.starts[i, 0], problem.starts[i, 1]))
+                    free[int(r0), int(c0)] = True
+            cache[key] = _dijkstra(free, cell_m, goal)
         chain = _chain(cache[key], int(sr) * nx + int(sc_), goal)
         if chain is None:
             routes.append(None)
             continue
         r, c = np.divmod(np.array(chain[1:-1], dtype=np.int64), nx)
-        centres = np.stack([t.east0_m + (c + 0.5) * t.cell_m, t.north0_m + (r + 0.5) * t.cell_m], axis=1)
+        centres = np.stack([t.east0_m + (c + 0.5) * cell_m, t.north0_m + (r + 0.5) * cell_m], axis=1)
         tail = [problem.target] if gates is None else [goals[j], problem.target]
         routes.append(np.vstack([problem.starts[j], centres.reshape(-1, 2), *tail]))
     return routes, gates is not None

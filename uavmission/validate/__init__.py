@@ -64,7 +64,7 @@ from .checks import check_flight, pair_separations, planned_timeline
 from ..errors import (FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, MissionFilesDifferWarning,
                      TimelineFileError, TrackGapWarning, ValidationInputError, ValidationWarning)
 from .logs import Alignment, FlightLog, LogSystem, log_timeline, read_flight_log
-from .plan import PlannedUav, ReflyModel, Thresholds, ValidationPlan, load_plan
+from .plan import PlannedUav, ReflyModel, Thresholds, ValidationPlan, load_plan, parse_wind
 from .refly import MissionLegs, mission_legs, refly_plan
 from .report import format_table, validate_plan_dir
 from .results import CHECKS, CheckResult, PairSeparation, UavReport, ValidationReport, Where
@@ -73,7 +73,7 @@ from .timeline import read_timeline_csv
 __all__ = [
     "ValidationInputError", "TimelineFileError", "FlightLogError", "ValidationWarning", "LogDamagedWarning",
     "TrackGapWarning", "LogMatchWarning", "MissionFilesDifferWarning", "LogClockWarning",
-    "Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan",
+    "Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan", "parse_wind",
     "MissionLegs", "mission_legs", "refly_plan", "read_timeline_csv", "LogSystem", "FlightLog",
     "read_flight_log", "Alignment", "log_timeline", "Where", "CheckResult", "UavReport", "PairSeparation",
     "ValidationReport", "check_flight", "validate_plan_dir", "planned_timeline", "pair_separations",

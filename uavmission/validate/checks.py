@@ -141,7 +141,7 @@ def planned_timeline(plan: ValidationPlan) -> Timeline:
     log.info("%s: missing; the planned timeline is re-simulated from plan.json", path)
     tracks = []
     for u in plan.uavs:
-        f = Flight.ramp(u.waypoints_m, plan.doc.uav(u.name).speeds_m_s)
+        f = Flight.ramp(u.waypoints_m, plan.doc.uav(u.name).speeds_m_s, wind=plan.planned_wind)
         tr = f.track(plan.dt_s)
         tracks.append({**tr, "alt_m": np.full(tr["t_s"].size, u.alt_m)})
     return Timeline.from_tracks(plan.names, tracks, plan.frame)

@@ -19,11 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlanDirError, TerrainError, ValidationInputError, ValidationWarning
+from ..flight import UniformWind, as_wind
 from ..frame import EnuFrame
 from ..missions.profiles import PROFILES, VehicleProfile
 from ..plandir import Manifest, ManifestUav, PlanDocument, load_plan_doc
 
-__all__ = ["Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan"]
+__all__ = ["Thresholds", "ReflyModel", "PlannedUav", "ValidationPlan", "load_plan", "parse_wind"]
 
 
 def _check_number(owner: str, name: str, v: float | None, *, positive: bool = False, allow_none: bool = True):
@@ -36,6 +37,31 @@ def _check_number(owner: str, name: str, v: float | None, *, positive: bool = Fa
         raise ValidationInputError(f"{owner}: {name} = {v!r}; allowed is {allowed}")
 
 
+def parse_wind(text: str, key: str = "--wind") -> UniformWind:
+    """``SPEED@FROM`` (m/s @ degrees clockwise from true north where it blows
+    from, METAR-style: ``5@270`` is 5 m/s from the west, blowing towards
+    +east) or ``calm`` → a :class:`~uavmission.flight.UniformWind`; a
+    :class:`~uavmission.errors.ValidationInputError` naming the value and
+    the allowed forms."""
+    t = str(text).strip()
+    if t.lower() == "calm":
+        return UniformWind()
+    speed_s, sep, from_s = t.partition("@")
+    try:
+        speed, frm = float(speed_s), float(from_s)
+        if not sep:
+            raise ValueError
+    except ValueError:
+        raise ValidationInputError(f"{key} {text!r}: expected SPEED@FROM, e.g. 5@270 (5 m/s from 270 degrees, "
+                                   f"clockwise from true north, where it blows from), or calm") from None
+    if not (math.isfinite(speed) and 0.0 <= speed <= 60.0):
+        raise ValidationInputError(f"{key} {text!r}: speed {speed_s!r} m/s; allowed is 0 to 60")
+    if not (math.isfinite(frm) and 0.0 <= frm <= 360.0):
+        raise ValidationInputError(f"{key} {text!r}: direction {from_s!r}; allowed is 0 to 360 degrees (clockwise "
+                                   f"from true north, where the wind blows from)")
+    return UniformWind.from_metar(speed, frm)
+
+
 @dataclass(frozen=True)
 class Thresholds:
     """Limits of the checks.  ``None`` takes the value from the plan.
@@ -45,7 +71,8 @@ class Thresholds:
     max_time_error_s : per-waypoint |flown − planned| time, seconds.
     max_cross_track_m : distance of the flown track from the planned path.
     max_arrival_spread_s : latest − earliest arrival at the target; default
-        the plan's own spread plus ``max_time_error_s``.
+        the scenario's ``arrival_tolerance_s`` (the plan's own spread if that
+        is larger: a plan that was not coordinated is held to itself).
     min_separation_m : pair distance outside the terminal zone; default the
         plan's ``d_safe_m``.
     terminal_radius_m : pairs with a UAV this close to the target on its
@@ -89,9 +116,10 @@ class Thresholds:
         """A copy with every ``None`` replaced by the plan's value."""
         planned = [u.t_s[-1] for u in plan.uavs]
         spread = float(max(planned) - min(planned)) if planned else 0.0
+        tolerance = plan.doc.scenario.resolved.coordination.arrival_tolerance_s
         return replace(
             self,
-            max_arrival_spread_s=(spread + self.max_time_error_s if self.max_arrival_spread_s is None
+            max_arrival_spread_s=(max(spread, tolerance) if self.max_arrival_spread_s is None
                                   else self.max_arrival_spread_s),
             min_separation_m=plan.d_safe_m if self.min_separation_m is None else self.min_separation_m,
             terminal_radius_m=plan.terminal_radius_m if self.terminal_radius_m is None else self.terminal_radius_m,
@@ -171,6 +199,13 @@ class ValidationPlan:
     vertical_clearance_m: float
     scenario_file: Path | None = None
     target_layer_m: float = 0.0  # the manifest's: the target of UAV rank r is r × this above alt_m
+    # The wind the re-fly flies in (None: calm air); default the plan's own (plan.json wind).
+    wind: UniformWind | None = None
+
+    @property
+    def planned_wind(self) -> UniformWind | None:
+        """The wind the plan was made for (plan.json ``wind``; None: calm)."""
+        return self.doc.planned_wind
 
     def target_alt_m(self, u: PlannedUav) -> float:
         """The altitude (AMSL) the exporter gives UAV ``u``'s target: layered
@@ -228,14 +263,15 @@ def _profile(mu: ManifestUav, manifest: Manifest, where: str) -> VehicleProfile:
 
 
 def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
-              scenario_file: str | Path | None = None) -> ValidationPlan:
+              scenario_file: str | Path | None = None, wind: UniformWind | None = None) -> ValidationPlan:
     """Read ``plan_dir/plan.json`` and its ``missions`` manifest (through
     :mod:`uavmission.plandir`).
 
     ``mission_format`` ("plan" or "waypoints") picks the mission file of
     each UAV; default its ``.plan`` when the manifest lists one, else its
     ``.waypoints``.  ``scenario_file`` replaces ``scenario.file`` (where a
-    relative GeoTIFF path is read from).
+    relative GeoTIFF path is read from).  ``wind``: the wind to re-fly in
+    (default, None: the plan's; ``UniformWind()`` for calm air).
     """
     plan_dir = Path(plan_dir)
     if mission_format not in (None, "plan", "waypoints"):
@@ -263,4 +299,5 @@ def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
         plan_dir=plan_dir, doc=doc, name=doc.scenario.name or plan_dir.name, frame=doc.enu_frame(),
         uavs=tuple(uavs), target_m=doc.target_m, d_safe_m=doc.d_safe_m, terminal_radius_m=doc.terminal_radius_m,
         dt_s=doc.dt_s, margin_m=flight.margin_m, vertical_clearance_m=flight.vertical_clearance_m,
-        scenario_file=None if scenario_file is None else Path(scenario_file), target_layer_m=man.target_layer_m)
+        scenario_file=None if scenario_file is None else Path(scenario_file), target_layer_m=man.target_layer_m,
+        wind=doc.planned_wind if wind is None else as_wind(wind))

@@ -181,6 +181,9 @@ def plot_validation(report: "ValidationReport", path) -> None:
     fails = report.failures
     status = "all checks pass" if not fails else f"{len(fails)} of {len(report.checks)} checks FAIL"
     src = report.source.get("label", report.source.get("kind", ""))
+    wind = report.source.get("wind")
+    if wind is not None and (wind["planned"]["speed_m_s"] or wind["flown"]["speed_m_s"]):
+        src += f" in {wind['flown']['text']} (planned: {wind['planned']['text']})"
     names = ", ".join(f"{c.subject} {c.check}" for c in fails[:6]) + (" …" if len(fails) > 6 else "")
     fig.suptitle(f"{report.plan.name}: validation of the {src}: {status}" + (f"\n{names}" if fails else ""),
                  fontsize=13, color="k" if not fails else "#b00000")

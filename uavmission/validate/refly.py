@@ -6,8 +6,10 @@ altitudes and acceptance radii, the commanded speed of each leg
 ``(n_leg,)``).  :func:`refly_plan` flies every UAV's ``.plan`` (else
 ``.waypoints``) file as :class:`~uavmission.validate.plan.ReflyModel`
 says: along the straight legs (exact, with an optional acceleration
-limit), or, for fixed-wing profiles with a turn radius, with the turn rate
-limited to ``v / r``.  A UAV's other rendering of the same mission is
+limit; a fixed wing at its commanded airspeed in ``plan.wind``, crabbing,
+its ground speed following; a multicopter at its commanded ground speed),
+or, for fixed-wing profiles with a turn radius, with the turn rate limited
+to ``v / r`` (in wind: the course, at ``gs / r``).  A UAV's other rendering of the same mission is
 compared with the one flown (:class:`MissionFilesDifferWarning`).
 """
 
@@ -195,9 +197,12 @@ def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[
         mf = _read_mission(u, plan)
         legs = mission_legs(mf, u, plan.frame)
         all_legs.append(legs)
+        # A fixed wing holds the commanded airspeed: in wind its ground speed follows; a multicopter
+        # holds the commanded ground speed, whatever the wind.
+        wind = plan.wind if u.profile.fixed_wing else None
         if model.turn_radius_m is not None and u.profile.fixed_wing:
             tr, arrival = fly_turning(legs.points_m, legs.speeds_m_s, legs.accept_m, legs.alt_m, model.turn_radius_m,
-                                      dt, accel_limit_m_s2=model.accel_limit_m_s2, substep_s=model.substep_s)
+                                      dt, accel_limit_m_s2=model.accel_limit_m_s2, substep_s=model.substep_s, wind=wind)
             if arrival is None:
                 warnings.warn(f"{legs.path}: {legs.uav}: the re-fly with a turn radius of {model.turn_radius_m:g} m "
                               f"did not reach the target; the timeline ends where it stopped", ValidationWarning,
@@ -207,7 +212,7 @@ def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[
                 log.info("%s: %s is not a fixed-wing profile; the turn radius is not used", u.name, u.profile.name)
             # The flight model's constant law: each leg at its DO_CHANGE_SPEED, entered at the acceleration limit.
             flight = Flight.constant(legs.points_m, legs.speeds_m_s, accel_limit_m_s2=model.accel_limit_m_s2,
-                                     alt_m=legs.alt_m)
+                                     alt_m=legs.alt_m, wind=wind, who=f"{legs.path.name}: {legs.uav}")
             tr, arrival = flight.track(dt, waypoint_rows=True), flight.arrival_s
         log.info("%s: re-flown %s: %d legs, arrival %s s", u.name, legs.path.name, legs.n_leg,
                  "none" if arrival is None else f"{arrival:.2f}")

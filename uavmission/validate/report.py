@@ -12,7 +12,10 @@ import warnings
 from dataclasses import asdict, replace
 from pathlib import Path
 
+import numpy as np
+
 from ._util import _utc
+from ..flight import UniformWind
 from .checks import check_flight
 from ..errors import ValidationInputError
 from .logs import log_timeline, read_flight_log
@@ -26,17 +29,21 @@ __all__ = ["validate_plan_dir", "format_table"]
 
 def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = None, log_file: str | Path | None = None,
                       thresholds: Thresholds = Thresholds(), model: ReflyModel = ReflyModel(), clock: str = "log",
-                      mission_format: str | None = None, scenario_file: str | Path | None = None) -> ValidationReport:
+                      mission_format: str | None = None, scenario_file: str | Path | None = None,
+                      wind: UniformWind | None = None) -> ValidationReport:
     """Validate a plan directory: re-fly its mission files (default), or
     check a recorded ``timeline`` CSV or a flight log ``log_file`` against
-    the plan.  Warnings are issued and also kept in the report."""
+    the plan.  ``wind``: the wind the fixed wings re-fly in (default, None:
+    the plan's; ``UniformWind()``: calm air); with a recorded track it is the
+    wind the airspeeds are estimated in.  Warnings are issued and also kept
+    in the report."""
     if timeline is not None and log_file is not None:
         raise ValidationInputError("give a recorded timeline or a log, not both")
     caught: list[warnings.WarningMessage] = []
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            plan = load_plan(plan_dir, mission_format=mission_format, scenario_file=scenario_file)
+            plan = load_plan(plan_dir, mission_format=mission_format, scenario_file=scenario_file, wind=wind)
             legs = None
             alignment = None
             if timeline is not None:
@@ -54,6 +61,7 @@ def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = Non
                 source = {"kind": "refly", "label": "re-flown mission files",
                           "files": [str(u.mission_path) for u in plan.uavs],
                           "model": {k: v for k, v in asdict(model).items()}}
+            source["wind"] = {"planned": _wind_dict(plan.planned_wind), "flown": _wind_dict(plan.wind)}
             report = check_flight(plan, flown, thresholds, legs=legs, source=source, alignment=alignment)
     finally:
         # Also when an error follows: a warning (where a cut-off log stopped …) explains it.
@@ -61,6 +69,24 @@ def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = Non
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     texts = [str(w.message) for w in caught]
     return replace(report, warnings=tuple(texts))
+
+
+def _wind_dict(w: UniformWind | None) -> dict:
+    if w is None:
+        return {"speed_m_s": 0.0, "from_deg": 0.0, "east_m_s": 0.0, "north_m_s": 0.0, "text": "calm"}
+    return {"speed_m_s": round(w.speed_m_s, 6), "from_deg": round(w.from_deg, 6), "east_m_s": round(w.east_m_s, 6),
+            "north_m_s": round(w.north_m_s, 6), "text": w.text()}
+
+
+def _schedule_lines(report: ValidationReport) -> list[str]:
+    """Per UAV: the arrival error and every waypoint's time error (flown − planned)."""
+    lines = []
+    for u in report.uavs:
+        err = u.t_flown_s - u.t_planned_s
+        arr = "not reached" if not np.isfinite(err[-1]) else f"{err[-1]:+.2f} s"
+        wps = " ".join("-" if not np.isfinite(e) else f"{e:+.2f}" for e in err)
+        lines.append(f"  {u.name:<12} arrival {arr:<12} waypoint time errors [s]: {wps}")
+    return lines
 
 
 def format_table(report: ValidationReport) -> str:
@@ -74,6 +100,10 @@ def format_table(report: ValidationReport) -> str:
         ev = ", ".join(f"{n} {r}" for n, r, _ in a.events)
         lines.append(f"aligned on the {a.clock} clock"
                      + (f" at {_utc(a.t0_s)}" if a.t0_s is not None else "") + f" ({ev})")
+    wind = src.get("wind")
+    if wind is not None:
+        lines.append(f"wind: planned {wind['planned']['text']}, flown {wind['flown']['text']}")
+        lines += _schedule_lines(report)
     lines.append("")
     lines.append(f"{'subject':<14}{'check':<16}{'result':<8}{'worst':>12}  {'limit':<26}{'where / when'}")
     for c in report.checks:

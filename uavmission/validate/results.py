@@ -117,10 +117,23 @@ class UavReport:
     def check(self, name: str) -> CheckResult:
         return next(c for c in self.checks if c.check == name)
 
+    @property
+    def time_error_s(self) -> np.ndarray:
+        """Flown − planned time at each waypoint ``(n_wp,)`` (NaN: not reached)."""
+        return self.t_flown_s - self.t_planned_s
+
+    @property
+    def arrival_error_s(self) -> float:
+        """Flown − planned arrival at the target (NaN: not reached)."""
+        return float(self.time_error_s[-1])
+
     def to_dict(self) -> dict[str, Any]:
+        err = self.time_error_s
         return {"name": self.name, "sysid": self.sysid, "source": self.source, "passed": self.passed,
+                "arrival_error_s": _jnum(err[-1], 3),
                 "waypoints": [{"waypoint": k, "t_planned_s": _jnum(self.t_planned_s[k], 3),
-                               "t_flown_s": _jnum(self.t_flown_s[k], 3), "miss_m": _jnum(self.miss_m[k], 2)}
+                               "t_flown_s": _jnum(self.t_flown_s[k], 3), "time_error_s": _jnum(err[k], 3),
+                               "miss_m": _jnum(self.miss_m[k], 2)}
                               for k in range(self.t_planned_s.size)],
                 "checks": [c.to_dict() for c in self.checks]}
 

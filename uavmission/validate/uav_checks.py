@@ -355,16 +355,41 @@ def _terrain_check(plan: ValidationPlan, u: PlannedUav, fl: _Flown, terrain_fiel
                        f"{name}: {what} at t = {td[i]:.1f} s (leg {legi})")
 
 
+def _flown_airspeeds(plan: ValidationPlan, u: PlannedUav, fl: _Flown) -> np.ndarray:
+    """The speeds ``(n_w,)`` the profile's limits apply to: a fixed wing's
+    airspeed in ``plan.wind`` (|ground velocity − wind|, the ground velocity
+    along the direction of motion, else along the planned leg), else the
+    ground speed flown."""
+    sp = fl.tr["speed_m_s"][fl.w]
+    wind = plan.wind
+    if wind is None or not u.profile.fixed_wing or sp.size == 0:
+        return sp
+    e, n = fl.tr["east_m"][fl.w], fl.tr["north_m"][fl.w]
+    de, dn = (np.gradient(e), np.gradient(n)) if e.size > 1 else (np.zeros(1), np.zeros(1))
+    norm = np.hypot(de, dn)
+    raw = np.nan_to_num(np.asarray(fl.tr["leg"][fl.w] if "leg" in fl.tr else np.full(sp.size, -1), dtype=float),
+                        nan=-1.0).astype(int)
+    leg = np.clip(raw, 0, u.n_leg - 1)
+    d = np.diff(u.waypoints_m, axis=0)
+    length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+    # The leg's direction where the track says which leg it flies (the straight re-fly), else the motion's.
+    motion = (raw < 0) & (norm > 1e-6)
+    ue = np.where(motion, de / np.where(motion, norm, 1.0), d[leg, 0] / length[leg])
+    un = np.where(motion, dn / np.where(motion, norm, 1.0), d[leg, 1] / length[leg])
+    return np.hypot(sp * ue - wind.east_m_s, sp * un - wind.north_m_s)
+
+
 def _speed_check(plan: ValidationPlan, u: PlannedUav, fl: _Flown, legs: MissionLegs | None,
                  th: Thresholds) -> CheckResult:
-    """The speeds flown, and a mission file's commanded leg speeds, within
-    the vehicle profile's limits (plus the tolerance)."""
+    """The speeds flown (a fixed wing's airspeeds in the wind), and a mission
+    file's commanded leg speeds, within the vehicle profile's limits (plus
+    the tolerance)."""
     name, passes = u.name, fl.passes
     tw, ew, nw = fl.part()
     prof = u.profile
     lo, hi = prof.speed_min_m_s - th.speed_tolerance_m_s, prof.speed_max_m_s + th.speed_tolerance_m_s
     lim_s = f"{_num(prof.speed_min_m_s)}..{_num(prof.speed_max_m_s)} m/s (+-{_num(th.speed_tolerance_m_s)})"
-    sp = fl.tr["speed_m_s"][fl.w]
+    sp = _flown_airspeeds(plan, u, fl)
     cand = [(sp, tw, ew, nw, None)]
     if legs is not None:
         # The commanded values themselves (ArduPlane ignores one outside its limits).
