@@ -202,7 +202,8 @@ def test_three_teams_in_an_unplanned_wind(short3_dirs):
         def fly(team: Team, key: str, coordinate: bool) -> None:
             r = gcs("start", team.plan_dir, *team.connect, "--json")
             assert r.returncode == 0, r.stderr
-            (team.plan_dir / "start.json").write_text(r.stdout, encoding="utf-8")
+            # The common instant, recorded for the coordinator.
+            assert json.loads((team.plan_dir / "start.json").read_text())["go_wall_time"] > 0
             if coordinate:
                 results[key] = gcs("coordinate", team.plan_dir, *team.connect, "--json", "--lost-after", "3")
 

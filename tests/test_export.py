@@ -20,7 +20,7 @@ from uavmission.cli.main import cli
 from uavmission.missions.export import export_plan_dir
 from uavmission.missions.formats import read_plan, read_waypoints
 from uavmission.frame import EnuFrame, GeoPoint
-from uavmission.missions.items import DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM, NAV_WAYPOINT, as_float32, deg_to_e7, e7_to_deg
+from uavmission.missions.items import DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_WAYPOINT, as_float32, deg_to_e7, e7_to_deg
 from uavmission.missions.profiles import PROFILES
 from uavmission.pipeline import write_plan_dir
 from uavmission.planner.run import plan
@@ -242,6 +242,21 @@ def test_alt_frames_and_layered_loiter(paper_plans, tmp_path):
         assert loiter.alt_m == pytest.approx(nav_r[0].alt_m + 25.0 * j, abs=1e-3)
     alts = [m.items[-1].alt_m + m.home_alt_m for m in rel]
     assert len(set(np.round(alts, 3))) == len(alts)  # every UAV on its own layer at the target
+
+
+def test_amsl_is_the_default_and_each_uav_comes_home_on_its_own_layer(paper_plans, tmp_path):
+    p, d = paper_plans[1]
+    default, _ = export_plan_dir(d, tmp_path / "default")
+    assert {it.frame for m in default for it in m.items if it.kind in ("start", "waypoint", "target")} == {FRAME_GLOBAL}
+    rtl, _ = export_plan_dir(d, tmp_path / "rtl", end_action="rtl", target_layer_m=20.0)
+    homes = []
+    for m in rtl:
+        ret, last = m.items[-2], m.items[-1]
+        assert last.command == NAV_RETURN_TO_LAUNCH and ret.kind == "return" and ret.command == NAV_WAYPOINT
+        assert (ret.lat_deg, ret.lon_deg) == (m.items[m.start_seq - 1].lat_deg, m.items[m.start_seq - 1].lon_deg)
+        assert ret.alt_m == pytest.approx(m.items[-3].alt_m)  # home at its layer of the target
+        homes.append(ret.alt_m)
+    assert len(set(np.round(homes, 3))) == len(homes)  # no two on one altitude
 
 
 # ------------------------------------------------------------------ files and errors

@@ -815,7 +815,7 @@ def test_csv_with_a_byte_order_mark_is_read(case1, tmp_path):
     (("missions", "uavs", 0, "home", "alt_m"), "abc", ("missions.uavs[0].home.alt_m = 'abc'",)),
     (("uavs", 1, "home_alt_m"), "abc", None),  # only read when the manifest has no home altitude
     (("dt_s",), "abc", ("dt_s = 'abc'",)),
-    (("dt_s",), 0, ("dt_s = 0", "> 0")),
+    (("dt_s",), 0, ("dt_s = 0", ">= 0.001")),
     (("scenario", "resolved", "flight", "margin_m"), "abc", ("scenario.resolved.flight.margin_m = 'abc'",)),
     (("scenario", "resolved", "flight", "vertical_clearance_m"), [1], ("vertical_clearance_m = [1]",)),
     (("missions", "target_layer_m"), "20", ("missions.target_layer_m = '20'",)),

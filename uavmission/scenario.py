@@ -255,7 +255,9 @@ class MissionSpec(_Strict):
     """How ``plan`` writes the missions (``export`` options override these)."""
 
     profile: Literal["arduplane", "arducopter", "px4-fixedwing", "px4-multicopter"] = "arduplane"
-    alt_frame: Literal["rel", "amsl"] = "rel"
+    # AMSL: every plan has a terrain model behind it (eq. (20) or a DEM), whose heights
+    # are AMSL; "rel" (above home) is right only where home is at the planned height.
+    alt_frame: Literal["rel", "amsl"] = "amsl"
     end_action: Literal["loiter", "rtl", "none"] = "loiter"
     takeoff: Bool = False
     target_layer_m: Real = Field(default=20.0, ge=0, le=500,

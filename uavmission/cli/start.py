@@ -39,8 +39,9 @@ def start_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries
     instant (earlier it would leave at once); one on the ground with a
     NAV_TAKEOFF takes off and holds first.  No vehicle takes off or starts
     unless all are ready.  Afterwards every vehicle's HEARTBEAT must show
-    AUTO/Mission; each acknowledgement and the skew are reported.  Exit 1
-    names any vehicle that did not start."""
+    AUTO/Mission; each acknowledgement and the skew are reported, and the
+    common instant is recorded in PLAN_DIR/start.json (for `uavmission
+    coordinate`).  Exit 1 names any vehicle that did not start."""
     from ..errors import FleetError
     from ..link.fleet import load_plan_missions
     from ..link.start import start_fleet
@@ -53,11 +54,17 @@ def start_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, retries
     with LinkGroup.open(endpoints, signing=key, source_system=source_system) as group:
         result = start_fleet(group, missions, timing=timing, discover_timeout_s=discover_timeout_s, verify=verify,
                              lead_s=lead_s, takeoff_timeout_s=takeoff_timeout_s, confirm_timeout_s=confirm_timeout_s)
+    record = json.dumps({"plan_dir": str(plan_dir), "ok": result.ok, "commanded": result.commanded,
+                         "sent_skew_ms": _r(result.sent_skew_ms), "ack_skew_ms": _r(result.ack_skew_ms),
+                         "go_wall_time": result.go_wall_time,
+                         "vehicles": [r.as_dict() for r in result.rows]}, indent=2)
+    if result.commanded:
+        # The common instant, for `uavmission coordinate` (and the log viewer's user).
+        from ..atomic import write_files_atomically
+
+        write_files_atomically(plan_dir, {"start.json": lambda p: p.write_text(record + "\n", encoding="utf-8")})
     if as_json:
-        click.echo(json.dumps({"plan_dir": str(plan_dir), "ok": result.ok, "commanded": result.commanded,
-                               "sent_skew_ms": _r(result.sent_skew_ms), "ack_skew_ms": _r(result.ack_skew_ms),
-                               "go_wall_time": result.go_wall_time,
-                               "vehicles": [r.as_dict() for r in result.rows]}, indent=2))
+        click.echo(record)
     else:
         click.echo(start_table(result))
     if not result.commanded:

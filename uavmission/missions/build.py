@@ -125,6 +125,10 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
         items.append(dict(command=NAV_LOITER_UNLIM, frame=frame, param3=prof.loiter_radius_m, param4=yaw,
                           lat_deg=lat[-1], lon_deg=lon[-1], alt_m=z(target_alt), kind="loiter"))
     elif options.end_action == "rtl":
+        # Home first at the UAV's own layer, then RTL over it: the team does not come home on one
+        # altitude (ArduPilot's RTL_ALTITUDE / RTL_ALT and PX4's RTL_RETURN_ALT are one per vehicle type).
+        items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
+                          lat_deg=lat[0], lon_deg=lon[0], alt_m=z(target_alt), kind="return"))
         items.append(dict(command=NAV_RETURN_TO_LAUNCH, frame=FRAME_MISSION, kind="rtl"))
     # Floats as MAVLink carries them (float32), so every file and the upload
     # hold the same values, and text renderings round-trip exactly.

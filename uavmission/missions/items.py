@@ -10,7 +10,8 @@ the MAVLink upload are renderings of it (:mod:`uavmission.formats`,
     start            MAV_CMD_NAV_WAYPOINT at the planned start point
     for each leg k:  MAV_CMD_DO_CHANGE_SPEED (leg length / simulated leg duration)
                      MAV_CMD_NAV_WAYPOINT that ends leg k (the last one is the target)
-    [end action]     MAV_CMD_NAV_LOITER_UNLIM at the target, or MAV_CMD_NAV_RETURN_TO_LAUNCH
+    [end action]     MAV_CMD_NAV_LOITER_UNLIM at the target (on the UAV's altitude layer), or
+                     MAV_CMD_NAV_WAYPOINT over home on that layer, then MAV_CMD_NAV_RETURN_TO_LAUNCH
 
 Holding each leg's DO_CHANGE_SPEED value reaches every waypoint at the
 simulator's time: the value is the leg's mean speed over its simulated
