@@ -305,16 +305,17 @@ def test_missions_moved_closer_than_d_safe_fail_separation(case1):
 
 
 def test_mission_flown_at_1_m_fails_terrain_and_altitude(case1):
-    """Every NAV altitude of uav1's .plan and .waypoints set to 1 m (relative
-    frame): the same mission in both files, flown into the sea's islands."""
+    """Every NAV altitude of uav1's .plan and .waypoints set to 1 m (AMSL, the
+    default frame, or relative; home is at 0 m): the same mission in both
+    files, flown into the sea's islands."""
     def plan_low(items):
         for it in items:
-            if it["frame"] == 3:
+            if it["frame"] in (0, 3):
                 it["params"][6] = 1.0
 
     def waypoints_low(rows):
         for r in rows:
-            if r[2] == "3":
+            if r[2] in ("0", "3") and r[0] != "0":  # not row 0, the home
                 r[10] = "1.000000"
 
     edit_plan_file(case1 / "uav1.plan", plan_low)

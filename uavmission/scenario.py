@@ -587,9 +587,7 @@ def check_work(loaded: LoadedScenario, target_m: np.ndarray, starts_m: np.ndarra
     rows = float(np.sum(np.ceil(t_max / doc.coordination.dt_s) + 2.0))
     if rows > MAX_TIMELINE_ROWS:
         j = int(np.argmax(t_max))
-        raise loaded.error(
-            "coordination.dt_s",
-            f"{doc.coordination.dt_s:g} s: the flights could take {rows:.3g} time steps in all (uav[{j}] "
+        raise loaded.error("coordination.dt_s", f"{doc.coordination.dt_s:g} s: the flights could take {rows:.3g} time steps in all (uav[{j}] "
             f"{doc.uav[j].name!r} up to {t_max[j]:.4g} s: {2 * doc.path.free_waypoints} segments of up to "
             f"{doc.path.seg_length_m[1]:g} m and the last leg at speed_min_m_s = {doc.uav[j].speed_min_m_s:g} m/s); "
             f"the limit is {MAX_TIMELINE_ROWS:,} steps: raise dt_s or the minimum speeds, or shorten "
@@ -597,6 +595,5 @@ def check_work(loaded: LoadedScenario, target_m: np.ndarray, starts_m: np.ndarra
     n_var = len(doc.uav) * (3 * doc.path.free_waypoints + 2)
     values = doc.de.population * n_var
     if values > MAX_POPULATION_VALUES:
-        raise loaded.error(
-            "de.population", f"{doc.de.population}: {doc.de.population} x {n_var} design variables = {values:,} "
-            f"numbers per population; the limit is {MAX_POPULATION_VALUES:,}")
+        raise loaded.error("de.population", f"{doc.de.population}: {doc.de.population} x {n_var} design variables "
+                           f"= {values:,} numbers per population; the limit is {MAX_POPULATION_VALUES:,}")
