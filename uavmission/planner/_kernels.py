@@ -550,11 +550,17 @@ def retime_population(X, starts, target, v0, vf, n_free, vmin, vmax, iterations,
             for k in range(n_free):
                 c[k] = v[j, k + 1]
             Tj = min(max(T, early[j]), late[j])
+            Lj = L[j]
             a_lo = -1.0
             a_hi = 1.0
             for _ in range(iterations):
                 a = 0.5 * (a_lo + a_hi)
-                if _uav_arrival(calm, L[j], along[j], cross2[j], v0[j], vf[j], c, a, vmin[j], vmax[j]) > Tj:
+                # The branch here, not in a helper: a call per iteration with array views costs 4x.
+                if calm:
+                    t_a = _arrival_at(Lj, v0[j], vf[j], c, a, vmin[j], vmax[j])
+                else:
+                    t_a = _arrival_at_wind(Lj, along[j], cross2[j], v0[j], vf[j], c, a, vmin[j], vmax[j])
+                if t_a > Tj:
                     a_lo = a  # too late: speed up
                 else:
                     a_hi = a
