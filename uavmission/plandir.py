@@ -237,6 +237,9 @@ class Manifest(_Model):
     formats: list[Literal["plan", "waypoints", "geojson"]]
     geojson: str | None = None
     uavs: Annotated[list[ManifestUav], Field(min_length=1)]
+    # `uavmission start --on-board-at`: the UTC instant of the NAV_DELAY after each start waypoint
+    # (missions.items); absent from the file when there is none.
+    start_delay_utc: Annotated[str, Field(pattern=r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$")] | None = None
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
@@ -502,6 +505,8 @@ def plan_json_text(doc: PlanDocument) -> str:
     for d in (data, data["scenario"]["resolved"]):
         if d.get("wind", 0) is None:
             del d["wind"]
+    if data.get("missions") and data["missions"].get("start_delay_utc", 0) is None:
+        del data["missions"]["start_delay_utc"]
     return json.dumps(_finite_or_none(data), indent=2) + "\n"
 
 

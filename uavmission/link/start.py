@@ -37,6 +37,11 @@
 Vehicles whose autopilot is neither ArduPilot nor PX4 (MAVSDK's generic
 autopilot) have no known modes: they are set to ``start_seq`` and sent
 MISSION_START as the manifest's autopilot asks; their mode is not confirmed.
+
+**On-board timed start** (:func:`start_fleet_on_board`, ``start --on-board-at``): the missions
+carry a MAV_CMD_NAV_DELAY to a UTC instant after the start waypoint; the vehicles are read and
+taken off as above, then put into AUTO on that delay ahead of the instant, and each leaves at the
+instant by its own clock (ArduCopter ``ModeAuto::do_nav_delay`` / ``verify_nav_delay``).
 """
 
 from __future__ import annotations
@@ -45,18 +50,18 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 from ..errors import FleetError, UavMissionError, VerificationError
 from ..mavenums import MAV_CMD_DO_SET_MISSION_CURRENT, MAV_CMD_MISSION_START, MAV_RESULT_ACCEPTED
-from ..missions.items import NAV_TAKEOFF
+from ..missions.items import NAV_DELAY, NAV_TAKEOFF
 from .commands import (CommandOutcome, arm, command_long, read_params, read_state, set_current_item, set_mode,
                        takeoff, wait_state)
 from .fleet import DISCOVER_TIMEOUT_S, UavMission, _check_autopilot, _naming, run_all, verify_mission
 from .mission_protocol import ProtocolTiming
 from .modes import VehicleState
-from .transport import LinkGroup, Vehicle
+from .transport import LinkGroup, Match, Vehicle
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +85,7 @@ class StartRow:
     mode_before: str | None = None
     mode_after: str | None = None  # from the HEARTBEAT after the start (None: not confirmed)
     release: str | None = None  # the command sent at the instant
+    left_ms: float | None = None  # on-board start: its MISSION_CURRENT past the NAV_DELAY, after the instant
 
     @property
     def started(self) -> bool:
@@ -90,7 +96,8 @@ class StartRow:
         return {"uav": self.uav, "sysid": self.sysid, "start_seq": self.start_seq, "ready": self.ready,
                 "case": self.case, "mode_before": self.mode_before, "release": self.release,
                 "result": self.result, "sent_ms": r(self.sent_ms), "ack_ms": r(self.ack_ms),
-                "mode_after": self.mode_after, "attempts": self.attempts, "error": self.error, "link": self.link}
+                "mode_after": self.mode_after, "attempts": self.attempts, "error": self.error, "link": self.link,
+                **({} if self.left_ms is None else {"left_ms": r(self.left_ms)})}
 
 
 @dataclass(frozen=True)
@@ -100,6 +107,7 @@ class StartResult:
     sent_skew_ms: float | None = None
     ack_skew_ms: float | None = None
     go_wall_time: float | None = None  # time.time() of the common instant
+    left_skew_ms: float | None = None  # on-board start: spread of the vehicles' MISSION_CURRENT past the delay
 
     @property
     def ok(self) -> bool:
@@ -155,7 +163,7 @@ def _classify(p: _Prepared) -> None:
 
 
 def _read(group: LinkGroup, m: UavMission, timing: ProtocolTiming, discover_timeout_s: float,
-          verify: bool) -> _Prepared:
+          verify: bool, hold_seq: int | None = None) -> _Prepared:
     v = group.vehicle(m.sysid, discover_timeout_s)
     try:
         state = read_state(v, timeout_s=max(discover_timeout_s, 2.5))  # before anything is sent
@@ -171,9 +179,10 @@ def _read(group: LinkGroup, m: UavMission, timing: ProtocolTiming, discover_time
         if p.case in ("air", "ground") and state.firmware.startswith("ardupilot"):
             # AP_Mission::start_or_resume: with MIS_RESTART = 1 entering AUTO starts from item 1, not the current.
             p.restart = read_params(v, ["MIS_RESTART"], timing=timing, tries=2).get("MIS_RESTART", 0.0) == 1.0
+        seq = m.start_seq if hold_seq is None else hold_seq
         if p.case in ("air", "unknown"):
-            how = set_current_item(v, m.start_seq, timing=timing)
-            log.info("%s: item %d is current (confirmed by %s)", m.name, m.start_seq, how)
+            how = set_current_item(v, seq, timing=timing)
+            log.info("%s: item %d is current (confirmed by %s)", m.name, seq, how)
         return p
     except BaseException:
         v.close()
@@ -187,7 +196,7 @@ def _takeoff_alt_rel_m(m: UavMission) -> float:
     return float(it.alt_m) - (m.home[2] if m.home else 0.0)
 
 
-def _take_off_and_hold(p: _Prepared, timing: ProtocolTiming, timeout_s: float) -> None:
+def _take_off_and_hold(p: _Prepared, timing: ProtocolTiming, timeout_s: float, hold_seq: int | None = None) -> None:
     """Ground → in the air, holding outside AUTO; then the current item is set."""
     v, m, fw = p.v, p.m, p.state.firmware
     alt_rel = _takeoff_alt_rel_m(m)
@@ -209,26 +218,28 @@ def _take_off_and_hold(p: _Prepared, timing: ProtocolTiming, timeout_s: float) -
                     what="airborne and holding after the takeoff")
     p.notes.append(f"took off, holding in {st.mode}")
     log.info("%s: took off, holding in %s", m.name, st.mode)
-    set_current_item(v, m.start_seq, timing=timing)
+    set_current_item(v, m.start_seq if hold_seq is None else hold_seq, timing=timing)
 
 
-def _release(p: _Prepared, go: float, timing: ProtocolTiming) -> None:
+def _release(p: _Prepared, go: float | None, timing: ProtocolTiming, seq: int | None = None) -> None:
+    """Into AUTO on item ``seq`` (default ``start_seq``) at the monotonic instant ``go`` (None: now)."""
     v, m = p.v, p.m
+    seq = m.start_seq if seq is None else seq
     v.drain()
     try:
         if p.case == "auto":
-            p.outcome = command_long(v, MAV_CMD_DO_SET_MISSION_CURRENT, [float(m.start_seq)], timing=timing,
-                                     what=f"MAV_CMD_DO_SET_MISSION_CURRENT({m.start_seq})", at=go)
+            p.outcome = command_long(v, MAV_CMD_DO_SET_MISSION_CURRENT, [float(seq)], timing=timing,
+                                     what=f"MAV_CMD_DO_SET_MISSION_CURRENT({seq})", at=go)
         else:
             p.outcome = command_long(v, MAV_CMD_MISSION_START, mission_start_params(m), timing=timing,
                                      what="MAV_CMD_MISSION_START", at=go)
             if p.restart and p.outcome.result == MAV_RESULT_ACCEPTED:
                 # It restarted from item 1: put it on its first coordinated item at once.
-                again = command_long(v, MAV_CMD_DO_SET_MISSION_CURRENT, [float(m.start_seq)], timing=timing,
-                                     what=f"MAV_CMD_DO_SET_MISSION_CURRENT({m.start_seq}) after MIS_RESTART = 1")
+                again = command_long(v, MAV_CMD_DO_SET_MISSION_CURRENT, [float(seq)], timing=timing,
+                                     what=f"MAV_CMD_DO_SET_MISSION_CURRENT({seq}) after MIS_RESTART = 1")
                 if again.result != MAV_RESULT_ACCEPTED:
                     p.error = (f"vehicle {m.sysid} restarted its mission (MIS_RESTART = 1) and answered "
-                               f"MAV_CMD_DO_SET_MISSION_CURRENT({m.start_seq}) with MAV_RESULT_{again.result_name}")
+                               f"MAV_CMD_DO_SET_MISSION_CURRENT({seq}) with MAV_RESULT_{again.result_name}")
                     return
         if p.outcome.result != MAV_RESULT_ACCEPTED:
             p.error = f"vehicle {m.sysid} answered {p.release} with MAV_RESULT_{p.outcome.result_name}"
@@ -326,3 +337,93 @@ def start_fleet(group: LinkGroup, missions: Sequence[UavMission], *, timing: Pro
     return StartResult(rows, commanded=True, sent_skew_ms=(max(sent) - min(sent)) if sent else None,
                        ack_skew_ms=(max(acked) - min(acked)) if acked else None, go_wall_time=go_wall)
 
+
+
+# ------------------------------------------------------------------ on-board timed start
+
+ON_BOARD_FIRMWARE = ("ardupilot-copter",)  # missions.profiles.VehicleProfile.timed_start_refusal: why not the others
+ON_BOARD_MARGIN_S = 1.0  # every vehicle must wait on its NAV_DELAY at least this long before the instant
+
+
+def _delay_seq(m: UavMission) -> int:
+    """The NAV_DELAY's item number (``start_seq - 1``, missions.items), or a FleetError."""
+    i = m.start_seq - 1
+    if not (0 < i < len(m.items) and m.items[i].command == NAV_DELAY):
+        raise FleetError(f"{m.name}: {m.file.name} has no NAV_DELAY at item {i} (before its first coordinated "
+                         f"item {m.start_seq}); `uavmission start --on-board-at` builds and uploads it")
+    return i
+
+
+def _left(p: _Prepared, go_mono: float, timeout_s: float) -> float | None:
+    """When the vehicle reported a current item past its NAV_DELAY (ms after the instant)."""
+    seq = _delay_seq(p.m) + 1
+    match = Match(("MISSION_CURRENT",), where=lambda msg: msg.seq >= seq, what=f"MISSION_CURRENT >= {seq}")
+    t, _ = p.v.recv_timed(match, max(0.0, go_mono - time.monotonic()) + timeout_s)
+    return (t - go_mono) * 1e3
+
+
+# long: the on-board start's phases in order (read, take off, into AUTO on the delay, confirm, see them leave)
+def start_fleet_on_board(group: LinkGroup, missions: Sequence[UavMission], go_wall_time_s: float, *,
+                         timing: ProtocolTiming = ProtocolTiming(), discover_timeout_s: float = DISCOVER_TIMEOUT_S,
+                         verify: bool = True, takeoff_timeout_s: float = TAKEOFF_TIMEOUT_S,
+                         confirm_timeout_s: float = CONFIRM_TIMEOUT_S) -> StartResult:
+    """The on-board timed start: each mission holds a MAV_CMD_NAV_DELAY until the UTC instant
+    ``go_wall_time_s`` right after its start waypoint (``missions.build``).  Every vehicle is read
+    and, where needed, taken off and held as for :func:`start_fleet`; then — ahead of the instant —
+    each is put into AUTO on its NAV_DELAY (held outside AUTO: current item, then MISSION_START; in
+    AUTO: MAV_CMD_DO_SET_MISSION_CURRENT).  ArduCopter waits there (``ModeAuto::verify_nav_delay``)
+    and leaves at the instant by its own clock, so the radio latency no longer enters the start.
+    The start is refused unless every vehicle is on its delay ``ON_BOARD_MARGIN_S`` before the
+    instant: one arriving later would wait for the next day (``AP_RTC::get_time_utc``).  The rows
+    carry, per vehicle, when its MISSION_CURRENT showed it past the delay (``left_ms``)."""
+    prepared: dict[str, _Prepared] = {}
+    errors: dict[str, str] = {}
+    lock = threading.Lock()
+    seqs = {m.name: _delay_seq(m) for m in missions}
+    go_mono = time.monotonic() + (go_wall_time_s - time.time())
+
+    def read(m: UavMission) -> None:
+        try:
+            p = _read(group, m, timing, discover_timeout_s, verify, hold_seq=seqs[m.name])
+            with lock:
+                prepared[m.name] = p
+            if p.state.firmware not in ON_BOARD_FIRMWARE:
+                raise FleetError(f"vehicle {m.sysid} ({m.name}) is {p.state.firmware}: the on-board timed start "
+                                 f"needs {', '.join(ON_BOARD_FIRMWARE)} (NAV_DELAY to a UTC time while flying)")
+        except UavMissionError as exc:
+            with lock:
+                errors[m.name] = _naming(exc, m)
+
+    left: dict[str, float] = {}
+    try:
+        run_all(group, [lambda m=m: read(m) for m in missions], "uavmission-start")
+        if not errors:
+            ground = [n for n, p in prepared.items() if p.case == "ground"]
+            _each(group, prepared, ground, lambda p: _take_off_and_hold(p, timing, takeoff_timeout_s, seqs[p.m.name]),
+                  errors, "uavmission-takeoff", lock)
+        late = time.time() + ON_BOARD_MARGIN_S + 2 * timing.item_timeout_s - go_wall_time_s
+        if not errors and late > 0:
+            errors.update({n: f"ready {late:.1f} s too late for the on-board start at {go_wall_time_s:.0f} "
+                              f"(time.time()); choose a later --on-board-at" for n in prepared})
+        if errors:
+            return StartResult(_not_ready_rows(missions, prepared, errors), commanded=False)
+        names = [m.name for m in missions]
+        run_all(group, [lambda n=n: _release(prepared[n], None, timing, seqs[n]) for n in names], "uavmission-arm")
+        run_all(group, [lambda n=n: _confirm(prepared[n], confirm_timeout_s) for n in names], "uavmission-confirm")
+
+        def see(n: str) -> None:
+            p = prepared[n]
+            if p.error is None:
+                try:
+                    left[n] = _left(p, go_mono, confirm_timeout_s)
+                except UavMissionError as exc:
+                    p.error = f"{_naming(exc, p.m)} (it did not leave its NAV_DELAY)"
+
+        run_all(group, [lambda n=n: see(n) for n in names], "uavmission-leave")
+    finally:
+        for p in prepared.values():
+            p.v.close()
+    rows = tuple(replace(r, left_ms=left.get(r.uav)) for r in _rows(missions, prepared, go_mono))
+    seen = [r.left_ms for r in rows if r.left_ms is not None]
+    return StartResult(rows, commanded=True, go_wall_time=float(go_wall_time_s),
+                       left_skew_ms=(max(seen) - min(seen)) if seen else None)

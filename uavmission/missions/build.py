@@ -20,8 +20,8 @@ from ..errors import MissionError
 from ..errors import WindError
 from ..flight import UniformWind, as_wind, leg_airspeeds_m_s, mean_leg_speeds
 from ..plandir import PlanDocument, UavRecord
-from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH,
-                    NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, as_float32, deg_to_e7, e7_to_deg)
+from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_DELAY, NAV_LOITER_UNLIM,
+                    NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, as_float32, deg_to_e7, e7_to_deg)
 from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
 
 __all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s"]
@@ -110,6 +110,13 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
                           lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="takeoff"))
     items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
                       lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="start", leg=None, t_s=t[0]))
+    if options.start_delay_utc is not None:
+        # ArduPilot AP_Mission::mavlink_int_to_mission_cmd (MAV_CMD_NAV_DELAY): param1 the delay in seconds
+        # (float), param2..4 the UTC hour, minute, second (uint8); ModeAuto::do_nav_delay takes param1 <= 0
+        # as "absolute time": AP_RTC::get_time_utc(hour, min, sec, 0), the next such time of day.
+        h, mi, sec = options.start_delay_utc
+        items.append(dict(command=NAV_DELAY, frame=FRAME_MISSION, param1=-1.0, param2=float(h), param3=float(mi),
+                          param4=float(sec), kind="delay", leg=None, t_s=t[0]))
     start_index = len(items)
     n_leg = len(t) - 1
     target_alt = _target_alt_m(u, rank, options, layer_base_m)
@@ -139,7 +146,8 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     mitems = tuple(MissionItem(seq=i, **d) for i, d in enumerate(items))
     return Mission(uav=u.name, sysid=u.sysid, profile=prof, alt_frame=options.alt_frame, home_lat_deg=lat[0],
                    home_lon_deg=lon[0], home_alt_m=home_alt, items=mitems, start_seq=start_index,
-                   arrival_s=t[-1], start_s=t[0], leg_speeds_m_s=tuple(float(v) for v in speeds))
+                   arrival_s=t[-1], start_s=t[0], leg_speeds_m_s=tuple(float(v) for v in speeds),
+                   start_delay_utc=options.start_delay_utc)
 
 
 def build_missions(doc: PlanDocument, options: MissionOptions) -> list[Mission]:

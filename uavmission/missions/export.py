@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import replace
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -105,7 +106,50 @@ def manifest(missions: list[Mission], options: MissionOptions, formats: list[str
                  "acceptance_radius_m": p.acceptance_radius_m, "loiter_radius_m": p.loiter_radius_m},
         alt_frame=options.alt_frame, end_action=options.end_action, takeoff=options.takeoff,
         target_layer_m=options.target_layer_m, formats=formats,
-        geojson="mission.geojson" if "geojson" in formats else None, uavs=uavs)
+        geojson="mission.geojson" if "geojson" in formats else None, uavs=uavs,
+        start_delay_utc=_instant_text(options.start_delay_at_s))
+
+
+def _instant_text(t_s: float | None) -> str | None:
+    if t_s is None:
+        return None
+    return datetime.fromtimestamp(t_s, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def options_from_manifest(doc: PlanDocument, man: Manifest) -> MissionOptions:
+    """The options the manifest's missions were built with (vehicle profile with its overrides,
+    altitude frame, end action, takeoff, layers; a geofence if a UAV's ``.plan`` had one is
+    decided by the caller), without any on-board start delay."""
+    p = man.profile
+    return options_from(doc, vehicle=p.name, alt_frame=man.alt_frame, end_action=man.end_action, takeoff=man.takeoff,
+                        target_layer_m=man.target_layer_m, speed_min_m_s=p.speed_min_m_s,
+                        speed_max_m_s=p.speed_max_m_s, acceptance_radius_m=p.acceptance_radius_m,
+                        loiter_radius_m=p.loiter_radius_m)
+
+
+def export_on_board_start(plan_dir: str | Path, go_wall_time_s: float | None, *,
+                          geofence: bool = True) -> list[Mission]:
+    """Rebuild the missions of ``plan_dir`` as its manifest describes them, with the on-board start's
+    NAV_DELAY until the UTC instant ``go_wall_time_s`` (a whole second; None: without one), and
+    rewrite the files and the manifest atomically, in the formats the manifest lists."""
+    plan_dir = Path(plan_dir)
+    doc = load_plan_doc(plan_dir)
+    man = doc.require_missions(plan_dir)
+    base = options_from_manifest(doc, man)
+    hms = None
+    if go_wall_time_s is not None:
+        if go_wall_time_s != int(go_wall_time_s):
+            raise MissionError(f"on-board start at {go_wall_time_s!r}: ArduPilot stores whole UTC seconds; "
+                               f"allowed is an instant on a whole second")
+        u = datetime.fromtimestamp(go_wall_time_s, tz=timezone.utc)
+        hms = (u.hour, u.minute, u.second)
+    options = replace(base, geofence=geofence, start_delay_utc=hms, start_delay_at_s=go_wall_time_s)
+    missions, writers, new = mission_writers(doc, options, list(man.formats))
+    _write(plan_dir, doc.with_missions(new), writers, man)
+    for m in missions:
+        log.info("%s: %d items, on-board start %s, first coordinated item %d", m.uav, len(m.items),
+                 new.start_delay_utc or "none", m.start_seq)
+    return missions
 
 
 def mission_writers(doc: PlanDocument, options: MissionOptions,

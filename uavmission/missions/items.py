@@ -8,6 +8,9 @@ the MAVLink upload are renderings of it (:mod:`uavmission.formats`,
     [home]           ArduPilot only: seq 0, which the autopilot overwrites
     [takeoff]        MAV_CMD_NAV_TAKEOFF, if asked for
     start            MAV_CMD_NAV_WAYPOINT at the planned start point
+    [on-board start] MAV_CMD_NAV_DELAY until a UTC time of day (param1 -1, param2..4 hour, minute,
+                     second), if asked for (``MissionOptions.start_delay_utc``, ``uavmission start
+                     --on-board-at``): the vehicle waits on it and leaves at that instant by its own clock
     for each leg k:  MAV_CMD_DO_CHANGE_SPEED (leg length / simulated leg duration)
                      MAV_CMD_NAV_WAYPOINT that ends leg k (the last one is the target)
     [end action]     MAV_CMD_NAV_LOITER_UNLIM at the target (on the UAV's altitude layer), or
@@ -16,7 +19,11 @@ the MAVLink upload are renderings of it (:mod:`uavmission.formats`,
 Holding each leg's DO_CHANGE_SPEED value reaches every waypoint at the
 simulator's time: the value is the leg's mean speed over its simulated
 duration.  The first coordinated item (``Mission.start_seq``) is the first
-leg's DO_CHANGE_SPEED; ``uavmission start`` sets every vehicle there.
+leg's DO_CHANGE_SPEED; ``uavmission start`` sets every vehicle there.  The
+start waypoint is item ``start_seq - 1``, or ``start_seq - 2`` when the
+NAV_DELAY stands at ``start_seq - 1`` (:func:`start_waypoint_seq`); its
+completion is the coordinated start (``coordinate``'s ``waypoint_of_seq``
+reads MISSION_ITEM_REACHED of ``start_seq - 1`` as waypoint 0 reached).
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ NAV_LOITER_UNLIM = mav.MAV_CMD_NAV_LOITER_UNLIM
 NAV_RETURN_TO_LAUNCH = mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
 NAV_TAKEOFF = mav.MAV_CMD_NAV_TAKEOFF
 DO_CHANGE_SPEED = mav.MAV_CMD_DO_CHANGE_SPEED
+NAV_DELAY = 93  # MAV_CMD_NAV_DELAY (common.xml; not among mavenums' names)
 FRAME_GLOBAL = mav.MAV_FRAME_GLOBAL  # altitude above mean sea level
 FRAME_MISSION = mav.MAV_FRAME_MISSION  # a command without a position
 FRAME_GLOBAL_RELATIVE_ALT = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT  # altitude above home
@@ -138,6 +146,15 @@ def wire_problem(it: MissionItem) -> str | None:
     return None
 
 
+def start_waypoint_seq(items, start_seq: int) -> int:
+    """The item number of the start NAV_WAYPOINT: ``start_seq - 1``, or ``start_seq - 2`` when item
+    ``start_seq - 1`` is the on-board start's NAV_DELAY."""
+    i = start_seq - 1
+    if 0 < i < len(items) and items[i].command == NAV_DELAY:
+        return i - 1
+    return i
+
+
 def first_difference(a: Iterable[MissionItem], b: Iterable[MissionItem], *, skip_seq0: bool = False) -> str | None:
     """Describe the first item where missions ``a`` and ``b`` differ on the
     wire (``skip_seq0``: ignore ArduPilot's home at sequence 0), or None."""
@@ -173,6 +190,7 @@ class Mission:
     start_s: float = 0.0  # planned time at the start point (the simulator's launch: 0)
     leg_speeds_m_s: tuple[float, ...] = field(default=())
     fence: tuple[MissionItem, ...] = field(default=())  # MAV_MISSION_TYPE_FENCE items (missions.fence)
+    start_delay_utc: tuple[int, int, int] | None = None  # the on-board start's NAV_DELAY (hour, min, sec UTC)
 
     @property
     def nav_items(self) -> list[MissionItem]:

@@ -55,6 +55,28 @@ class VehicleProfile:
     def fixed_wing(self) -> bool:
         return self.mav_type == TYPE_FIXED_WING
 
+    @property
+    def timed_start_refusal(self) -> str | None:
+        """Why this firmware cannot hold a mission on board until an absolute UTC time
+        (MAV_CMD_NAV_DELAY, param1 = -1, param2..4 = hour, minute, second), or None if it can.
+
+        * ArduCopter: ``ArduCopter/mode_auto.cpp`` ``ModeAuto::do_nav_delay`` takes the delay from
+          ``AP::rtc().get_time_utc(hour, min, sec, 0)`` when param1 <= 0 and ``ModeAuto::verify_nav_delay``
+          waits for it, armed or not: supported.
+        * ArduPlane: ``ArduPlane/commands_logic.cpp`` ``Plane::verify_nav_delay`` returns true at once
+          "while armed" (the nav controller must run), so a flying plane does not wait.
+        * PX4: ``src/modules/navigator/mission_block.cpp`` ``MissionBlock::is_mission_item_reached`` takes
+          NAV_CMD_DELAY as reached at once and then waits ``get_time_inside`` = max(param1, 0) seconds:
+          a relative delay only, no absolute time.
+        """
+        if self.autopilot == "px4":
+            return (f"{self.name} (PX4) has no absolute-time NAV_DELAY: its navigator waits param1 seconds "
+                    f"after the item is reached (mission_block.cpp), which the radio latency still skews")
+        if self.fixed_wing:
+            return (f"{self.name} (ArduPlane) skips NAV_DELAY while armed (Plane::verify_nav_delay: \"don't "
+                    f"delay while armed\"), so a flying plane would leave at once")
+        return None
+
     def with_overrides(self, *, speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
                        acceptance_radius_m: float | None = None,
                        loiter_radius_m: float | None = None) -> "VehicleProfile":
@@ -124,6 +146,10 @@ class MissionOptions:
     takeoff: bool = False
     target_layer_m: float = 20.0
     geofence: bool = True  # the grown obstacles as exclusion polygons (missions.fence)
+    # On-board timed start: a MAV_CMD_NAV_DELAY until this UTC time of day (hour, minute, second)
+    # right after the start waypoint (missions.items); None: no delay item.
+    start_delay_utc: tuple[int, int, int] | None = None
+    start_delay_at_s: float | None = None  # the same instant as time.time() (recorded in the manifest)
 
     def __post_init__(self):
         if self.alt_frame not in ALT_FRAMES:
@@ -132,3 +158,12 @@ class MissionOptions:
             raise MissionError(f"end action {self.end_action!r}: allowed are {', '.join(END_ACTIONS)}")
         if not (0.0 <= self.target_layer_m <= 500.0):
             raise MissionError(f"target_layer_m = {self.target_layer_m}: allowed is 0 to 500 m")
+        if self.start_delay_utc is not None:
+            hms = self.start_delay_utc
+            if (len(hms) != 3 or any(isinstance(v, bool) or not isinstance(v, int) for v in hms)
+                    or not (0 <= hms[0] <= 23 and 0 <= hms[1] <= 59 and 0 <= hms[2] <= 59)):
+                raise MissionError(f"start_delay_utc = {hms!r}: allowed is (hour 0..23, minute 0..59, "
+                                   f"second 0..59), whole numbers (ArduPilot stores them as uint8)")
+            refusal = self.profile.timed_start_refusal
+            if refusal is not None:
+                raise MissionError(f"on-board timed start: {refusal}; allowed only for arducopter")

@@ -29,7 +29,7 @@ from ..flight import Flight
 from ..flight.turns import fly_turning
 from ..frame import EnuFrame
 from ..missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
-                       first_difference)
+                       first_difference, start_waypoint_seq)
 from .plan import PlannedUav, ReflyModel, ValidationPlan
 from ..flight import Timeline
 
@@ -77,7 +77,7 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
     RTL, land …) ends the coordinated legs."""
     where = f"{mf.path}"
     items = mf.items
-    i0 = uav.start_seq - 1
+    i0 = start_waypoint_seq(items, uav.start_seq)  # start_seq - 1, or - 2 behind an on-board start's NAV_DELAY
     if i0 >= len(items):
         raise MissionFileError(f"{where}: {len(items)} items, but the manifest's start_seq = {uav.start_seq} "
                                f"puts {uav.name}'s start waypoint at item {i0}")

@@ -46,11 +46,20 @@ Vehicle rules:
   MAV_CMD_DO_SET_MISSION_CURRENT is acknowledged
   (``GCS_MAVLINK::handle_command_do_set_mission_current``), the legacy
   MISSION_SET_CURRENT message only answered with MISSION_CURRENT.
+* NAV_DELAY (``AP_Mission::mavlink_int_to_mission_cmd``): ``nav_delay.seconds = param1`` (float),
+  ``hour_utc, min_utc, sec_utc = param2..4`` (uint8), returned as they are stored.  On starting it
+  (ArduCopter ``ModeAuto::do_nav_delay``, ArduPlane ``ModeAuto::do_nav_delay`` in
+  ``ArduPlane/commands_logic.cpp``): param1 > 0 waits that many seconds, otherwise
+  ``AP::rtc().get_time_utc(hour, min, sec, 0)`` ms (``libraries/AP_RTC/AP_RTC.cpp``: until the next
+  such UTC time of day, a day later if it has just passed; here the clock is ``time.time()``); it is over when
+  ``millis() - start > max`` (``verify_nav_delay``).  ArduPlane's ``Plane::verify_nav_delay`` ends it
+  at once while armed ("don't delay while armed").
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 from .. import mavenums as mav
@@ -107,7 +116,9 @@ def to_command(msg, *, plane: bool) -> ApCommand:
         content = (float(int(msg.param1) & 0xFF), float(msg.param2), float(msg.param3))
     elif cid == DO_JUMP:
         content = (float(_u16(msg.param1)), float(int(msg.param2)))
-    elif cid in (NAV_RTL, NAV_LAND, NAV_DELAY):
+    elif cid == NAV_DELAY:  # nav_delay: float seconds, uint8 hour/min/sec UTC
+        content = (_f32(msg.param1), float(_u8(msg.param2)), float(_u8(msg.param3)), float(_u8(msg.param4)))
+    elif cid in (NAV_RTL, NAV_LAND):
         pass
     else:
         raise MissionReject(3, f"command {cid} is not supported")  # MAV_MISSION_UNSUPPORTED
@@ -124,6 +135,40 @@ def to_command(msg, *, plane: bool) -> ApCommand:
     alt_cm = int(_f32(_f32(msg.z) * _f32(100.0)))  # float packet.z * 100.0f into an int32: truncated
     return ApCommand(cid, p1=p1, lat=x, lng=y, alt_cm=alt_cm, relative_alt=_FRAME_RELATIVE[msg.frame],
                      terrain_alt=msg.frame in (10, 11), loiter_ccw=ccw, content=content)
+
+
+def _u8(v: float) -> int:
+    """A C float → uint8_t conversion (truncation; NaN and out of range taken as 0 here)."""
+    return int(v) & 0xFF if math.isfinite(v) and -1 < v < 256 else 0
+
+
+def get_time_utc_ms(hour: int, minute: int, sec: int, ms: int, now_s: float) -> int:
+    """``AP_RTC::get_time_utc``: ms from ``now_s`` (UTC seconds) to the next time of day
+    ``hour:minute:sec.ms``; the first field other than -1 is the largest one matched (hour 255 etc.
+    are taken as given, as the uint8 params arrive)."""
+    day_ms = int(now_s * 1000) % 86_400_000
+    ch, rem = divmod(day_ms, 3_600_000)
+    cm, rem = divmod(rem, 60_000)
+    cs, cms = divmod(rem, 1000)
+    largest = 4 if hour != -1 else 3 if minute != -1 else 2 if sec != -1 else 1 if ms != -1 else 0
+    if largest == 0:
+        return 0
+    total = ms - cms
+    if largest == 1 and total < 0:
+        return total + 1000
+    if largest >= 2:
+        total += (sec - cs) * 1000
+    if largest == 2 and total < 0:
+        return total + 60_000
+    if largest >= 3:
+        total += (minute - cm) * 60_000
+    if largest == 3 and total < 0:
+        return total + 3_600_000
+    if largest >= 4:
+        total += (hour - ch) * 3_600_000
+    if largest == 4 and total < 0:
+        return total + 86_400_000
+    return total
 
 
 def _f32(v: float) -> float:
@@ -145,7 +190,7 @@ def to_mavlink(cmd: ApCommand, *, plane: bool) -> dict:
         f.update(param3=-float(cmd.p1) if cmd.loiter_ccw else float(cmd.p1))
     elif cmd.id in (NAV_TAKEOFF, NAV_LOITER_TIME):
         f.update(param1=float(cmd.p1))
-    elif cmd.id in (DO_CHANGE_SPEED, DO_JUMP):
+    elif cmd.id in (DO_CHANGE_SPEED, DO_JUMP, NAV_DELAY):
         f.update({f"param{k + 1}": v for k, v in enumerate(cmd.content)})
     if cmd.id in LOCATION_COMMANDS:
         frame = 10 if cmd.terrain_alt else (3 if cmd.relative_alt else 0)
@@ -245,6 +290,12 @@ class _ArduPilot(SimVehicle):
 
     def enter_auto(self) -> bool:
         raise NotImplementedError
+
+    def nav_delay_ms(self, fields: dict) -> int:
+        """``ModeAuto::do_nav_delay``: relative seconds, or until the UTC time of day."""
+        if fields["param1"] > 0:
+            return int(fields["param1"] * 1000)
+        return get_time_utc_ms(int(fields["param2"]), int(fields["param3"]), int(fields["param4"]), 0, time.time())
 
     def resume_or_start(self) -> None:
         """``AP_Mission::start_or_resume`` on entering AUTO: ``start()`` (item 1) with MIS_RESTART 1
@@ -382,6 +433,10 @@ class ArduPlane(_ArduPilot):
         if ok and name == "TAKEOFF" and self.armed and self.landed:
             self.begin_takeoff()  # ModeTakeoff: climb to TKOFF_ALT, then loiter there
         return ok
+
+    def nav_delay_over(self, now_ms: int, start_ms: int, max_ms: int) -> bool:
+        """``Plane::verify_nav_delay``: over at once while armed ("we need a nav controller running")."""
+        return self.armed or super().nav_delay_over(now_ms, start_ms, max_ms)
 
     def mission_start(self, p: list[float]) -> int:
         """``GCS_MAVLINK_Plane::handle_command_int_packet``, MAV_CMD_MISSION_START:

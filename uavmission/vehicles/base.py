@@ -24,7 +24,14 @@ and the next item) — the vehicle's protocols need not change for it.
 What a test needs to know is recorded with a monotonic time in ``events``
 (``(t_s, what, details)``: "mode", "armed", "current", "leave" — the vehicle
 begins executing an item in AUTO —, "takeoff", "airborne", "command",
-"statustext").
+"statustext", "nav_delay" — a NAV_DELAY began, with its wait —; "leave" also carries
+``wall``, the vehicle's own ``time.time()``).
+
+**NAV_DELAY** (:meth:`SimVehicle.mission_tick`): in AUTO, armed and in the air, a current
+NAV_DELAY starts when it becomes current (the firmware's :meth:`nav_delay_ms`: by default PX4's
+``MissionBlock::get_time_inside``, max(param1, 0) s) and is over when more whole milliseconds than
+that have passed (``millis() - start > max``); then MISSION_ITEM_REACHED and the next item.  The
+loop wakes for that instant, not only every 10 ms.
 """
 
 from __future__ import annotations
@@ -48,6 +55,8 @@ MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
 LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
 CMD_NAV_TAKEOFF, CMD_DO_SET_MODE, CMD_DO_SET_MISSION_CURRENT = 22, 176, 224
 CMD_MISSION_START, CMD_ARM_DISARM, CMD_REQUEST_MESSAGE = 300, 400, 512
+CMD_NAV_DELAY = 93
+_DELAYED = ("COMMAND_LONG", "COMMAND_INT", "MISSION_SET_CURRENT")  # what radio_latency_s holds back
 MSG_HOME_POSITION = 242
 
 
@@ -109,7 +118,8 @@ class SimVehicle:
 
     def __init__(self, sysid: int, port: int, *, params: dict[str, float] | None = None,
                  home: tuple[float, float, float] = (37.2, 25.6, 0.0), armed: bool = False, landed: bool = True,
-                 mode: str | None = None, dynamics: Dynamics | None = None, heartbeat_period_s: float = 0.25):
+                 mode: str | None = None, dynamics: Dynamics | None = None, heartbeat_period_s: float = 0.25,
+                 radio_latency_s: float = 0.0):
         self.sysid, self.port = int(sysid), int(port)
         self.params = {**self.default_params, **(params or {})}
         self.home = home
@@ -117,12 +127,16 @@ class SimVehicle:
         self.mode = mode or self.initial_mode()
         self.dynamics: Dynamics = dynamics or TakeoffOnly()
         self.heartbeat_period_s = heartbeat_period_s
+        # Commands (COMMAND_LONG/INT, MISSION_SET_CURRENT) are handled this much after they arrive.
+        self.radio_latency_s = float(radio_latency_s)
+        self._late: list[tuple[float, Any]] = []
         self.current_seq = 0
         self.missions: dict[int, list] = {MISSION: [], FENCE: [], RALLY: []}
         self.events: list[tuple[float, str, dict]] = []
         self.requests_sent: list[str] = []  # MISSION_REQUEST / MISSION_REQUEST_INT, in order
         self.uploads = 0  # mission uploads accepted (not fence or rally)
         self.taking_off_since: float | None = None
+        self._delay: tuple[int, int, int] | None = None  # NAV_DELAY under way: (seq, start_ms, max_ms)
         self.lock = threading.RLock()
         self._transfer: _Transfer | None = None
         self._stop = threading.Event()
@@ -197,6 +211,38 @@ class SimVehicle:
     def commit(self, mission_type: int, items: list) -> None:
         self.missions[mission_type] = items
 
+    def nav_delay_ms(self, fields: dict) -> int:
+        """How long a NAV_DELAY item waits, in ms, decided when it starts (PX4 by default)."""
+        return int(max(float(fields["param1"]), 0.0) * 1000)
+
+    def nav_delay_over(self, now_ms: int, start_ms: int, max_ms: int) -> bool:
+        return now_ms - start_ms > max_ms
+
+    # ---------------------------------------------------------------- NAV_DELAY
+
+    def mission_tick(self, now: float) -> float | None:
+        """Run a current NAV_DELAY (see the module docstring); the monotonic time to wake at, or None."""
+        seq = self.current_seq
+        flying = self.is_auto() and self.armed and not self.landed
+        if not flying or not 0 < seq < self.item_count(MISSION):
+            self._delay = None
+            return None
+        f = self.item_fields(seq, MISSION)
+        if f["command"] != CMD_NAV_DELAY:
+            self._delay = None
+            return None
+        now_ms = int(now * 1000)
+        if self._delay is None or self._delay[0] != seq:
+            self._delay = (seq, now_ms, self.nav_delay_ms(f))
+            self.note("nav_delay", seq=seq, wait_ms=self._delay[2], wall=time.time())
+        _, start_ms, max_ms = self._delay
+        if self.nav_delay_over(now_ms, start_ms, max_ms):
+            self._delay = None
+            self.reached(seq)
+            self.change_current(seq + 1)
+            return None
+        return (start_ms + max_ms + 1) / 1000.0
+
     # ---------------------------------------------------------------- state changes
 
     def note(self, what: str, **details) -> None:
@@ -212,7 +258,7 @@ class SimVehicle:
             self.mode = name
             self.note("mode", mode=name)
             if self.is_auto() and self.armed and not self.landed:
-                self.note("leave", seq=self.current_seq)
+                self.note("leave", seq=self.current_seq, wall=time.time())
 
     def set_armed(self, armed: bool) -> None:
         if armed != self.armed:
@@ -223,7 +269,7 @@ class SimVehicle:
         self.current_seq = seq
         self.note("current", seq=seq)
         if self.is_auto() and self.armed and not self.landed:
-            self.note("leave", seq=seq)  # in AUTO the vehicle flies to it at once
+            self.note("leave", seq=seq, wall=time.time())  # in AUTO the vehicle flies to it at once
         self._send_mission_current()
 
     def begin_takeoff(self) -> None:
@@ -258,11 +304,13 @@ class SimVehicle:
                     self._send_periodic()
                     next_hb = now + self.heartbeat_period_s
                 self._transfer_tick(now)
+                wake = self.mission_tick(now)
                 self.dynamics.step(self, now, now - last)
             last = now
-            msg = self.conn.recv_msg()
+            msg = self._receive(now)
             if msg is None:
-                self.conn.select(0.01)
+                wait = 0.01 if wake is None else min(0.01, max(0.0, wake - time.monotonic()))
+                self.conn.select(wait)
                 continue
             if msg.get_type() == "BAD_DATA":
                 continue
@@ -271,6 +319,16 @@ class SimVehicle:
                     self._handle(msg)
                 except Exception:  # a vehicle bug must show in the test log, not end the loop silently
                     log.exception("%s %d: error handling %s", self.kind, self.sysid, msg.get_type())
+
+    def _receive(self, now: float):
+        """The next message to handle: with ``radio_latency_s``, a command received that long ago."""
+        if self._late and self._late[0][0] <= now:
+            return self._late.pop(0)[1]
+        msg = self.conn.recv_msg()
+        if self.radio_latency_s <= 0 or msg is None or msg.get_type() not in _DELAYED:
+            return msg
+        self._late.append((now + self.radio_latency_s, msg))
+        return None
 
     def _send_periodic(self) -> None:
         base, custom = self.heartbeat_modes()

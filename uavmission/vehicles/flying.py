@@ -19,7 +19,10 @@ the current mission item:
   vehicle's speed limits and refused (MAV_RESULT_FAILED) outside them
   (ArduPlane ``Plane::do_change_speed`` ignores an airspeed outside
   AIRSPEED_MIN..AIRSPEED_MAX);
-* NAV_LOITER_UNLIM / NAV_RTL: flies to the point (home for RTL) and circles it.
+* NAV_LOITER_UNLIM / NAV_RTL: flies to the point (home for RTL) and circles it;
+* NAV_DELAY: circles the last waypoint (where it is, if none) until the firmware's vehicle
+  ends the delay (:meth:`~.base.SimVehicle.mission_tick`: at the UTC time, by its own clock)
+  and makes the next item current; then it goes on.
 
 The airspeed follows its target as a first-order lag (``airspeed_tau_s``).
 Positions are kept in a local tangent plane at home on the WGS 84 ellipsoid
@@ -41,7 +44,7 @@ from .base import MISSION, RESULT_ACCEPTED, RESULT_FAILED, SimVehicle
 
 __all__ = ["PointMass", "flying"]
 
-NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_RTL, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 17, 20, 22, 178
+NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_RTL, NAV_TAKEOFF, NAV_DELAY, DO_CHANGE_SPEED = 16, 17, 20, 22, 93, 178
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 _A, _F = 6378137.0, 1 / 298.257223563  # WGS 84
 _E2 = _F * (2 - _F)
@@ -166,6 +169,11 @@ class PointMass:
                 self._advance(v, seq, reached=True)
                 return
             self._cruise(dt, wp)
+            return
+        if cmd == NAV_DELAY:  # the vehicle's mission_tick ends it; hold by circling meanwhile
+            if self.prev_wp is None:
+                self.prev_wp = (self.e, self.n)
+            self._circle(dt, self.prev_wp, 60.0)
             return
         if cmd in (NAV_LOITER_UNLIM, NAV_RTL):
             centre = self._enu(v.home[0], v.home[1]) if cmd == NAV_RTL else self._enu(_deg(f["x"]), _deg(f["y"]))
