@@ -162,3 +162,21 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if "paper_plans" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture(scope="session")
+def quick_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """paper-case1 planned with 5 generations (a second, not the full run), no images: its missions are real."""
+    import warnings
+
+    from uavmission.pipeline import write_plan_dir
+    from uavmission.planner.run import plan
+    from uavmission.scenario import load_scenario, resolve
+
+    sc = resolve(load_scenario(Path(__file__).resolve().parent.parent / "missions" / "paper-case1.toml"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p = plan(sc, generations=5)
+    d = tmp_path_factory.mktemp("quick") / "plan"
+    write_plan_dir(p, d, images=False)
+    return d

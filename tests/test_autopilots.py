@@ -13,24 +13,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import warnings
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner, Result
+from click.testing import Result
 
+from cli_helpers import as_json, assert_exit, invoke
 from mavlink_peers import free_udp_port, wait_until
-from uavmission.cli.main import cli
 from uavmission.link.fleet import load_plan_missions, verify_mission
 from uavmission.link.mission_protocol import ProtocolTiming
 from uavmission.link.transport import LinkGroup
 from uavmission.link.verify import firmware_of, stored_difference
 from uavmission.missions.export import export_plan_dir
 from uavmission.missions.items import MissionItem, first_difference
-from uavmission.pipeline import write_plan_dir
-from uavmission.planner.run import plan
-from uavmission.scenario import load_scenario, resolve
 from uavmission.vehicles import make_vehicle
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
@@ -38,20 +34,6 @@ LOCAL = "127.0.0.1"
 KINDS = ("ardupilot-plane", "ardupilot-copter", "px4")
 # The vehicle profile each kind's missions are exported for.
 PROFILE = {"ardupilot-plane": "arduplane", "ardupilot-copter": "arducopter", "px4": "px4-fixedwing"}
-
-
-def invoke(*args) -> Result:
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def as_json(r: Result) -> dict:
-    assert r.stdout.strip(), f"no stdout (exit {r.exit_code}):\n{r.stderr}"
-    return json.loads(r.stdout)
-
-
-def assert_exit(r: Result, code: int) -> None:
-    assert r.exit_code == code, f"exit {r.exit_code}, expected {code}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr}"
-    assert "Traceback" not in r.stderr
 
 
 def for_kind(plan_dir: Path, kind: str, out: Path, **options) -> Path:
@@ -70,18 +52,6 @@ def fleet(kind: str, n: int = 3, **options):
     with ExitStack() as stack:
         vs = [stack.enter_context(make_vehicle(kind, k + 1, p, **options)) for k, p in enumerate(ports)]
         yield vs, [a for p in ports for a in ("--connect", f"udpout:{LOCAL}:{p}")]
-
-
-@pytest.fixture(scope="module")
-def quick_dir(tmp_path_factory) -> Path:
-    """paper-case1 planned with 5 generations (a second, not the full run): its missions are real."""
-    sc = resolve(load_scenario(MISSIONS / "paper-case1.toml"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        p = plan(sc, generations=5)
-    d = tmp_path_factory.mktemp("quick") / "plan"
-    write_plan_dir(p, d, images=False)
-    return d
 
 
 @pytest.fixture(scope="module")

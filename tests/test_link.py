@@ -23,11 +23,10 @@ from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner, Result
 
+from cli_helpers import as_json, assert_exit, invoke
 from mavlink_peers import (LossyUdpProxy, MavsdkAutopilot, PymavlinkVehicle, VehicleBehaviour, free_tcp_port,
                            free_udp_port, import_qgc_plan, wait_until)
-from uavmission.cli.main import cli
 from uavmission.errors import InputError, UavMissionError
 from uavmission.missions.formats import read_mission_file, read_plan, read_waypoints
 from uavmission.link import ProtocolTiming, parse_connection, parse_signing_key, passphrase_to_key
@@ -41,21 +40,6 @@ from uavmission.scenario import load_scenario, resolve
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 LOCAL = "127.0.0.1"
-
-
-def invoke(*args) -> Result:
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def as_json(r: Result) -> dict:
-    assert r.stdout.strip(), f"no stdout (exit {r.exit_code}):\n{r.stderr}"
-    return json.loads(r.stdout)
-
-
-def assert_exit(r: Result, code: int) -> None:
-    assert r.exit_code == code, f"exit {r.exit_code}, expected {code}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr}"
-    assert isinstance(r.exception, SystemExit) or (code == 0 and r.exception is None), repr(r.exception)
-    assert "Traceback" not in r.stderr
 
 
 def uav_items(plan_dir: Path, name: str):

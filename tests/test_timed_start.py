@@ -12,16 +12,14 @@ import json
 import math
 import shutil
 import time
-import warnings
 from contextlib import ExitStack, contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner, Result
 
+from cli_helpers import assert_exit, invoke
 from mavlink_peers import free_udp_port
-from uavmission.cli.main import cli
 from uavmission.cli.start import parse_on_board_at
 from uavmission.coordinate.schedule import schedules_of
 from uavmission.errors import MissionError, TimingError
@@ -29,36 +27,13 @@ from uavmission.link.fleet import load_plan_missions
 from uavmission.missions.export import export_plan_dir
 from uavmission.missions.items import NAV_DELAY, NAV_WAYPOINT, start_waypoint_seq
 from uavmission.missions.profiles import MissionOptions, profile
-from uavmission.pipeline import write_plan_dir
 from uavmission.plandir import load_plan_doc
-from uavmission.planner.run import plan
-from uavmission.scenario import load_scenario, resolve
 from uavmission.vehicles import make_vehicle
 from uavmission.vehicles.ardupilot import get_time_utc_ms
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 LOCAL = "127.0.0.1"
 LATENCY_S = (0.0, 0.05, 0.1)  # each vehicle's radio latency
-
-
-def invoke(*args) -> Result:
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def assert_exit(r: Result, code: int) -> None:
-    assert r.exit_code == code, f"exit {r.exit_code}, expected {code}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr}"
-    assert "Traceback" not in r.stderr
-
-
-@pytest.fixture(scope="module")
-def quick_dir(tmp_path_factory) -> Path:
-    sc = resolve(load_scenario(MISSIONS / "paper-case1.toml"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        p = plan(sc, generations=5)
-    d = tmp_path_factory.mktemp("quick") / "plan"
-    write_plan_dir(p, d, images=False)
-    return d
 
 
 def _for(quick_dir: Path, out: Path, vehicle: str) -> Path:
