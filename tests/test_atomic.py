@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -85,17 +86,28 @@ def test_a_signal_during_plan_exits_cleanly_within_a_second(tmp_path, sig, code)
     scenario = ROOT / "missions" / "unseen-24uav-8wp.toml"
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "uavmission.cli.main", "plan", str(scenario), "-o", str(out),
-                             "--generations", "100000", "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--generations", "100000"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             cwd=tmp_path)
-    time.sleep(6.0)  # imports, kernels, seeding: then the DE is running
-    assert proc.poll() is None, proc.communicate()
+    err_chunks: list[bytes] = []
+    reader = threading.Thread(target=lambda: err_chunks.extend(iter(lambda: proc.stderr.read1(4096), b"")),
+                              daemon=True)
+    reader.start()
+    # Until the progress bar counts generations: imports, the kernels (compiled on a fresh
+    # machine) and the seeding are done, the DE runs.
+    deadline = time.monotonic() + 120
+    while b"/100000" not in b"".join(err_chunks) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert proc.poll() is None and b"/100000" in b"".join(err_chunks), b"".join(err_chunks)[-2000:]
+    time.sleep(0.5)
     t0 = time.monotonic()
     proc.send_signal(sig)
     try:
-        _, err = proc.communicate(timeout=10)
+        proc.wait(timeout=10)
     finally:
         proc.kill()
     waited = time.monotonic() - t0
+    reader.join(timeout=5)
+    err = b"".join(err_chunks)
     assert proc.returncode == code, err.decode()
     assert b"Traceback" not in err
     assert waited < 1.5, f"took {waited:.2f} s to stop"

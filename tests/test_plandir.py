@@ -73,3 +73,24 @@ def test_damaged_values_name_the_file_and_key(small_plan_dir, tmp_path, edit, fr
     assert str(d / "plan.json") in msg
     for f in fragments:
         assert f in msg, msg
+
+
+def test_a_plan_recorded_with_wider_planning_limits_still_loads(small_plan_dir, tmp_path):
+    # Earlier versions planned with populations up to 100000, 4096 cells a side, any seed and
+    # segments down to a millimetre; their plan directories stay readable by every later stage.
+    raw = json.loads((small_plan_dir / "plan.json").read_text(encoding="utf-8"))
+    res = raw["scenario"]["resolved"]
+    res["de"].update(population=3000, seed=2**64)
+    res["terrain"]["cells"] = 4096
+    res["path"]["seg_length_m"] = [0.5, res["path"]["seg_length_m"][1]]
+    d = tmp_path / "old"
+    d.mkdir()
+    (d / "plan.json").write_text(json.dumps(raw), encoding="utf-8")
+    doc = load_plan_doc(d)
+    assert doc.scenario.resolved.de.population == 3000
+    # ...but planning with them is refused, naming the key and what planning allows.
+    from uavmission.errors import ScenarioError
+    from uavmission.scenario import LoadedScenario
+
+    with pytest.raises(ScenarioError, match=r"de\.population: 3000: allowed for planning is 4\.\.2000"):
+        resolve(LoadedScenario(doc.scenario.resolved, None, "old"))

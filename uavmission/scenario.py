@@ -25,6 +25,7 @@ from pydantic import (AllowInfNan, BaseModel, ConfigDict, Field, Strict, Validat
 
 from .errors import ScenarioError
 from .frame import EnuFrame, GeoPoint
+from .schema_messages import format_errors
 
 DEFAULT_SCENARIO = "paper-case1"
 
@@ -104,7 +105,7 @@ class Constants(_Strict):
 class SyntheticTerrainSpec(_Strict):
     source: Literal["synthetic"]
     side_m: Real = Field(gt=0, le=2 * MAX_DISTANCE_M)
-    cells: Int = Field(ge=8, le=2048)  # the grid limit, terrain.MAX_GRID_CELLS
+    cells: Int = Field(ge=8, le=4096)  # planning allows 2048 (check_work, terrain.MAX_GRID_CELLS)
     domain: Interval = (-6.0, 6.0)
     sea_level: Real = Field(default=0.0, ge=-1e3, le=1e3, description="level of eq. (20)'s surface that is the sea")
     height_scale_m: Real = Field(default=100.0, gt=0, le=10_000)
@@ -162,8 +163,8 @@ class PathSpec(_Strict):
     @classmethod
     def _len(cls, v):
         lo, hi = _interval(v)
-        if lo < 1.0 or hi > MAX_DISTANCE_M:
-            raise ValueError(f"segment lengths must lie within [1, {MAX_DISTANCE_M:.0f}] m; got [{lo}, {hi}]")
+        if lo <= 0.0 or hi > MAX_DISTANCE_M:  # planning needs at least 1 m (check_work)
+            raise ValueError(f"segment lengths must lie within (0, {MAX_DISTANCE_M:.0f}] m; got [{lo}, {hi}]")
         return (lo, hi)
 
     @field_validator("seg_angle_deg")
@@ -198,12 +199,13 @@ class CostSpec(_Strict):
 
 
 class DESpec(_Strict):
-    # At most 2000: the mutation draws its donors from an (NP, NP) array of random keys.
-    population: Int = Field(default=50, ge=4, le=2000)
+    # Planning allows at most 2000 (check_work): the mutation draws its donors from an
+    # (NP, NP) array of random keys.  The wider bounds here are what a recorded plan may hold.
+    population: Int = Field(default=50, ge=4, le=100_000)
     F: Real = Field(default=1.05, gt=0, le=2)
     Cr: Real = Field(default=0.85, ge=0, le=1)
     generations: Int = Field(default=200, ge=0, le=1_000_000)
-    seed: Int = Field(default=0, ge=0, le=2**63 - 1)
+    seed: Int = Field(default=0, ge=0)
     # "retime": the paper's DE until an individual is feasible, then every trial
     # vector re-timed so the team arrives together whenever its paths allow (the
     # DE then searches geometry); "paper": the paper's DE as published.
@@ -347,7 +349,7 @@ class LoadedScenario:
             try:
                 update[name] = type(section).model_validate(raw)
             except ValidationError as exc:  # e.g. an option that overrides a key
-                raise ScenarioError(_format_errors(self.label, exc, raw, prefix=name)) from None
+                raise ScenarioError(format_errors(self.label, exc, raw, root=type(section), prefix=name)) from None
         return replace(self, doc=self.doc.model_copy(update=update))
 
 
@@ -389,93 +391,8 @@ def _parse(text: str, path: Path | None, label: str) -> LoadedScenario:
     try:
         doc = Scenario.model_validate(raw)
     except ValidationError as exc:
-        raise ScenarioError(_format_errors(label, exc, raw)) from None
+        raise ScenarioError(format_errors(label, exc, raw, root=Scenario)) from None
     return LoadedScenario(doc, path, label)
-
-
-def _loc_str(loc: tuple, raw: Any) -> str:
-    parts: list[str] = []
-    node = raw
-    for item in loc:
-        if isinstance(item, int):
-            name = node[item].get("name") if isinstance(node, list) and item < len(node) and isinstance(node[item], dict) else None
-            parts[-1] = parts[-1] + (f"[{item}]" if name is None else f"[{item}] ({name!r})")
-            node = node[item] if isinstance(node, list) and item < len(node) else None
-        else:
-            if isinstance(node, dict) and item not in node and item in ("synthetic", "geotiff"):
-                continue  # pydantic's tag of the terrain union, not a key
-            parts.append(str(item))
-            node = node.get(item) if isinstance(node, dict) else None
-    return ".".join(parts) if parts else "(top level)"
-
-
-def _allowed_keys(loc: tuple, raw: Any) -> list[str]:
-    model: Any = Scenario
-    node = raw
-    for item in loc[:-1]:
-        if isinstance(item, int):
-            node = node[item] if isinstance(node, list) else None
-            continue
-        if item in ("synthetic", "geotiff") and model is not None and getattr(model, "__name__", "") == "_Union":
-            continue
-        if model is None:
-            return []
-        field = model.model_fields.get(item) if hasattr(model, "model_fields") else None
-        node = node.get(item) if isinstance(node, dict) else None
-        if field is None:
-            return []
-        model = _inner_model(field.annotation, node)
-    if model is None or not hasattr(model, "model_fields"):
-        return []
-    return sorted(model.model_fields)
-
-
-def _inner_model(annotation: Any, node: Any):
-    import typing
-
-    args = typing.get_args(annotation)
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return annotation
-    for a in args:
-        if isinstance(a, type) and issubclass(a, BaseModel):
-            if a in (SyntheticTerrainSpec, GeoTiffTerrainSpec):
-                src = node.get("source") if isinstance(node, dict) else None
-                return SyntheticTerrainSpec if src == "synthetic" else GeoTiffTerrainSpec if src == "geotiff" else None
-            return a
-        inner = _inner_model(a, node)
-        if inner is not None:
-            return inner
-    return None
-
-
-def _format_errors(label: str, exc: ValidationError, raw: Any, prefix: str = "") -> str:
-    lines = []
-    for err in exc.errors(include_url=False):
-        loc = tuple(err["loc"])
-        where = _loc_str(loc, raw)
-        if prefix:
-            where = f"{prefix}.{where}"
-        kind = err["type"]
-        msg = err["msg"].removeprefix("Value error, ")
-        if kind == "extra_forbidden":
-            allowed = _allowed_keys(loc, raw)
-            hint = f"; allowed keys here: {', '.join(allowed)}" if allowed else ""
-            lines.append(f"{label}: unknown key {where!r}{hint}")
-        elif kind == "missing":
-            lines.append(f"{label}: missing key {where!r}")
-        elif kind == "union_tag_invalid" or kind == "union_tag_not_found":
-            lines.append(f"{label}: {where}.source: must be \"synthetic\" or \"geotiff\" (got {err.get('input', {}).get('source') if isinstance(err.get('input'), dict) else None!r})")
-        elif err.get("input") is not None and not isinstance(err["input"], dict):
-            shown = repr(err["input"])
-            if len(shown) > 120:  # a long list: its length says enough
-                n = f"{len(err['input'])} items, " if isinstance(err["input"], (list, tuple)) else ""
-                shown = f"{shown[:60]}... ({n}{len(shown)} characters)"
-            lines.append(f"{label}: {where} = {shown}: {msg}")
-        elif loc:
-            lines.append(f"{label}: {where}: {msg}")
-        else:
-            lines.append(f"{label}: {msg}")
-    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------
@@ -565,6 +482,10 @@ def resolve(loaded: LoadedScenario) -> ResolvedScenario:
 MAX_TIMELINE_ROWS = 5_000_000
 #: Most numbers a DE population may hold (population x design variables).
 MAX_POPULATION_VALUES = 5_000_000
+#: Largest DE population (the mutation's donor keys are an (NP, NP) array).
+MAX_POPULATION = 2000
+#: Most cells a side of the synthetic terrain (the grid limit, ``terrain.MAX_GRID_CELLS``).
+MAX_CELLS_A_SIDE = 2048
 
 
 def longest_flight_s(doc: Scenario, target_m: np.ndarray, starts_m: np.ndarray) -> np.ndarray:
@@ -581,8 +502,19 @@ def longest_flight_s(doc: Scenario, target_m: np.ndarray, starts_m: np.ndarray) 
 
 def check_work(loaded: LoadedScenario, target_m: np.ndarray, starts_m: np.ndarray) -> None:
     """Refuse, before anything is allocated, a scenario whose simulation or
-    population would not fit: the estimate and the limit are in the message."""
+    population would not fit: the estimate and the limit are in the message.
+    These are limits of planning, not of the format: a plan.json recorded by an
+    earlier version with wider ones still loads."""
     doc = loaded.doc
+    for key, value, ok, allowed in (
+            ("de.population", doc.de.population, doc.de.population <= MAX_POPULATION, f"4..{MAX_POPULATION}"),
+            ("de.seed", doc.de.seed, doc.de.seed <= 2**63 - 1, "0..2**63-1"),
+            ("path.seg_length_m", list(doc.path.seg_length_m), doc.path.seg_length_m[0] >= 1.0,
+             "[low, high] with low >= 1 m"),
+            ("terrain.cells", getattr(doc.terrain, "cells", 0), getattr(doc.terrain, "cells", 0) <= MAX_CELLS_A_SIDE,
+             f"8..{MAX_CELLS_A_SIDE}")):
+        if not ok:
+            raise loaded.error(key, f"{value!r}: allowed for planning is {allowed}")
     t_max = longest_flight_s(doc, target_m, starts_m)
     rows = float(np.sum(np.ceil(t_max / doc.coordination.dt_s) + 2.0))
     if rows > MAX_TIMELINE_ROWS:
