@@ -257,6 +257,9 @@ def test_amsl_is_the_default_and_each_uav_comes_home_on_its_own_layer(paper_plan
         assert ret.alt_m == pytest.approx(m.items[-3].alt_m)  # home at its layer of the target
         homes.append(ret.alt_m)
     assert len(set(np.round(homes, 3))) == len(homes)  # no two on one altitude
+    # The way home is the end action, not a coordinated leg: the missions still validate.
+    r = invoke("validate", tmp_path / "rtl", "--no-plot", "-q")
+    assert r.exit_code == 0, r.output
 
 
 # ------------------------------------------------------------------ files and errors

@@ -629,3 +629,24 @@ def test_vestfold_rotated_footprint_and_nodata_sea(real_terrains, shared_data):
     r, c = closed.cell_index(*frame.horizontal_to_enu(lat, lon))
     assert closed.blocked[r, c]  # the sea point, now an obstacle
     assert closed.blocked.mean() > t.blocked.mean() + 0.3
+
+
+def test_a_dem_finer_than_the_grid_limit_is_read_on_coarser_cells(tmp_path):
+    # 2100 x 2100 pixels of 5 m (like an SRTM tile at its own resolution, too many cells
+    # for the grid): without a cell_m the grid coarsens to fit, and says so.
+    from uavmission.terrain import MAX_GRID_CELLS
+
+    to_utm = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
+    x0, y0 = to_utm.transform(ORIGIN.lon_deg, ORIGIN.lat_deg)
+    path = tmp_path / "fine.tif"
+    n = 2100
+    with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=1, dtype="float32", crs="EPSG:32635",
+                       transform=from_origin(x0 - n * 2.5, y0 + n * 2.5, 5.0, 5.0)) as ds:
+        ds.write(np.full((1, n, n), 3.0, dtype=np.float32))
+    with pytest.warns(TerrainWarning, match="above the limit"):
+        t = geotiff_terrain(path, EnuFrame(ORIGIN))
+    assert t.shape[0] * t.shape[1] <= MAX_GRID_CELLS
+    assert 5.0 < t.cell_m <= 6.0
+    # Asked for explicitly, the fine grid is refused before it is allocated.
+    with pytest.raises(TerrainError, match="grid cells; the limit"):
+        geotiff_terrain(path, EnuFrame(ORIGIN), cell_m=5.0)

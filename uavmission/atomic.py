@@ -44,6 +44,9 @@ def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], No
     ``out_dir``; also delete the files named in ``remove`` (earlier outputs
     that no longer belong), after the new ones are in place."""
     out_dir = Path(out_dir)
+    for name in writers:
+        if not name or "/" in name or "\\" in name or name in (".", ".."):
+            raise ValueError(f"{name!r}: an output is a plain file name in {out_dir}")  # a programming error
     try:
         if out_dir.exists() and not out_dir.is_dir():
             raise OutputError(f"{out_dir}: exists and is not a directory")

@@ -491,12 +491,14 @@ MAX_CELLS_A_SIDE = 2048
 def longest_flight_s(doc: Scenario, target_m: np.ndarray, starts_m: np.ndarray) -> np.ndarray:
     """An upper bound on each UAV's flight time (shape ``(n_uav,)``): its longest
     possible path (every free segment at its longest, and a last leg back past
-    the start) at its lowest speed."""
+    the start) at its lowest ground speed (in a headwind, if there is wind)."""
     n_free = doc.path.free_waypoints
     seg_hi = doc.path.seg_length_m[1]
     dist = np.hypot(*(target_m[None, :] - starts_m).T)
     longest_m = dist + 2.0 * n_free * seg_hi
     vmin = np.array([u.speed_min_m_s for u in doc.uav], dtype=float)
+    if doc.wind is not None:  # into the wind the ground speed is the airspeed less the wind
+        vmin = np.maximum(vmin - doc.wind.speed_m_s, 0.1)
     return longest_m / vmin
 
 

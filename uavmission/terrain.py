@@ -236,7 +236,7 @@ def _read_dem(path: Path) -> _Dem:
 
 
 def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None,
-                        extent_m: tuple[float, float, float, float] | None
+                        extent_m: tuple[float, float, float, float] | None, path: Path | str = "the DEM"
                         ) -> tuple[float, tuple[float, float, float, float]]:
     """Fill in a missing ``cell_m`` / ``extent_m`` from the DEM's footprint in
     ENU (a densified outline): the extent is its bounding box (parts outside
@@ -260,6 +260,16 @@ def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None
         side_e = np.hypot(np.diff(e[:q]), np.diff(n[:q])).sum()
         side_n = np.hypot(np.diff(e[q:2 * q]), np.diff(n[q:2 * q])).sum()
         cell_m = float(max(side_e / nx_px, side_n / ny_px))
+        w, so, ea, no = extent_m
+        cells = (ea - w) * (no - so) / cell_m ** 2
+        if cells > MAX_GRID_CELLS:
+            # A fine DEM (an SRTM 1° tile has 3601² pixels): coarser cells, not a refusal.
+            fine = cell_m
+            cell_m = float(math.ceil(math.sqrt((ea - w) * (no - so) / MAX_GRID_CELLS) * 1.001))
+            warnings.warn(f"{path}: the DEM's {fine:.1f} m pixels over the ENU extent would make {cells:.3g} grid "
+                          f"cells, above the limit of {MAX_GRID_CELLS:,}; the terrain grid uses {cell_m:g} m cells "
+                          "(set terrain.cell_m, or a smaller terrain.extent_m, to choose)", TerrainWarning,
+                          stacklevel=3)
     return cell_m, extent_m
 
 
@@ -331,7 +341,7 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
     dem = _read_dem(path)
     to_dem = Transformer.from_crs("EPSG:4979", dem.crs, always_xy=True)
     to_geo = Transformer.from_crs(dem.crs, "EPSG:4979", always_xy=True)
-    cell_m, extent_m = _dem_footprint_grid(dem, frame, to_geo, cell_m, extent_m)
+    cell_m, extent_m = _dem_footprint_grid(dem, frame, to_geo, cell_m, extent_m, path)
     west, south, east, north = extent_m
     if not (east > west and north > south):
         raise TerrainError(f"{path}: the ENU extent {extent_m} is empty (is the ENU origin inside the DEM?)")

@@ -6,7 +6,7 @@ import json
 import math
 import sys
 import time
-from datetime import datetime
+from datetime import datetime, timezone
 from pathlib import Path
 
 import click
@@ -22,22 +22,30 @@ def _parse_started_at(text: str | None, plan_dir: Path) -> float | None:
 
     if text is None:
         record = plan_dir / "start.json"  # written by `uavmission start`
-        if record.is_file():
-            try:
-                value = json.loads(record.read_text(encoding="utf-8")).get("go_wall_time")
-            except (OSError, ValueError, AttributeError):
-                value = None
-            if isinstance(value, (int, float)) and math.isfinite(value):
-                return float(value)
-        return None
+        if not record.is_file():
+            return None
+        try:
+            value = json.loads(record.read_text(encoding="utf-8")).get("go_wall_time")
+        except (OSError, ValueError, AttributeError):
+            value = None
+        if not (isinstance(value, (int, float)) and math.isfinite(value)):
+            raise InputError(f"{record}: no go_wall_time (seconds since the Unix epoch); run `uavmission start` "
+                             "again, or give --started-at")
+        if abs(value - time.time()) > 86400:
+            when = datetime.fromtimestamp(value, timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
+            raise InputError(f"{record}: the start it records ({when} UTC) is not within a day of now: a record "
+                             "of an earlier flight? Run `uavmission start` for this one, or give --started-at")
+        return float(value)
     try:
         value = float(text)
     except ValueError:
         try:
-            value = datetime.fromisoformat(text).timestamp()
+            when = datetime.fromisoformat(text)
         except ValueError:
             raise InputError(f"--started-at {text!r}: expected seconds since the Unix epoch or an ISO 8601 time, "
                              "e.g. 2026-12-15T19:30:00+00:00") from None
+        # A time without a zone is UTC, as everywhere in MAVLink (not the machine's local time).
+        value = (when if when.tzinfo is not None else when.replace(tzinfo=timezone.utc)).timestamp()
     if not math.isfinite(value) or abs(value - time.time()) > 86400:
         raise InputError(f"--started-at {text!r}: not within a day of now")
     return value
@@ -84,7 +92,8 @@ def coordinate_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, re
     schedules = schedules_of(doc)
     o = doc.frame.origin
     frame = EnuFrame(GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
-    settings = CoordinatorSettings(period_s=period_s, lost_after_s=lost_after_s, discover_timeout_s=discover_timeout_s)
+    settings = CoordinatorSettings(period_s=period_s, lost_after_s=lost_after_s, discover_timeout_s=discover_timeout_s,
+                                   command_timeout_s=timeout_s, command_retries=retries)
     tolerance_s = float(doc.scenario.resolved.coordination.arrival_tolerance_s)
     started = _parse_started_at(started_at, plan_dir)
     tlog = TlogWriter(tlog_path or plan_dir / "coordinate.tlog")

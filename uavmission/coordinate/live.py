@@ -71,6 +71,7 @@ class UavState:
 
     schedule: UavSchedule
     wind: WindEstimator
+    watched_since: float | None = None  # monotonic: when its telemetry reader started
     last_heard: float | None = None     # monotonic
     east_m: float | None = None
     north_m: float | None = None
@@ -153,6 +154,8 @@ def _absorb(state: UavState, msg, t: float, frame: EnuFrame, clock: _Clock) -> N
         if state.arrived_s is None and state.current_seq > state.schedule.target_seq():
             state.arrived_s = clock.now(t)
     elif kind == "MISSION_ITEM_REACHED":
+        # The next leg begins now; MISSION_CURRENT, streamed at about 1 Hz, may say so only later.
+        state.current_seq = max(state.current_seq or 0, int(msg.seq) + 1)
         k = state.schedule.waypoint_of_seq(int(msg.seq))
         now = clock.now(t)
         if k is not None and now is not None:
@@ -206,11 +209,7 @@ class _Commander:
             if cmd is None:
                 return
             params = [float(sch.speed_type), float(cmd.speed_m_s), -1.0, 0.0]
-            if self.tlog is not None:  # what goes out, as the vehicle will see it
-                sent = self.vehicle.mav.command_long_encode(self.vehicle.sysid, self.vehicle.compid,
-                                                            MAV_CMD_DO_CHANGE_SPEED, 0, *params, 0.0, 0.0, 0.0)
-                sent.pack(self.vehicle.mav)
-                self.tlog.write(sent)
+            self.vehicle.drain()  # a late ACK of the previous command is not this one's
             try:
                 outcome = command_long(self.vehicle, MAV_CMD_DO_CHANGE_SPEED, params, timing=timing,
                                        what=f"DO_CHANGE_SPEED {cmd.speed_m_s:.2f} m/s to {sch.name}")
@@ -294,6 +293,9 @@ def coordinate(group: LinkGroup, schedules: list[UavSchedule], frame: EnuFrame, 
                 s.lost = True
                 continue
             v_cmd = v_read.link.vehicle(v_read.info)
+            s.watched_since = time.monotonic()
+            if tlog is not None:
+                v_read.link.add_send_listener(tlog.sent)  # what goes out, as sent (signed, retries too)
             th = threading.Thread(target=_reader, args=(v_read, s, lock, frame, clock, tlog, stop), daemon=True,
                                   name=f"telemetry-{s.schedule.name}")
             th.start()
@@ -319,9 +321,8 @@ def _loop(states, lock, clock, settings, commanders, deadline, on_tick, stop) ->
                 _infer_start(states, clock)
             t_now = clock.now(mono)
             for s in states:
-                if not s.lost and s.arrived_s is None and (
-                        (s.last_heard is None and mono - clock.mono0 > settings.lost_after_s)
-                        or (s.last_heard is not None and mono - s.last_heard > settings.lost_after_s)):
+                heard = s.last_heard if s.last_heard is not None else s.watched_since
+                if not s.lost and s.arrived_s is None and heard is not None and mono - heard > settings.lost_after_s:
                     s.lost = True
                     log.error("%s (system %d) is lost: no telemetry for %g s; coordinating the others",
                               s.schedule.name, s.schedule.sysid, settings.lost_after_s)

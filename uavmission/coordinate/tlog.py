@@ -5,7 +5,8 @@ pymavlink's ``mavutil.mavlink_connection("x.tlog")`` reads: each message's
 wire bytes preceded by its reception time, microseconds since the Unix epoch,
 as a big-endian uint64.  The log is written to a hidden file beside its path
 and renamed into place when closed (also after Ctrl-C), so a reader never
-sees half a log under the final name.
+sees half a log under the final name.  A run that received nothing from
+any vehicle keeps no log, so it never replaces the log of a real flight.
 """
 
 from __future__ import annotations
@@ -32,9 +33,18 @@ class TlogWriter:
             raise OutputError(f"{self.path}: cannot write the log: {exc}") from None
         self._lock = threading.Lock()
         self.messages = 0
+        self.received = 0
 
     def write(self, msg, t_utc_s: float | None = None) -> None:
-        """Log one pymavlink message (received, or sent: a sent one carries its packed bytes)."""
+        """Log one message received from a vehicle."""
+        self._write(msg, t_utc_s)
+        self.received += 1
+
+    def sent(self, msg) -> None:
+        """Log one message as this ground station sent it (packed and signed)."""
+        self._write(msg, None)
+
+    def _write(self, msg, t_utc_s: float | None) -> None:
         buf = msg.get_msgbuf()
         if not buf:
             return
@@ -50,6 +60,9 @@ class TlogWriter:
             if self._f.closed:
                 return
             self._f.close()
+        if self.received == 0:
+            self._tmp.unlink(missing_ok=True)
+            return
         try:
             os.replace(self._tmp, self.path)
         except OSError as exc:

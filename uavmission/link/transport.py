@@ -25,104 +25,22 @@ instead; all clocks are ``time.monotonic()``.
 
 from __future__ import annotations
 
-import copy
 import logging
 import select
 import socket
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
 from ..errors import ConnectionStringError, LinkCancelled, LinkError, LinkTimeout, VehicleNotFound
 from .endpoints import Endpoint, parse_connection
+from .inbox import Match, _Inbox, fresh  # noqa: F401  (Match and fresh: re-exported)
 from .heartbeat import (GCS_COMPONENT_ID, GCS_SYSTEM_ID, HEARTBEAT_PERIOD_S, VehicleInfo, gcs_heartbeat,
                         is_vehicle_heartbeat)
 from .signing import LinkSigning, SigningKey, SigningStats
 
 log = logging.getLogger(__name__)
-
-def fresh(error: BaseException) -> BaseException:
-    """A copy of ``error`` to raise in one more thread (an exception instance
-    raised in several threads would share and grow one traceback)."""
-    try:
-        new = copy.copy(error)
-    except Exception:  # pragma: no cover - an exception that cannot be copied
-        return LinkError(str(error))
-    new.__traceback__ = None
-    return new
-
-
-@dataclass(frozen=True)
-class Match:
-    """What :meth:`Vehicle.recv` waits for: a message of one of ``types``
-    for which ``where`` (if given) is true; ``what`` describes it in errors."""
-
-    types: tuple[str, ...]
-    where: Callable[[Any], bool] | None = None
-    what: str = ""
-
-    def __call__(self, msg) -> bool:
-        return msg.get_type() in self.types and (self.where is None or bool(self.where(msg)))
-
-    def describe(self) -> str:
-        return self.what or " or ".join(self.types)
-
-
-class _Inbox:
-    """Messages from one vehicle, in arrival order, for one listener."""
-
-    def __init__(self, sysid: int, compid: int | None, maxlen: int = 2000):
-        self.sysid = sysid
-        self.compid = compid
-        self._q: deque = deque(maxlen=maxlen)
-        self._cv = threading.Condition()
-        self.error: LinkError | None = None
-
-    def offer(self, msg) -> None:
-        with self._cv:
-            self._q.append((time.monotonic(), msg))
-            self._cv.notify_all()
-
-    def fail(self, error: LinkError) -> None:
-        with self._cv:
-            self.error = error
-            self._cv.notify_all()
-
-    def drain(self) -> int:
-        with self._cv:
-            n = len(self._q)
-            self._q.clear()
-            return n
-
-    def wait_failure(self, deadline: float) -> None:
-        """Sleep until ``deadline`` (monotonic), or raise at once if the link fails."""
-        with self._cv:
-            while self.error is None:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return
-                self._cv.wait(left)
-            raise fresh(self.error)
-
-    def get(self, match: Match, deadline: float):
-        """The first matching message before ``deadline`` (monotonic) with
-        its arrival time, or None; earlier messages that do not match are
-        dropped."""
-        with self._cv:
-            while True:
-                while self._q:
-                    t, msg = self._q.popleft()
-                    if match(msg):
-                        return t, msg
-                if self.error is not None:
-                    raise fresh(self.error)
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cv.wait(left)
-
 
 class Link:
     """One MAVLink 2 connection as a ground station.
@@ -145,6 +63,7 @@ class Link:
         self._conn = None
         self.mav = None  # the MAVLink encoder: use its *_encode methods
         self._send_lock = threading.Lock()
+        self._send_listeners: list[Callable[[Any], None]] = []
         self._lock = threading.Lock()
         self._seen = threading.Condition(self._lock)
         self._vehicles: dict[int, VehicleInfo] = {}
@@ -221,6 +140,11 @@ class Link:
         """Why the link failed (lost, closed, cancelled), or None."""
         return self._error
 
+    def add_send_listener(self, fn: Callable[[Any], None]) -> None:
+        """``fn(msg)`` after each send, under the send lock, packed and signed as it went out (a log)."""
+        with self._send_lock:
+            self._send_listeners += [] if fn in self._send_listeners else [fn]
+
     def add_watcher(self, fn: Callable[[], None]) -> None:
         """Call ``fn()`` (from the reader thread) when a vehicle is found or the link fails."""
         with self._lock:
@@ -269,6 +193,8 @@ class Link:
         with self._send_lock:
             try:
                 self.mav.send(msg)
+                for fn in self._send_listeners:
+                    fn(msg)
             except _Disconnected:
                 self._fail(LinkError(f"{self.name}: connection closed by the other side"))
                 raise fresh(self._error) from None

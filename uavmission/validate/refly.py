@@ -74,7 +74,8 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
     DO_CHANGE_SPEED); every NAV_WAYPOINT after it ends a leg, flown at the
     last horizontal speed a DO_CHANGE_SPEED set before it (see
     :func:`_speed_change`).  The first other navigation command (loiter,
-    RTL, land …) ends the coordinated legs."""
+    RTL, land …) ends the coordinated legs, and so does a NAV_WAYPOINT after
+    the plan's last leg without a DO_CHANGE_SPEED of its own (the way home)."""
     where = f"{mf.path}"
     items = mf.items
     i0 = start_waypoint_seq(items, uav.start_seq)  # start_seq - 1, or - 2 behind an on-board start's NAV_DELAY
@@ -110,6 +111,10 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
             continue  # other DO_ commands do not move the vehicle
         if it.command != NAV_WAYPOINT:
             break  # loiter, RTL, land: the coordinated legs are over
+        if len(nav) - 1 == uav.n_leg and (not speed_seq or sseq == speed_seq[-1]):
+            # A waypoint after the target with no speed item of its own: the way home of the
+            # end action (each UAV on its own layer before RTL), not a coordinated leg.
+            break
         if speed is None:
             raise MissionFileError(f"{where}: item {it.seq} (NAV_WAYPOINT): no DO_CHANGE_SPEED setting a horizontal "
                                    f"speed (param1 = 0 airspeed or 1 ground speed, param2 > 0) before it after the "
