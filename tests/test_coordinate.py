@@ -261,21 +261,24 @@ def test_three_teams_in_an_unplanned_wind(short3_dirs):
             team.close()
 
 
-def test_a_missing_vehicle_does_not_make_the_others_lost(tmp_path):
+def test_a_missing_vehicle_does_not_make_the_others_lost(tmp_path, caplog):
     """One vehicle never answers: looking for it takes the whole discovery
-    timeout, and a vehicle found after it is not lost for that."""
+    timeout, and a vehicle found after it is not lost for that.  The one
+    heard reports AIRSPEED_MAX = 18: its commands stay within that."""
     from uavmission.coordinate.live import CoordinatorSettings, coordinate
     from uavmission.frame import EnuFrame, GeoPoint
     from uavmission.link.transport import LinkGroup
 
     start = (37.2, 25.6)
     heard = FlyingArduPlane(2, free_udp_port(), home=(start[0], start[1], 0.0), armed=True, landed=False,
-                            mode="LOITER", dynamics=PointMass(start=start))
+                            mode="LOITER", dynamics=PointMass(start=start), params={"AIRSPEED_MAX": 18.0})
     pts = np.array([[0.0, 0.0], [500.0, 0.0], [900.0, 0.0]])
     sch = [straight_schedule(name="missing", sysid=1, points_m=pts), straight_schedule(name="heard", sysid=2,
                                                                                         points_m=pts)]
     settings = CoordinatorSettings(discover_timeout_s=2.0, lost_after_s=1.0, deadline_s=3.0)
+    caplog.set_level("INFO", logger="uavmission.coordinate")
     with heard, LinkGroup.open([f"udpout:127.0.0.1:{free_udp_port()}", f"udpout:127.0.0.1:{heard.port}"]) as group:
         result = coordinate(group, sch, EnuFrame(GeoPoint(37.2, 25.6, 0.0)), planned_wind=None, settings=settings,
                             started_at_utc=time.time())
     assert result.lost == ("missing",)
+    assert "heard: speeds within 9..18 m/s, as the vehicle reports" in caplog.text

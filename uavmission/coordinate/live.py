@@ -18,7 +18,9 @@ loop, a few times a second:
    COMMAND_LONG and waits for its COMMAND_ACK, so a silent vehicle never
    holds up the others.
 
-A UAV that reports nothing for ``lost_after_s`` is named and left; the others
+Each UAV's speed limits are the plan's, narrowed to those the vehicle itself
+reports (its firmware's parameters, read once at the start).  A UAV that
+reports nothing for ``lost_after_s`` is named and left; the others
 go on.  The loop ends when every UAV still heard has reached its target
 (MISSION_ITEM_REACHED of the target item, or a current item past it), on
 ``deadline_s``, or on Ctrl-C.  Everything seen and sent is logged to a
@@ -27,6 +29,7 @@ go on.  The loop ends when every UAV still heard has reached its target
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import queue
@@ -42,6 +45,7 @@ from ..flight import UniformWind
 from ..frame import EnuFrame
 from ..link.commands import command_long
 from ..link.mission_protocol import ProtocolTiming
+from ..link.preflight import vehicle_speed_limits
 from ..link.transport import LinkGroup, Match, Vehicle
 from ..mavenums import MAV_CMD_DO_CHANGE_SPEED, MAV_RESULT_ACCEPTED, enum_name
 from .schedule import SpeedCommand, UavSchedule, WindEstimator
@@ -269,6 +273,28 @@ def _infer_start(states: list[UavState], clock: _Clock) -> None:
         log.info("start inferred from the UAVs' progress: %.1f s ago", time.monotonic() - mono_start)
 
 
+def _own_limits(s: UavState, vehicle: Vehicle, settings: CoordinatorSettings) -> None:
+    """Narrow the schedule's speed limits (the export profile's) to those the
+    vehicle reports: a command outside them would only be refused (ArduPlane
+    ignores an airspeed outside AIRSPEED_MIN..AIRSPEED_MAX)."""
+    sch = s.schedule
+    try:
+        lo, hi = vehicle_speed_limits(vehicle, timing=ProtocolTiming(timeout_s=settings.command_timeout_s))
+    except LinkError as exc:
+        log.warning("%s: its speed limits were not read (%s); using the plan's %g..%g m/s", sch.name, exc,
+                    sch.speed_min_m_s, sch.speed_max_m_s)
+        return
+    new_lo = sch.speed_min_m_s if lo is None else max(sch.speed_min_m_s, lo)
+    new_hi = sch.speed_max_m_s if hi is None else min(sch.speed_max_m_s, hi)
+    if new_lo > new_hi:
+        log.warning("%s reports speed limits %s..%s m/s outside the plan's %g..%g m/s; keeping the plan's", sch.name,
+                    lo, hi, sch.speed_min_m_s, sch.speed_max_m_s)
+        return
+    if (new_lo, new_hi) != (sch.speed_min_m_s, sch.speed_max_m_s):
+        log.info("%s: speeds within %g..%g m/s, as the vehicle reports", sch.name, new_lo, new_hi)
+        s.schedule = dataclasses.replace(sch, speed_min_m_s=new_lo, speed_max_m_s=new_hi)
+
+
 def coordinate(group: LinkGroup, schedules: list[UavSchedule], frame: EnuFrame, *, planned_wind: UniformWind | None,
                settings: CoordinatorSettings = CoordinatorSettings(), started_at_utc: float | None = None,
                tlog: TlogWriter | None = None, on_tick: Callable[[list[UavState], float | None], None] | None = None,
@@ -293,6 +319,7 @@ def coordinate(group: LinkGroup, schedules: list[UavSchedule], frame: EnuFrame, 
                 s.lost = True
                 continue
             v_cmd = v_read.link.vehicle(v_read.info)
+            _own_limits(s, v_cmd, settings)
             s.watched_since = time.monotonic()
             if tlog is not None:
                 v_read.link.add_send_listener(tlog.sent)  # what goes out, as sent (signed, retries too)

@@ -159,6 +159,18 @@ def _limits(kind: str, params: dict[str, float]) -> tuple[tuple[str, float] | No
     return None, get("MPC_XY_VEL_MAX"), "PX4 clamps the cruise speed to it"
 
 
+def vehicle_speed_limits(vehicle, *, timing: ProtocolTiming) -> tuple[float | None, float | None]:
+    """The speed limits (m/s) the vehicle itself reports (PARAM_REQUEST_READ of
+    its firmware's parameters, see :data:`PARAMS`); None where it has none or
+    does not answer."""
+    kind = preflight_kind(vehicle.info.autopilot, vehicle.info.mav_type)
+    if kind not in REQUIRED:
+        return None, None
+    names = [n for group in REQUIRED[kind] for n in group if n not in ("WP_RADIUS", "NAV_ACC_RAD")]
+    lo, hi, _ = _limits(kind, read_params(vehicle, names, timing=timing, tries=1))
+    return (None if lo is None else lo[1]), (None if hi is None else hi[1])
+
+
 def check_mission(m: UavMission, kind: str, params: dict[str, float]) -> list[Finding]:
     """Every refusal and warning for mission ``m`` on a vehicle of ``kind`` with ``params``."""
     def say(refuse, name, value, leg, text):
