@@ -270,14 +270,9 @@ class PymavlinkVehicle:
         return self.conn.mav.signing.badsig_count
 
     def __enter__(self) -> "PymavlinkVehicle":
-        from pymavlink import mavutil
-        from pymavlink.dialects.v20 import ardupilotmega
+        from uavmission.vehicles.base import loopback_connection
 
-        self.conn = mavutil.mavlink_connection(f"udpin:{LOOPBACK}:{self.port}", source_system=self.sysid,
-                                               source_component=1)
-        self.conn.mav = ardupilotmega.MAVLink(self.conn, srcSystem=self.sysid, srcComponent=1)
-        self.conn.mav.robust_parsing = True
-        self.conn.first_byte = False
+        self.conn = loopback_connection(self.sysid, self.port)
         if self.signing_key is not None:
             s = self.conn.mav.signing
             s.secret_key = self.signing_key

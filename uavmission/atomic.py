@@ -20,7 +20,7 @@ import os
 import secrets
 import shutil
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable
 
 from .errors import OutputError
 
@@ -38,11 +38,8 @@ def _make_stage(home: Path, label: str) -> Path:
     raise OutputError(f"{home}: cannot make a staging directory")
 
 
-def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], None]], *,
-                           remove: Iterable[str] = ()) -> list[Path]:
-    """Render every file into a staging directory, then move them into
-    ``out_dir``; also delete the files named in ``remove`` (earlier outputs
-    that no longer belong), after the new ones are in place."""
+def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
+    """Render every file into a staging directory, then move them into ``out_dir``."""
     out_dir = Path(out_dir)
     for name in writers:
         if not name or "/" in name or "\\" in name or name in (".", ".."):
@@ -72,14 +69,6 @@ def write_files_atomically(out_dir: Path, writers: dict[str, Callable[[Path], No
         shutil.rmtree(stage, ignore_errors=True)
         raise
     shutil.rmtree(stage, ignore_errors=True)
-    for name in remove:
-        if name not in writers:
-            try:
-                (out_dir / name).unlink()
-            except FileNotFoundError:
-                pass
-            except OSError as exc:
-                raise OutputError(f"{out_dir / name}: cannot remove an output of an earlier run: {exc}") from None
     return [out_dir / name for name in writers]
 
 

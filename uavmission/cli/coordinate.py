@@ -79,7 +79,7 @@ def coordinate_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, re
     from ..coordinate.live import CoordinatorSettings, coordinate
     from ..coordinate.schedule import schedules_of
     from ..coordinate.tlog import TlogWriter
-    from ..errors import FleetError, PlanDirError
+    from ..errors import FleetError
     from ..frame import EnuFrame, GeoPoint
     from ..link.transport import LinkGroup
     from ..plandir import load_plan_doc
@@ -87,9 +87,7 @@ def coordinate_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, re
     setup_logging(verbose, quiet)
     endpoints, key = parse_link_args(connect, signing_key)
     doc = load_plan_doc(plan_dir)
-    if doc.missions is None:
-        raise PlanDirError(f"{plan_dir}/plan.json: no missions; run `uavmission export {plan_dir}` first")
-    schedules = schedules_of(doc)
+    schedules = schedules_of(doc, plan_dir)
     o = doc.frame.origin
     frame = EnuFrame(GeoPoint(o.lat_deg, o.lon_deg, o.alt_m))
     settings = CoordinatorSettings(period_s=period_s, lost_after_s=lost_after_s, discover_timeout_s=discover_timeout_s,

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -222,16 +223,11 @@ class UavSchedule:
         return SpeedCommand(k, t_now_s - t_plan, float(gs[0]), float(speed[0]), saturated)
 
 
-def schedules_of(doc: PlanDocument) -> list[UavSchedule]:
-    """Every UAV's schedule, from ``plan.json`` and its missions manifest."""
-    if doc.missions is None:
-        raise ValueError("the plan has no missions: run `uavmission export` first")
+def schedules_of(doc: PlanDocument, plan_dir: str | Path = "PLAN_DIR") -> list[UavSchedule]:
+    """Every UAV's schedule, from ``plan.json`` and its missions manifest
+    (a :class:`~uavmission.errors.PlanDirError` if it has none)."""
     by_name: dict[str, UavRecord] = {u.name: u for u in doc.uavs}
-    out = []
-    for m in doc.missions.uavs:
-        u = by_name[m.name]
-        out.append(_schedule(u, m, doc))
-    return out
+    return [_schedule(by_name[m.name], m, doc) for m in doc.require_missions(plan_dir).uavs]
 
 
 def _schedule(u: UavRecord, m: ManifestUav, doc: PlanDocument) -> UavSchedule:

@@ -466,7 +466,9 @@ def _arrival_at_wind(L, along, cross2, v0, vf, c, alpha, vmin, vmax):
     """:func:`_arrival_at` in wind: ``along``, ``cross2 (n_free + 1,)`` the
     wind along each leg and the square of the wind across it; each leg's
     ground speeds are those of its end airspeeds, ``w_along + sqrt(va² − w_cross²)``
-    (an airspeed not above the crosswind: 1 mm/s, so far too late)."""
+    (an airspeed not above the crosswind: 1 mm/s, so far too late).  A copy of
+    the calm loop, not a branch in it: calm air keeps its arithmetic bit for bit
+    and the retime repair's hot loop stays branch-free."""
     n_free = c.shape[0]
     t = 0.0
     va = v0

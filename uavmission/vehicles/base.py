@@ -60,6 +60,19 @@ _DELAYED = ("COMMAND_LONG", "COMMAND_INT", "MISSION_SET_CURRENT")  # what radio_
 MSG_HOME_POSITION = 242
 
 
+def loopback_connection(sysid: int, port: int):
+    """A vehicle's end of a link: pymavlink ``udpin:127.0.0.1:PORT`` speaking
+    MAVLink 2 (ardupilotmega, a superset of common) as ``sysid``, component 1."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    conn = mavutil.mavlink_connection(f"udpin:{LOOPBACK}:{port}", source_system=sysid, source_component=1)
+    conn.mav = ardupilotmega.MAVLink(conn, srcSystem=sysid, srcComponent=1)
+    conn.mav.robust_parsing = True
+    conn.first_byte = False
+    return conn
+
+
 class MissionReject(Exception):
     """An item the firmware refuses; ``result`` is the MAV_MISSION_RESULT it answers."""
 
@@ -146,14 +159,7 @@ class SimVehicle:
     # ---------------------------------------------------------------- lifetime
 
     def __enter__(self) -> "SimVehicle":
-        from pymavlink import mavutil
-        from pymavlink.dialects.v20 import ardupilotmega
-
-        self.conn = mavutil.mavlink_connection(f"udpin:{LOOPBACK}:{self.port}", source_system=self.sysid,
-                                               source_component=1)
-        self.conn.mav = ardupilotmega.MAVLink(self.conn, srcSystem=self.sysid, srcComponent=1)
-        self.conn.mav.robust_parsing = True
-        self.conn.first_byte = False
+        self.conn = loopback_connection(self.sysid, self.port)
         self._thread = threading.Thread(target=self._run, name=f"sim-{self.kind}-{self.sysid}", daemon=True)
         self._thread.start()
         return self

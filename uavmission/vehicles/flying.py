@@ -30,8 +30,7 @@ Positions are kept in a local tangent plane at home on the WGS 84 ellipsoid
 ``uavmission.frame``.  At ``telemetry_hz`` it streams GLOBAL_POSITION_INT
 (ground velocity, heading) and VFR_HUD (airspeed); the vehicle's loop sends
 MISSION_CURRENT with its HEARTBEAT.  ``track`` records ``(t_s, lat_deg,
-lon_deg, current_seq)`` (monotonic time) for the tests' own separation checks; ``silent`` stops every
-message, as a vehicle out of radio range.
+lon_deg, current_seq)`` (monotonic time) for the tests' own separation checks.
 """
 
 from __future__ import annotations
@@ -73,7 +72,6 @@ class PointMass:
     turn_rate_deg_s: float = 25.0
     speed_limits_m_s: tuple[float, float] = (9.0, 22.0)
     telemetry_hz: float = 5.0
-    silent: bool = False
     track: list = field(default_factory=list)
     _init: bool = False
 
@@ -131,7 +129,7 @@ class PointMass:
         if flying:
             lat, lon = self._geo(self.e, self.n)
             self.track.append((now_s, lat, lon, v.current_seq))
-        if now_s >= self.next_telemetry and not self.silent:
+        if now_s >= self.next_telemetry:
             self.next_telemetry = now_s + 1.0 / self.telemetry_hz
             self._telemetry(v, now_s)
 
@@ -182,7 +180,7 @@ class PointMass:
         self._advance(v, seq, reached=False)  # other DO_ items: nothing to fly
 
     def _advance(self, v: SimVehicle, seq: int, *, reached: bool) -> None:
-        if reached and not self.silent:
+        if reached:
             v.reached(seq)
         v.change_current(seq + 1)
 
