@@ -42,6 +42,11 @@ Bool = Annotated[bool, Strict()]
 Text = Annotated[str, Strict()]
 #: Largest horizontal distance (m) any key may give: a 2,000 km square.
 MAX_DISTANCE_M = 1.0e6
+DEFAULT_MARGIN_FRACTION = 0.05  # default separation_margin_m, as a share of d_safe_m
+#: The free waypoints a scenario with ``free_waypoints = "auto"`` is assumed to need
+#: until the planner has chosen (the work estimate, and the problem the start and
+#: target are checked on).
+AUTO_FREE_WAYPOINTS_ESTIMATE = 8
 #: Highest and lowest altitude (m above sea level) a UAV may fly at.
 ALT_RANGE_M = (-500.0, 20_000.0)
 #: Highest speed (m/s) a UAV may be given.
@@ -155,7 +160,8 @@ class FlightSpec(_Strict):
 
 
 class PathSpec(_Strict):
-    free_waypoints: Int = Field(default=3, ge=1, le=50)
+    # "auto": the constructive planner chooses the fewest that hold every UAV's route.
+    free_waypoints: Union[Annotated[Int, Field(ge=1, le=50)], Literal["auto"]] = 3
     seg_length_m: Interval
     seg_angle_deg: Interval = (-30.0, 30.0)
 
@@ -183,6 +189,13 @@ class CoordinationSpec(_Strict):
     time_on_target: Bool = True  # re-time the legs after optimisation (refine.py)
     # The latest minus the earliest arrival a plan may have (else `plan` exits 1).
     arrival_tolerance_s: Real = Field(default=1.0, ge=0, le=3600)
+    # Planned clearance above d_safe on the routes (the constructive planner); None: 5 % of d_safe.
+    separation_margin_m: Real | None = Field(default=None, ge=0, le=1e5)
+
+    @property
+    def margin_m(self) -> float:
+        """The planned clearance above d_safe: ``separation_margin_m``, default 5 % of ``d_safe_m``."""
+        return DEFAULT_MARGIN_FRACTION * self.d_safe_m if self.separation_margin_m is None else self.separation_margin_m
 
 
 class CostSpec(_Strict):
@@ -206,10 +219,11 @@ class DESpec(_Strict):
     Cr: Real = Field(default=0.85, ge=0, le=1)
     generations: Int = Field(default=200, ge=0, le=1_000_000)
     seed: Int = Field(default=0, ge=0)
-    # "retime": the paper's DE until an individual is feasible, then every trial
+    # "constructive" (default): a plan feasible by construction (planner/construct.py),
+    # refined by the DE below; "retime": the paper's DE until an individual is feasible, then every trial
     # vector re-timed so the team arrives together whenever its paths allow (the
     # DE then searches geometry); "paper": the paper's DE as published.
-    algorithm: Literal["retime", "paper"] = "retime"
+    algorithm: Literal["constructive", "retime", "paper"] = "constructive"
     # The default algorithm runs the DE again (from a seed derived from `seed`) while its
     # plan is not coordinated, at most this many times.
     restarts: Int = Field(default=5, ge=0, le=20)
@@ -488,11 +502,17 @@ MAX_POPULATION = 2000
 MAX_CELLS_A_SIDE = 2048
 
 
+def free_waypoints_of(doc: Scenario) -> int:
+    """``path.free_waypoints``, or the estimate while it is ``"auto"``."""
+    k = doc.path.free_waypoints
+    return AUTO_FREE_WAYPOINTS_ESTIMATE if k == "auto" else int(k)
+
+
 def longest_flight_s(doc: Scenario, target_m: np.ndarray, starts_m: np.ndarray) -> np.ndarray:
     """An upper bound on each UAV's flight time (shape ``(n_uav,)``): its longest
     possible path (every free segment at its longest, and a last leg back past
     the start) at its lowest ground speed (in a headwind, if there is wind)."""
-    n_free = doc.path.free_waypoints
+    n_free = free_waypoints_of(doc)
     seg_hi = doc.path.seg_length_m[1]
     dist = np.hypot(*(target_m[None, :] - starts_m).T)
     longest_m = dist + 2.0 * n_free * seg_hi
@@ -522,11 +542,11 @@ def check_work(loaded: LoadedScenario, target_m: np.ndarray, starts_m: np.ndarra
     if rows > MAX_TIMELINE_ROWS:
         j = int(np.argmax(t_max))
         raise loaded.error("coordination.dt_s", f"{doc.coordination.dt_s:g} s: the flights could take {rows:.3g} time steps in all (uav[{j}] "
-            f"{doc.uav[j].name!r} up to {t_max[j]:.4g} s: {2 * doc.path.free_waypoints} segments of up to "
+            f"{doc.uav[j].name!r} up to {t_max[j]:.4g} s: {2 * free_waypoints_of(doc)} segments of up to "
             f"{doc.path.seg_length_m[1]:g} m and the last leg at speed_min_m_s = {doc.uav[j].speed_min_m_s:g} m/s); "
             f"the limit is {MAX_TIMELINE_ROWS:,} steps: raise dt_s or the minimum speeds, or shorten "
             "path.seg_length_m")
-    n_var = len(doc.uav) * (3 * doc.path.free_waypoints + 2)
+    n_var = len(doc.uav) * (3 * free_waypoints_of(doc) + 2)
     values = doc.de.population * n_var
     if values > MAX_POPULATION_VALUES:
         raise loaded.error("de.population", f"{doc.de.population}: {doc.de.population} x {n_var} design variables "

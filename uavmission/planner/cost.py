@@ -28,7 +28,7 @@ import numpy as np
 from . import _kernels
 from ..flight import (Flight, UniformWind, as_wind, leg_ground_speeds_m_s, leg_lengths_m, ramp_durations_s,
                       ramp_times_s)
-from ..scenario import ResolvedScenario
+from ..scenario import ResolvedScenario, free_waypoints_of
 from ..terrain import Terrain
 
 N_TERMS = 5
@@ -108,7 +108,7 @@ class CoordinationProblem:
         self.scenario = scenario
         self.terrain = terrain
         self.n_uav = scenario.n_uav
-        self.n_free = doc.path.free_waypoints
+        self.n_free = free_waypoints_of(doc)
         self.n_var = self.n_uav * self.n_free * 3
         masks = []
         cache: dict[float, np.ndarray] = {}
@@ -150,7 +150,7 @@ class CoordinationProblem:
         self.dt_s = doc.coordination.dt_s
         self.arrival_tolerance_s = doc.coordination.arrival_tolerance_s
         # Coordination is a requirement of the default algorithm: desynchronising is no way out of d_safe.
-        self.sync_weight = SYNC_WEIGHT_PER_S if doc.de.algorithm == "retime" else 0.0
+        self.sync_weight = 0.0 if doc.de.algorithm == "paper" else SYNC_WEIGHT_PER_S
         self.sample_penalty = c.obstacle_sample_penalty
         self.path_penalty = c.obstacle_path_penalty
         # The wind the plan is flown in: speeds are airspeeds, f4 and f5 (and the

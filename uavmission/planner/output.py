@@ -38,6 +38,10 @@ def summary(plan: Plan) -> dict[str, Any]:
         "problems": problems,
         "arrival_tolerance_s": plan.scenario.doc.coordination.arrival_tolerance_s,
         "algorithm": plan.scenario.doc.de.algorithm,
+        "source": plan.source,
+        "free_waypoints": plan.problem.n_free,
+        "separation_margin_m": _f(plan.scenario.doc.coordination.margin_m, 3),
+        "construction": construction_summary(plan),
         "attempts": plan.attempts,
         "cost": _f(plan.cost),
         "terms": {f"f{i + 1}": _f(t[i]) for i in range(5)},
@@ -66,6 +70,22 @@ def summary(plan: Plan) -> dict[str, Any]:
             for j, u in enumerate(plan.scenario.doc.uav)
         ],
     }
+
+
+def construction_summary(plan: Plan) -> dict[str, Any] | None:
+    """What the constructive planner built, or why it could not (None: another algorithm)."""
+    c = plan.construction
+    if c is None:
+        return None
+    if not c.ok:
+        return {"built": False, "causes": [{"kind": k.kind, "uavs": [plan.scenario.doc.uav[j].name for j in k.uavs],
+                                             "message": k.message} for k in c.causes]}
+    return {"built": True, "gate_radius_m": _f(c.gate_radius_m, 2),
+            "approach_slots_deg": [_f(a, 3) for a in c.approach_deg],
+            "min_separation_routes_m": _f(c.min_separation_route_m, 2),
+            "min_separation_final_legs_m": _f(c.min_separation_final_m, 2),
+            "planned_margin_m": _f(c.min_separation_route_m - plan.problem.d_safe_m, 2)
+            if c.min_separation_route_m is not None and np.isfinite(c.min_separation_route_m) else None}
 
 
 def _spread_pct(a: np.ndarray) -> float:

@@ -15,6 +15,8 @@ from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import InfeasiblePlanWarning
 from .refine import Refinement, time_on_target
 from ..scenario import ResolvedScenario
+from .construct import Construction
+from .constructive import construct_scenario, refine_constructed
 from .seeding import GATE_FACTORS, route_population
 from .simulator import Timeline, min_separation_m, simulate
 from ..terrain import Terrain, build_terrain
@@ -72,6 +74,8 @@ class Plan:
     seed: int
     optimizer_s: float
     attempts: int = 1  # DE runs made (restarts of the default algorithm + 1)
+    construction: Construction | None = None  # the constructive planner's plan or its causes
+    source: str = "de"  # where the plan comes from: "construction", "de refinement" or "de"
 
     @property
     def feasible(self) -> bool:
@@ -179,44 +183,59 @@ def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, g
 def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | None = None,
          population: int | None = None, terrain: Terrain | None = None,
          callback: Callable[[Generation], object] | None = None) -> Plan:
-    """Optimise the scenario; the keyword overrides replace its ``[de]`` values.
+    """Plan the scenario; the keyword overrides replace its ``[de]`` values.
 
-    The default algorithm restarts the DE (``[de] restarts`` times at most,
-    each from a seed derived from ``seed`` and with seed routes through gates
-    at the next radius of ``GATE_FACTORS``) while its plan is not coordinated:
-    infeasible, too close at the missions' speeds, or not arriving within the
-    arrival tolerance.  The paper's algorithm runs once."""
+    ``"constructive"`` (the default) builds a plan feasible by construction
+    (:mod:`.construct`) and lets the DE refine it (:func:`_refine_constructed`);
+    when no plan can be constructed it tries the ``"retime"`` DE for two runs
+    and keeps the construction's causes for the diagnosis.  ``"retime"``
+    restarts the DE (``[de] restarts`` times at most, each from a seed derived
+    from ``seed`` and with seed routes through gates at the next radius of
+    ``GATE_FACTORS``) while its plan is not coordinated.  ``"paper"`` runs the
+    published DE once."""
     de = sc.doc.de
     seed = de.seed if seed is None else seed
     generations = de.generations if generations is None else generations
     population = de.population if population is None else population
     terrain = build_terrain(sc) if terrain is None else terrain
+    t0 = time.perf_counter()
+    construction = None
+    if de.algorithm == "constructive":
+        sc, construction = construct_scenario(sc, terrain)
     problem = CoordinationProblem(sc, terrain)
     check_points(sc, terrain, problem)
-    t0 = time.perf_counter()
-    attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
-    best = None
-    for k in range(attempts):
-        result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
-                                                  callback, GATE_FACTORS[k % len(GATE_FACTORS)])
-        log.info("%s: attempt %d: %s (%d evaluations)%s", sc.name, k + 1, result.message, result.nfev,
-                 "" if refinement is None else f"; time-on-target refinement: {refinement.message}")
-        if best is None or rank < best[0]:
-            best = (rank, result, x, refinement)
-        if not any(rank[:2]):
-            break
-    _, result, x, refinement = best
+    if construction is not None and construction.ok:
+        result, x, source = refine_constructed(sc, problem, construction, seed, generations, population, callback)
+        refinement = None
+        k = 0
+    else:
+        attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
+        if construction is not None:  # the DE's last chance where no plan could be constructed
+            attempts = min(2, 1 + de.restarts)
+        best = None
+        for k in range(attempts):
+            result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
+                                                      callback, GATE_FACTORS[k % len(GATE_FACTORS)])
+            log.info("%s: attempt %d: %s (%d evaluations)%s", sc.name, k + 1, result.message, result.nfev,
+                     "" if refinement is None else f"; time-on-target refinement: {refinement.message}")
+            if best is None or rank < best[0]:
+                best = (rank, result, x, refinement)
+            if not any(rank[:2]):
+                break
+        _, result, x, refinement = best
+        source = "de"
     optimizer_s = time.perf_counter() - t0
-    if not result.feasible:
+    feasible = bool(problem.feasible(problem.terms(x[None]))[0])
+    if not feasible:
         warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
                       InfeasiblePlanWarning, stacklevel=2)
     paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
     flown = mission_separation_m(problem, x)
-    if result.feasible and flown < problem.d_safe_m:
+    if feasible and flown < problem.d_safe_m:
         warnings.warn(f"{sc.name}: flown at the missions' constant leg speeds, two UAVs come within "
                       f"{flown:.0f} m < d_safe = {problem.d_safe_m:g} m outside the terminal zone",
                       InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
-                attempts=k + 1)  # runs made (the plan is the best of them)
+                attempts=k + 1, construction=construction, source=source)

@@ -1,0 +1,423 @@
+"""The constructive planner: a plan feasible by construction, or the cause why none is.
+
+Steps (each in its own module):
+
+1. **Terminal geometry** (:mod:`.terminal`): the open approach sectors at
+   the gate radius, the N approach slots and the UAVs' assignment to them
+   (:func:`scipy.optimize.linear_sum_assignment` on route lengths).
+2. **Routes** (:mod:`.routes`): each UAV's shortest obstacle-free route to
+   its gate, pulled tight and fitted to the segment limits with the
+   scenario's K free waypoints (or the number it needs).
+3. **Timing** (:mod:`.timing`): the common arrival inside every UAV's window
+   ``[earliest, latest]``; a UAV whose route is too short to arrive that late
+   gets a longer path within its limits (an arc to one side), never a speed
+   below its minimum.
+4. **Separation** (:mod:`.separation`): every pair checked in continuous time
+   under the plan's law and the missions' law; a conflict is resolved by
+   re-shaping a UAV's speeds (it still arrives on time) or shifting its
+   arrival within the tolerance; else the next slot set or gate radius.
+
+Infeasibility is reported as :class:`Cause` objects: the kind (terminal
+geometry, arrival windows, enclosed start, free waypoints, separation), who,
+and what would make the scenario solvable.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .cost import CoordinationProblem, paths_from_waypoints
+from .routes import RoutePlanner
+from .separation import Tracks, min_separation_m, pair_conflicts
+from .terminal import SlotSet, min_gap_rad, open_azimuths, ray_free, sectors_text, slot_sets, terminal_limits
+from .timing import common_arrival_s, speeds_for, windows_s
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Cause", "Construction", "construct", "needed_free_waypoints", "GATE_FACTORS"]
+
+#: Gate radii tried, in terminal radii: room to converge against room for the routes.
+GATE_FACTORS = (1.25, 1.6, 1.1, 2.0)
+MAX_FREE_WAYPOINTS = 12  # the most the diagnosis and "auto" look for
+
+
+@dataclass(frozen=True)
+class Cause:
+    """Why no plan was constructed: ``kind`` is one of ``"terminal geometry"``,
+    ``"arrival windows"``, ``"enclosed start"``, ``"free waypoints"``, ``"separation"``."""
+
+    kind: str
+    message: str
+    uavs: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class _FitCause(Cause):
+    """A fit failure, with what the count of waypoints it needs is found from."""
+
+    rp: RoutePlanner | None = None
+    routes: tuple = ()
+
+
+@dataclass(frozen=True, eq=False)
+class Construction:
+    """The outcome: ``x (n_var,)`` a coordinated design vector, or None and the causes."""
+
+    x: np.ndarray | None
+    causes: list[Cause] = field(default_factory=list)
+    gate_radius_m: float | None = None
+    approach_deg: np.ndarray | None = None  # (n_uav,) slot azimuths, CCW from east
+    min_separation_route_m: float | None = None
+    min_separation_final_m: float | None = None
+    arrival_s: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.x is not None
+
+
+def _names(problem: CoordinationProblem) -> list[str]:
+    return [u.name for u in problem.scenario.doc.uav]
+
+
+def _gate_radius(problem: CoordinationProblem, factor: float) -> float:
+    # At least two cells beyond the terminal radius: the gate must be out of the zone on any grid.
+    r_t = problem.terminal_radius_m
+    return max(factor * r_t, r_t + 2.0 * problem.terrain.cell_m, 2.0 * problem.terrain.cell_m)
+
+
+def _cost_matrices(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray):
+    """Route length ``(n_uav, n)`` from each UAV to each slot's gate, per slot set (inf: no route)."""
+    n, tgt, R = problem.n_uav, problem.target, rp.gate_radius_m
+    cache: dict[tuple[int, float], float] = {}
+    out = []
+    for s in sets:
+        C = np.empty((n, len(s.az_rad)))
+        for j in range(n):
+            for i, az in enumerate(s.az_rad):
+                key = (j, round(float(az), 9))
+                if key not in cache:
+                    b = int(round(az * free.shape[1] / (2 * math.pi))) % free.shape[1]
+                    gate = tgt + R * np.array([math.cos(az), math.sin(az)])
+                    cache[key] = (rp.distance_m(j, gate) + R) if free[j, b] else math.inf
+                C[j, i] = cache[key]
+        out.append(C)
+    return out
+
+
+def _ground_speeds(problem: CoordinationProblem, C_az: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rough slowest and fastest ground speeds ``(n_uav, n)`` from each start towards each gate."""
+    if problem.wind is None:
+        return (np.repeat(problem.vmin[:, None], C_az.shape[1], 1), np.repeat(problem.vmax[:, None], C_az.shape[1], 1))
+    d = np.stack([np.cos(C_az), np.sin(C_az)], axis=-1) * 0.0 + (problem.target - problem.starts)[:, None, :]
+    u = d / np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)[..., None]
+    along = u[..., 0] * problem.wind_e_m_s + u[..., 1] * problem.wind_n_m_s
+    return problem.vmin[:, None] + along, problem.vmax[:, None] + along
+
+
+def _assign(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray):
+    """Slot sets and assignments ranked: ``[(total, slot set, assignment)]``.  Two rankings are
+    merged: by total route length (LSA), and by route length plus the shortfall of the routes
+    too short to arrive with the team (LSA on the timing-aware cost), so a UAV near the target
+    takes a slot farther round instead of a stretch it may not be able to fly."""
+    mats = _cost_matrices(problem, rp, sets, free)
+    plain, timed = [], []
+    for s, C in zip(sets, mats):
+        big = np.where(np.isfinite(C), C, 1e12)
+        rows, cols = linear_sum_assignment(big)
+        plain.append((float(big[rows, cols].sum()), s, cols))
+        g_slow, g_fast = _ground_speeds(problem, np.repeat(s.az_rad[None], problem.n_uav, 0))
+        t_need = float(np.max(np.where(np.isfinite(C[rows, cols]), C[rows, cols] / g_fast[rows, cols], 0.0)))
+        short = np.maximum(t_need * g_slow - C, 0.0)
+        big2 = np.where(np.isfinite(C), C + 3.0 * short, 1e12)
+        rows2, cols2 = linear_sum_assignment(big2)
+        timed.append((float(big2[rows2, cols2].sum()), float(big[rows2, cols2].sum()), s, cols2))
+    plain.sort(key=lambda r: r[0])
+    timed.sort(key=lambda r: r[0])
+    out, seen = [], set()
+    for a, b in zip(plain, timed):
+        for total, s, cols in (a, (b[1], b[2], b[3])):
+            key = (tuple(np.round(s.az_rad, 6)), tuple(cols))
+            if key not in seen:
+                seen.add(key)
+                out.append((total, s, cols))
+    return out
+
+
+def _encode(problem: CoordinationProblem, wp: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """Waypoints ``(n_uav, K + 2, 2)`` and free speeds ``(n_uav, K)`` as a design vector."""
+    n, k = problem.n_uav, problem.n_free
+    out = np.empty((n, k, 3))
+    d = np.diff(wp[:, :-1], axis=1)  # the K free segments
+    h = np.degrees(np.arctan2(d[..., 1], d[..., 0]))
+    lo = problem.lower.reshape(n, k, 3)
+    hi = problem.upper.reshape(n, k, 3)
+    out[:, :, 0] = np.hypot(d[..., 0], d[..., 1])
+    turn = np.empty((n, k))
+    turn[:, 1:] = (np.diff(h, axis=1) + 180.0) % 360.0 - 180.0
+    mid = 0.5 * (lo[:, 0, 1] + hi[:, 0, 1])
+    turn[:, 0] = mid + (h[:, 0] - mid + 180.0) % 360.0 - 180.0
+    out[:, :, 1] = turn
+    out[:, :, 2] = speeds
+    return np.clip(out, lo, hi).ravel()
+
+
+def needed_free_waypoints(problem: CoordinationProblem, rp: RoutePlanner, routes: list[np.ndarray],
+                          start_k: int = 1) -> list[int | None]:
+    """The fewest free waypoints each UAV's route fits in (None: more than :data:`MAX_FREE_WAYPOINTS`)."""
+    out = []
+    for j, route in enumerate(routes):
+        k_min = max(start_k, int(math.ceil(float(np.hypot(*np.diff(route, axis=0).T).sum()) / rp.seg_hi)))
+        out.append(next((k for k in range(k_min, MAX_FREE_WAYPOINTS + 1) if rp.fit(j, route, k) is not None), None))
+    return out
+
+
+def construct(problem: CoordinationProblem, margin_m: float) -> Construction:
+    """Build a coordinated plan for ``problem`` with planned clearance
+    ``margin_m`` above d_safe (see :mod:`.separation`), or say why not."""
+    n = problem.n_uav
+    gap = min_gap_rad(problem.d_safe_m, problem.terminal_radius_m) if n > 1 else 0.0
+    causes: list[Cause] = []
+    for factor in GATE_FACTORS:
+        R = _gate_radius(problem, factor)
+        rp = RoutePlanner(problem, R)
+        free = open_azimuths(problem, R, min(rp.seg_lo, R))
+        sets = [SlotSet(np.array([0.0]), 2 * math.pi)] if n == 1 else slot_sets(free.all(axis=0), n, gap)
+        if n == 1:
+            sets = [SlotSet(np.array([2 * math.pi * i / free.shape[1]]), 2 * math.pi)
+                    for i in np.flatnonzero(free[0])[:: max(1, free.shape[1] // 24)]]
+        if not sets:
+            causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))
+            continue
+        for total, s, cols in _assign(problem, rp, sets, free)[:4]:
+            if total >= 1e12:
+                causes.append(_enclosed_cause(problem, rp))
+                break
+            result = _build(problem, rp, s.az_rad[cols], margin_m)
+            if isinstance(result, Construction):
+                return result
+            causes.extend(result)
+    return Construction(None, _dedupe([_with_needed_k(problem, c) for c in causes]))
+
+
+def _with_needed_k(problem: CoordinationProblem, c: Cause) -> Cause:
+    """A fit failure completed with the number of free waypoints its routes need."""
+    if not isinstance(c, _FitCause) or c.rp is None:
+        return c
+    need = needed_free_waypoints(problem, c.rp, list(c.routes), start_k=problem.n_free + 1)
+    names = _names(problem)
+    worst = None if any(k is None for k in need) else max(need)
+    who = ", ".join(f"{names[j]} needs {'more than ' + str(MAX_FREE_WAYPOINTS) if k is None else k}"
+                    for j, k in zip(c.uavs, need))
+    fix = f"set path.free_waypoints = {worst} or \"auto\"" if worst else "allow longer segments or sharper turns"
+    return Cause(c.kind, f"{c.message} ({who}); {fix}", c.uavs)
+
+
+def _dedupe(causes: list[Cause]) -> list[Cause]:
+    seen, out = set(), []
+    order = ["enclosed start", "terminal geometry", "arrival windows", "free waypoints", "separation"]
+    for c in sorted(causes, key=lambda c: order.index(c.kind) if c.kind in order else 99):
+        key = (c.kind, c.uavs)
+        if key not in seen:
+            seen.add(key)
+            out.append(c)
+    return out
+
+
+def _terminal_cause(problem: CoordinationProblem, free: np.ndarray, R: float, factor: float,
+                    rp: RoutePlanner) -> Cause:
+    n = problem.n_uav
+    explicit = problem.scenario.doc.coordination.terminal_radius_m is not None
+    team, d_max = terminal_limits(problem, factor, min(rp.seg_lo, R), explicit)
+    need = math.degrees(min_gap_rad(problem.d_safe_m, problem.terminal_radius_m))
+    fix = [f"at most {team} UAVs fit at d_safe = {problem.d_safe_m:g} m"]
+    if d_max is not None and d_max >= 1.0:
+        fix.append(f"{n} UAVs fit with d_safe <= {math.floor(d_max):.0f} m")
+    msg = (f"terminal geometry: the open water around the target holds no {n} final approaches "
+           f"{need:.1f}° apart (the chord d_safe = {problem.d_safe_m:g} m at the terminal radius "
+           f"{problem.terminal_radius_m:.0f} m); open approach sectors out to {R:.0f} m: {sectors_text(free)} "
+           f"(degrees counter-clockwise from east); " + " or ".join(fix))
+    return Cause("terminal geometry", msg)
+
+
+def _enclosed_cause(problem: CoordinationProblem, rp: RoutePlanner) -> Cause:
+    names = _names(problem)
+    bad = []
+    for j in range(problem.n_uav):
+        reach = [rp.distance_m(j, problem.target + rp.gate_radius_m * np.array([math.cos(a), math.sin(a)]))
+                 for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)]
+        if not np.isfinite(reach).any():
+            bad.append(j)
+    if not bad:
+        return Cause("separation", "no assignment of the UAVs to the approach slots has a route for every UAV")
+    share = ", ".join(f"{names[j]} ({100 * rp.reachable_fraction(j):.1f} % of the open water)" for j in bad)
+    return Cause("enclosed start", f"enclosed start: no obstacle-free route leads from the start of {share} "
+                 f"to the water around the target; move the start, or lower the obstacles (flight alt_m, "
+                 f"vertical_clearance_m, margin_m)", tuple(bad))
+
+
+def _fit_one(problem: CoordinationProblem, rp: RoutePlanner, j: int, az: float):
+    """UAV ``j``'s route and fit to the slot at azimuth ``az``: the gate at the
+    gate radius, else farther out on the same radial while it is open (the turn
+    onto the final leg is free, so a gate out on the radial often saves the
+    route a corner).  ``(fit, route)``; fit None when none fits."""
+    u = np.array([math.cos(az), math.sin(az)])
+    R0 = rp.gate_radius_m
+    far = float(np.hypot(*(problem.starts[j] - problem.target)))
+    radii = [R0] + [R0 + f * (far - R0) for f in (0.25, 0.45, 0.65)] if far > R0 + rp.seg_lo else [R0]
+    first = None
+    mask = problem.masks[j]
+    for R in radii:
+        gate = problem.target + R * u
+        if R > R0 and not ray_free(mask, problem, np.array([az]), 0.0, R + 0.5 * rp.seg_lo)[0]:
+            break
+        route = rp.route(j, gate)
+        if route is None:
+            continue
+        first = route if first is None else first
+        f = rp.fit(j, route, problem.n_free)
+        if f is not None:
+            return f, route
+    return None, first
+
+
+def _fit_all(problem: CoordinationProblem, rp: RoutePlanner, az: np.ndarray):
+    """Routes and fits for every UAV: ``(fits, routes, causes)``."""
+    names = _names(problem)
+    fits, routes, causes = [], [], []
+    for j in range(problem.n_uav):
+        f, route = _fit_one(problem, rp, j, float(az[j]))
+        if route is None:
+            return None, None, [_enclosed_cause(problem, rp)]
+        routes.append(route)
+        fits.append(f)
+    bad = [j for j, f in enumerate(fits) if f is None]
+    if bad:
+        # How many waypoints they would need is asked once, at the end (construct()).
+        who = ", ".join(names[j] for j in bad)
+        msg = (f"free waypoints: {problem.n_free} free waypoint(s) cannot hold the obstacle-free route of "
+               f"{who} within seg_length_m = {list(problem.scenario.doc.path.seg_length_m)} and seg_angle_deg = "
+               f"{list(problem.scenario.doc.path.seg_angle_deg)}")
+        causes.append(_FitCause("free waypoints", msg, tuple(bad), rp, tuple(routes[j] for j in bad)))
+        return None, routes, causes
+    return fits, routes, causes
+
+
+def _waypoints(problem: CoordinationProblem, fits) -> np.ndarray:
+    wp = np.empty((problem.n_uav, problem.n_free + 2, 2))
+    for j, f in enumerate(fits):
+        wp[j, :-1] = f.points_m
+        wp[j, -1] = problem.target
+    return wp
+
+
+def _stretch(problem: CoordinationProblem, rp: RoutePlanner, fits, routes):
+    """Fits whose windows meet: the UAVs too short to arrive as late as the
+    latest earliest arrival get longer paths.  ``(fits, windows, causes)``."""
+    names = _names(problem)
+    for _ in range(3):
+        wp = _waypoints(problem, fits)
+        early, late = windows_s(problem, wp)
+        need = float(early.max())
+        short = [j for j in range(problem.n_uav) if late[j] < need]
+        if not short:
+            return fits, (early, late), []
+        for j in short:
+            goal = fits[j].length_m * (need / late[j]) * 1.03 + 2.0 * rp.seg_lo * 0.01
+            f = rp.fit(j, fits[j].points_m, problem.n_free, length_goal_m=goal)
+            if f is None:
+                f = rp.fit(j, routes[j], problem.n_free, length_goal_m=goal)
+            if f is None:
+                far = int(np.argmax(early))
+                L = [float(np.hypot(*np.diff(_waypoints(problem, fits)[i], axis=0).T).sum()) for i in (far, j)]
+                u, w = problem.scenario.doc.uav[far], problem.scenario.doc.uav[j]
+                msg = (f"arrival windows: {names[far]} cannot arrive before {early[far]:.0f} s (its shortest "
+                       f"obstacle-free route, {L[0]:.0f} m, at up to {u.speed_max_m_s:g} m/s) and {names[j]} not "
+                       f"after {late[j]:.0f} s ({L[1]:.0f} m at down to {w.speed_min_m_s:g} m/s; no path within "
+                       f"{problem.n_free} free segments of {rp.seg_lo:g}..{rp.seg_hi:g} m is the {goal:.0f} m it "
+                       f"would need); windows [{early[far]:.0f}, {late[far]:.0f}] s and [{early[j]:.0f}, "
+                       f"{late[j]:.0f}] s do not meet: widen the speed ranges, move the starts, or allow more "
+                       f"or longer segments")
+                return None, None, [Cause("arrival windows", msg, (far, j))]
+            fits[j] = f
+    return None, None, [Cause("arrival windows", "arrival windows: the routes could not be stretched to a "
+                                                  "common arrival time")]
+
+
+def _schedule(problem: CoordinationProblem, wp: np.ndarray, T: np.ndarray, beta: np.ndarray):
+    v = speeds_for(problem, wp, T, beta)
+    full = np.concatenate([problem.v0[:, None], v, problem.vf[:, None]], axis=1)
+    return v, paths_from_waypoints(wp, full, problem.wind)
+
+
+def _score(conflicts) -> float:
+    return float(sum(c.deficit_m for c in conflicts))
+
+
+def _resolve(problem: CoordinationProblem, wp: np.ndarray, T0: float, margin_m: float):
+    """Speeds with every pair apart: tilts and small arrival shifts, greedily,
+    worst conflict first.  ``(speeds, paths, conflicts left)``."""
+    n = problem.n_uav
+    beta, T = np.zeros(n), np.full(n, T0)
+    shift = 0.25 * min(problem.arrival_tolerance_s, 0.001 * T0)
+    v, paths = _schedule(problem, wp, T, beta)
+    tracks = Tracks(problem, paths, step_s=min(0.25, problem.dt_s))
+    conf = pair_conflicts(tracks, margin_m)
+    for _ in range(4 * n):
+        if not conf:
+            break
+        c0 = conf[0]
+        best = None
+        for u in (c0.a, c0.b):
+            for db, dt in ((0.5, 0), (-0.5, 0), (1.0, 0), (-1.0, 0), (0, 1), (0, -1)):
+                b2, T2 = beta.copy(), T.copy()
+                b2[u] = float(np.clip(beta[u] + db, -1.0, 1.0))
+                T2[u] = T0 + dt * shift
+                if b2[u] == beta[u] and T2[u] == T[u]:
+                    continue
+                v2, p2 = _schedule(problem, wp, T2, b2)
+                tr2 = tracks.replace(u, p2)
+                rest = [c for c in conf if u not in (c.a, c.b)]
+                s = _score(rest + pair_conflicts(tr2, margin_m, only=u))
+                if best is None or s < best[0]:
+                    best = (s, b2, T2, tr2)
+        if best is None or best[0] >= _score(conf) - 1e-9:
+            break
+        _, beta, T, tracks = best
+        conf = pair_conflicts(tracks, margin_m)
+    v, paths = _schedule(problem, wp, T, beta)
+    return v, paths, conf, tracks
+
+
+def _build(problem: CoordinationProblem, rp: RoutePlanner, az: np.ndarray, margin_m: float):
+    """One slot assignment ``az (n_uav,)`` to a Construction, or a list of causes."""
+    fits, routes, causes = _fit_all(problem, rp, az)
+    if fits is None:
+        return causes
+    fits, win, causes = _stretch(problem, rp, fits, routes)
+    if fits is None:
+        return causes
+    wp = _waypoints(problem, fits)
+    T0 = common_arrival_s(problem, wp, *win)
+    v, paths, conf, tracks = _resolve(problem, wp, T0, margin_m)
+    names = _names(problem)
+    if conf:
+        c = conf[0]
+        return [Cause("separation", f"separation: {names[c.a]} and {names[c.b]} come within {c.distance_m:.0f} m "
+                      f"(required {c.required_m:.0f} m: d_safe plus separation_margin_m) at t = {c.t_s:.0f} s "
+                      f"near E{c.where_m[0]:.0f} N{c.where_m[1]:.0f} m on their routes ({len(conf)} pair(s))",
+                      (c.a, c.b))]
+    x = _encode(problem, wp, v)
+    terms = problem.terms(x[None])[0]
+    if terms[1] != 0 or terms[3] != 0:
+        log.info("constructed plan rejected by the cost: f2 = %g, f4 = %g", terms[1], terms[3])
+        return [Cause("separation", f"the constructed plan fails the cost's own check (f2 = {terms[1]:g}, "
+                                    f"f4 = {terms[3]:g})")]
+    route_sep, final_sep = min_separation_m(tracks)
+    return Construction(x, [], rp.gate_radius_m, np.degrees(az) % 360.0, route_sep, final_sep,
+                        float(paths.arrival_s.max()))
