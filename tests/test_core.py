@@ -254,11 +254,14 @@ def test_plan_is_bit_identical_for_a_seed():
     terrain = build_terrain(sc)
     p1 = plan(sc, seed=3, generations=40, terrain=terrain)
     p2 = plan(sc, seed=3, generations=40, terrain=terrain)
-    p3 = plan(sc, seed=4, generations=40, terrain=terrain)
     np.testing.assert_array_equal(p1.x, p2.x)
     np.testing.assert_array_equal(p1.paths.t_s, p2.paths.t_s)
     np.testing.assert_array_equal(p1.timeline.east_m, p2.timeline.east_m)
-    assert not np.array_equal(p1.x, p3.x)
+    # The seed drives the DE's streams (the constructed plan itself does not depend on it).
+    paper = resolve(load_scenario(MISSIONS / "paper-case2.toml").with_settings(de={"algorithm": "paper"}))
+    q3 = plan(paper, seed=3, generations=40, terrain=terrain)
+    q4 = plan(paper, seed=4, generations=40, terrain=terrain)
+    assert not np.array_equal(q3.x, q4.x)
 
 
 @pytest.mark.slow

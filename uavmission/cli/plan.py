@@ -71,15 +71,20 @@ def plan_cmd(scenario, output, seed, generations, population, images, as_json, v
         click.echo(json.dumps(s, indent=2))
     elif not quiet:
         click.echo(_table(s, out_dir, missions=mission_error is None, images=images))
-    if mission_error is not None:
-        raise mission_error
     if s["problems"]:
-        # Never a success for a broken plan: name the UAV and the constraint of each failure.
-        for problem in s["problems"]:
+        # Never a success for a broken plan: name the UAV and the constraint of each failure; the
+        # planner's verdict comes first, and a mission-file error after it.
+        from ..planner.diagnose import grouped_problems
+
+        for problem in grouped_problems(s["problems"]):
             click.echo(f"uavmission: error: {sc.name}: {problem}", err=True)
+        if mission_error is not None:
+            click.echo(f"uavmission: error: {mission_error}", err=True)
         click.echo(f"uavmission: error: {sc.name}: the plan is not coordinated; outputs written to {out_dir} "
                    f"for inspection", err=True)
         sys.exit(EXIT_RUNTIME)
+    if mission_error is not None:
+        raise mission_error
 
 
 def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -> str:
@@ -88,6 +93,7 @@ def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -
         f"scenario {s['scenario']}  seed {s['seed']}  "
         f"{'COORDINATED' if s['coordinated'] else 'FEASIBLE, NOT COORDINATED' if s['feasible'] else 'NOT FEASIBLE'}",
         f"cost {s['cost']:.4f}   f1 {t['f1']:.4f}  f2 {t['f2']:g}  f3 {t['f3']:.4f}  f4 {t['f4']:g}  f5 {t['f5']:.5f}",
+        _source_line(s),
         f"first feasible generation {s['generations_to_feasible']}   {s['evaluations']} evaluations in "
         f"{s['optimizer_s']:.2f} s",
         f"arrival spread {s['arrival_spread_pct']:.3f} % (optimiser {s['arrival_spread_optimizer_pct']:.3f} %)   "
@@ -100,3 +106,16 @@ def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -
     lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv" + (", map.png, convergence.png" if images else "")
                   + (", missions" if missions else "") + ")"]
     return "\n".join(lines)
+
+
+def _source_line(s: dict) -> str:
+    c = s.get("construction")
+    where = {"construction": "constructed", "de refinement": "constructed, refined by the DE",
+             "de": "the DE's"}.get(s.get("source"), s.get("source"))
+    line = f"plan: {where} ({s['algorithm']}), {s['free_waypoints']} free waypoints"
+    if c and c.get("built"):
+        line += (f", gates {c['gate_radius_m']:.0f} m out; planned margin {c['planned_margin_m']:.0f} m on the routes "
+                 f"(separation_margin_m {s['separation_margin_m']:g} m)")
+    elif c:
+        line += f"; no plan could be constructed ({', '.join(k['kind'] for k in c['causes'])})"
+    return line

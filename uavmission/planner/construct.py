@@ -186,13 +186,14 @@ def construct(problem: CoordinationProblem, margin_m: float) -> Construction:
     for factor in GATE_FACTORS:
         R = _gate_radius(problem, factor)
         rp = RoutePlanner(problem, R)
-        free = open_azimuths(problem, R, min(rp.seg_lo, R))
+        free = open_azimuths(problem, R, 2.0 * problem.terrain.cell_m)
         sets = [SlotSet(np.array([0.0]), 2 * math.pi)] if n == 1 else slot_sets(free.all(axis=0), n, gap)
         if n == 1:
             sets = [SlotSet(np.array([2 * math.pi * i / free.shape[1]]), 2 * math.pi)
                     for i in np.flatnonzero(free[0])[:: max(1, free.shape[1] // 24)]]
         if not sets:
-            causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))
+            if not any(c.kind == "terminal geometry" for c in causes):  # the limits are asked once
+                causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))
             continue
         for total, s, cols in _assign(problem, rp, sets, free)[:4]:
             if total >= 1e12:
@@ -233,7 +234,7 @@ def _terminal_cause(problem: CoordinationProblem, free: np.ndarray, R: float, fa
                     rp: RoutePlanner) -> Cause:
     n = problem.n_uav
     explicit = problem.scenario.doc.coordination.terminal_radius_m is not None
-    team, d_max = terminal_limits(problem, factor, min(rp.seg_lo, R), explicit)
+    team, d_max = terminal_limits(problem, factor, 2.0 * problem.terrain.cell_m, explicit)
     need = math.degrees(min_gap_rad(problem.d_safe_m, problem.terminal_radius_m))
     fix = [f"at most {team} UAVs fit at d_safe = {problem.d_safe_m:g} m"]
     if d_max is not None and d_max >= 1.0:

@@ -16,7 +16,7 @@ from ..flight import pair_separations
 from .refine import arrival_range_s
 from .run import Plan, mission_separation_m
 
-__all__ = ["plan_problems"]
+__all__ = ["plan_problems", "grouped_problems"]
 
 
 def _where(plan: Plan, e: float, n: float) -> str:
@@ -65,7 +65,7 @@ def _separation_problems(plan: Plan) -> list[str]:
     seps = pair_separations(tracks, [None] * len(tracks), sc.target_m, sc.terminal_radius_m, P.dt_s,
                             final_approach_s=list(plan.paths.t_s[:, -2]))
     out = []
-    for s in seps:
+    for s in sorted(seps, key=lambda s: (s.min_outside() or (np.inf,))[0]):  # the closest pair first
         low = s.min_outside()
         if low is None or low[0] >= P.d_safe_m:
             continue
@@ -108,5 +108,39 @@ def _arrival_problems(plan: Plan) -> list[str]:
 
 
 def plan_problems(plan: Plan) -> list[str]:
-    """Every failed requirement of ``plan``, one sentence each (empty: coordinated)."""
-    return _obstacle_problems(plan) + _separation_problems(plan) + _arrival_problems(plan)
+    """Every failed requirement of ``plan``, one sentence each (empty: coordinated);
+    when the plan fails and the constructive planner could not build one, its
+    causes (what makes the scenario unsolvable, and what would fix it) first."""
+    out = _obstacle_problems(plan) + _separation_problems(plan) + _arrival_problems(plan)
+    c = plan.construction
+    if out and c is not None and not c.ok:
+        out = [k.message for k in c.causes] + out
+    return out
+
+
+#: Kinds of problem, by the words that begin or mark them (a cause of the constructive planner first).
+_KINDS = (("cause", ("terminal geometry:", "arrival windows:", "enclosed start:", "free waypoints:", "separation:")),
+          ("obstacle", (" leg ",)), ("separation", (" apart at t = ", "flown at the missions'")),
+          ("arrival", (" arrives at ",)))
+
+
+def grouped_problems(problems: list[str], per_kind: int = 3) -> list[str]:
+    """``problems`` for a terminal: every cause, then at most ``per_kind`` of
+    each other kind (worst first, as :func:`plan_problems` orders them) and
+    how many more; the full list is in plan.json (``summary.problems``)."""
+    groups: dict[str, list[str]] = {}
+    for p in problems:
+        kind = next((k for k, marks in _KINDS if any(p.startswith(m) if k == "cause" else m in p for m in marks)),
+                    "other")
+        groups.setdefault(kind, []).append(p)
+    out = list(groups.pop("cause", []))
+    label = {"obstacle": "legs crossing obstacles", "separation": "pairs below d_safe",
+             "arrival": "arrivals outside the tolerance", "other": "other problems"}
+    for kind in ("obstacle", "separation", "arrival", "other"):
+        items = groups.get(kind, [])
+        if len(items) > per_kind:
+            out.append(f"{len(items)} {label[kind]}; the worst {per_kind}:")
+        out.extend(items[:per_kind])
+        if len(items) > per_kind:
+            out.append(f"... and {len(items) - per_kind} more {label[kind]} (all of them: plan.json, summary.problems)")
+    return out

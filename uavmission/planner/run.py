@@ -211,7 +211,8 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     else:
         attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
         if construction is not None:  # the DE's last chance where no plan could be constructed
-            attempts = min(2, 1 + de.restarts)
+            proven = {c.kind for c in construction.causes} & {"terminal geometry", "enclosed start"}
+            attempts = 1 if proven else min(2, 1 + de.restarts)
         best = None
         for k in range(attempts):
             result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
