@@ -114,7 +114,10 @@ class CoordinationProblem:
         cache: dict[float, np.ndarray] = {}
         # The grid knows the terrain at cell centres only: a path through a free cell can pass up
         # to half a cell diagonal closer to terrain than the centre is, so obstacles grow by that too.
-        self.growth_m = doc.flight.margin_m + 0.5 * math.sqrt(2.0) * terrain.cell_m
+        # The paper's DE keeps the paper's model: obstacles grown by the vehicle's margin alone on the
+        # terrain's mesh, and the map's edge not grown (off the map stays an obstacle, in _blocked).
+        paper = doc.de.algorithm == "paper"
+        self.growth_m = doc.flight.margin_m + (0.0 if paper else 0.5 * math.sqrt(2.0) * terrain.cell_m)
         for alt in scenario.alt_m:
             if float(alt) not in cache:
                 cache[float(alt)] = terrain.obstacles(float(alt), doc.flight.vertical_clearance_m,
@@ -124,7 +127,7 @@ class CoordinationProblem:
         ny, nx = terrain.shape
         edge = np.minimum.outer(np.minimum(np.arange(ny), ny - 1 - np.arange(ny)),
                                 np.minimum(np.arange(nx), nx - 1 - np.arange(nx)))
-        border = ((edge + 1) * terrain.cell_m <= self.growth_m).astype(np.uint8)
+        border = ((edge + 1) * terrain.cell_m <= (0.0 if paper else self.growth_m)).astype(np.uint8)
         self.masks = np.ascontiguousarray(np.stack([m | border for m in masks]))
         lo = np.empty((self.n_uav, self.n_free, 3))
         hi = np.empty_like(lo)
