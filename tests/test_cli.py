@@ -428,8 +428,12 @@ def test_unfinished_plan_names_each_uav_and_constraint(tmp_path, write_scenario)
     assert r.exit_code == 1, r.output
     problems = read_json(out / "plan.json")["summary"]["problems"]
     assert problems
+    shown = [p for p in problems if f"paper-case1: {p}" in r.stderr]
+    # At most three of each kind on stderr (worst first), the rest counted; all of them in plan.json.
+    assert len(shown) >= min(len(problems), 3)
+    if len(shown) < len(problems):
+        assert "(all of them: plan.json, summary.problems)" in r.stderr
     for problem in problems:
-        assert f"paper-case1: {problem}" in r.stderr
         assert re.match(r"uav\d (leg \d \(waypoint \d -> \d\) .* at E-?\d+ N-?\d+ m \(|and uav\d are \d+ m apart "
                         r"at t = \d+ s|arrives at )", problem), problem
 

@@ -22,8 +22,8 @@ from uavmission.scenario import load_scenario, resolve
 from uavmission.terrain import build_terrain
 
 
-def _problem(path, **settings):
-    loaded = load_scenario(path)
+def _problem(scenario_path, **settings):
+    loaded = load_scenario(scenario_path)
     if settings:
         loaded = loaded.with_settings(**settings)
     sc = resolve(loaded)
@@ -60,27 +60,34 @@ seed = 1
 """
 
 
-def _ring(tmp_path, n: int, k: int, seed: int):
+def _ring(tmp_path, n: int, k: int, seed: int, sea_level: float = 1.5, side: float = 20e3):
     """N starts on a ring 8 km around an open-water target, at random bearings
     and in random order in the file (the kind of scenario the DE alone failed)."""
     rng = np.random.default_rng(seed)
-    text = RING.format(n=n, k=k, te=0.0, tn=0.0)
+    text = RING.format(n=n, k=k, te=0.0, tn=0.0).replace("sea_level = 1.5", f"sea_level = {sea_level}").replace("side_m = 20000.0", f"side_m = {side}")
     _, probe = _problem(_write(tmp_path, "probe.toml", text + _uavs([(500.0, 0.0)])))
     # The target: the open water farthest from any obstacle.
     t = probe.terrain
-    clear = t.clear_distance_m(60.0, 50.0)
+    e_c, n_c = t.cell_centres()
+    w, so, e, no = t.extent_m
+    edge = np.minimum(np.minimum(e_c - w, e - e_c), np.minimum(n_c - so, no - n_c))
+    clear = np.minimum(t.clear_distance_m(60.0, 50.0), 0.6 * edge)
     r, c = np.unravel_index(int(np.argmax(clear)), clear.shape)
     target = (t.east0_m + (c + 0.5) * t.cell_m, t.north0_m + (r + 0.5) * t.cell_m)
-    text = RING.format(n=n, k=k, te=target[0], tn=target[1])
+    text = RING.format(n=n, k=k, te=target[0], tn=target[1]).replace("sea_level = 1.5", f"sea_level = {sea_level}").replace("side_m = 20000.0", f"side_m = {side}")
+    radius = 0.85 * min(target[0] - w, e - target[0], target[1] - so, no - target[1])
     starts = []
-    while len(starts) < n:
+    for _ in range(20000):
+        if len(starts) == n:
+            break
         a = rng.uniform(0, 2 * math.pi)
-        p = (target[0] + 7000 * math.cos(a), target[1] + 7000 * math.sin(a))
+        p = (target[0] + radius * math.cos(a), target[1] + radius * math.sin(a))
         r, c = probe.terrain.cell_index(*p)
-        if not probe.terrain.contains(*p) or probe.masks[0, r, c]:
+        if probe.masks[0, r, c]:
             continue
-        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 1800 for q in starts):
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 0.7 * radius * math.pi / n for q in starts):
             starts.append(p)
+    assert len(starts) == n, "the ring has no room for the team"
     return _write(tmp_path, f"ring{n}.toml", text + _uavs(starts))
 
 
@@ -117,9 +124,12 @@ def test_slot_sets_keep_the_minimum_gap_in_open_water():
         assert free[bins].all()
 
 
-@pytest.mark.parametrize("n,k,seed", [(8, 5, 0), (8, 5, 1), (12, 6, 2)])
-def test_a_ring_of_uavs_is_coordinated_with_its_margin(tmp_path, n, k, seed):
-    path = _ring(tmp_path, n, k, seed)
+@pytest.mark.parametrize("n,k,seed,sea_level,side", [(8, 5, 0, 1.5, 20e3), (8, 5, 1, 50.0, 20e3),
+                                                     (12, 6, 2, 50.0, 20e3), (24, 8, 3, 50.0, 40e3)])
+def test_a_ring_of_uavs_is_coordinated_with_its_margin(tmp_path, n, k, seed, sea_level, side):
+    """Starts at random bearings on a ring (in a random order in the file): over
+    open water (sea_level 50, no land) and among the paper's islands."""
+    path = _ring(tmp_path, n, k, seed, sea_level, side)
     sc = resolve(load_scenario(path))
     result = plan(sc)
     p = result.problem

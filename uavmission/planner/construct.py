@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,7 @@ from .timing import common_arrival_s, speeds_for, windows_s
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Cause", "Construction", "construct", "needed_free_waypoints", "GATE_FACTORS"]
+__all__ = ["Cause", "Construction", "construct", "needed_free_waypoints", "proven_window_cause", "GATE_FACTORS"]
 
 #: Gate radii tried, in terminal radii: room to converge against room for the routes.
 GATE_FACTORS = (1.25, 1.6, 1.1, 2.0)
@@ -173,17 +174,54 @@ def needed_free_waypoints(problem: CoordinationProblem, rp: RoutePlanner, routes
     out = []
     for j, route in enumerate(routes):
         k_min = max(start_k, int(math.ceil(float(np.hypot(*np.diff(route, axis=0).T).sum()) / rp.seg_hi)))
-        out.append(next((k for k in range(k_min, MAX_FREE_WAYPOINTS + 1) if rp.fit(j, route, k) is not None), None))
+        out.append(next((k for k in range(k_min, MAX_FREE_WAYPOINTS + 1) if rp.fit(j, route, k, thorough=False) is not None), None))
     return out
 
 
-def construct(problem: CoordinationProblem, margin_m: float) -> Construction:
+def proven_window_cause(problem: CoordinationProblem) -> Cause | None:
+    """A cause when no path at all can give a common arrival: one UAV's
+    straight distance at its top ground speed arrives after another's longest
+    possible path (K segments at their longest, then the farthest the map
+    allows for the last leg) at its lowest ground speed."""
+    if problem.n_uav < 2:
+        return None
+    wind = 0.0 if problem.wind is None else float(np.hypot(problem.wind_e_m_s, problem.wind_n_m_s))
+    w, s_, e, n_ = problem.terrain.extent_m
+    corners = np.array([[w, s_], [w, n_], [e, s_], [e, n_]])
+    reach = float(np.hypot(*(corners - problem.target).T).max())
+    d = np.hypot(*(problem.starts - problem.target).T)
+    fast = np.maximum(np.maximum(problem.vmax, problem.v0), problem.vf) + wind
+    slow = np.maximum(np.minimum(np.minimum(problem.vmin, problem.v0), problem.vf) - wind, 0.1)
+    lmax = np.minimum(problem.n_free * problem.scenario.doc.path.seg_length_m[1] + reach,
+                      d + 2.0 * problem.n_free * problem.scenario.doc.path.seg_length_m[1] + reach)
+    early, late = d / fast, lmax / slow
+    i, j = int(np.argmax(early)), int(np.argmin(late))
+    if early[i] <= late[j]:
+        return None
+    names = _names(problem)
+    return Cause("arrival windows", (
+        f"arrival windows: {names[i]} cannot arrive before {early[i]:.0f} s ({d[i]:.0f} m in a straight line at "
+        f"up to {fast[i]:g} m/s over the ground) and {names[j]} not after {late[j]:.0f} s (its longest possible "
+        f"path, {lmax[j]:.0f} m: {problem.n_free} segments of up to {problem.scenario.doc.path.seg_length_m[1]:g} m "
+        f"and the last leg, at down to {slow[j]:g} m/s): no common arrival exists; widen the speed ranges, move "
+        f"the starts, or allow more or longer segments"), (i, j))
+
+
+def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float | None = None) -> Construction:
     """Build a coordinated plan for ``problem`` with planned clearance
-    ``margin_m`` above d_safe (see :mod:`.separation`), or say why not."""
+    ``margin_m`` above d_safe (see :mod:`.separation`), or say why not.
+    ``time_limit_s`` (default ``6 + N / 4`` s): no new slot set or gate radius
+    is tried after it."""
     n = problem.n_uav
+    proven = proven_window_cause(problem)
+    if proven is not None:
+        return Construction(None, [proven])
     gap = min_gap_rad(problem.d_safe_m, problem.terminal_radius_m) if n > 1 else 0.0
     causes: list[Cause] = []
+    deadline = time.monotonic() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
     for factor in GATE_FACTORS:
+        if time.monotonic() > deadline:
+            break
         R = _gate_radius(problem, factor)
         rp = RoutePlanner(problem, R)
         free = open_azimuths(problem, R, 2.0 * problem.terrain.cell_m)
@@ -196,6 +234,9 @@ def construct(problem: CoordinationProblem, margin_m: float) -> Construction:
                 causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))
             continue
         for total, s, cols in _assign(problem, rp, sets, free)[:4]:
+            if time.monotonic() > deadline:
+                causes.append(Cause("separation", "no plan was constructed within the planner's time limit"))
+                break
             if total >= 1e12:
                 causes.append(_enclosed_cause(problem, rp))
                 break

@@ -51,8 +51,9 @@ def _obstacle_problems(plan: Plan) -> list[str]:
                 limit = plan.scenario.alt_m[j] - plan.scenario.doc.flight.vertical_clearance_m
                 elev = float(t.elevation_m[r[i], c[i]])
                 what = (f"crosses terrain of {elev:.0f} m (obstacles: terrain >= {limit:.0f} m)" if elev >= limit
-                        else f"passes within {P.growth_m:.0f} m (margin_m = {plan.scenario.doc.flight.margin_m:g} m "
-                             f"plus half a grid cell's diagonal) of terrain >= {limit:.0f} m")
+                        else f"passes within {P.growth_m:.0f} m (margin_m = {plan.scenario.doc.flight.margin_m:g} m"
+                             + ("" if P.growth_m <= plan.scenario.doc.flight.margin_m else
+                                " plus half a grid cell's diagonal") + f") of terrain >= {limit:.0f} m")
             out.append(f"{u.name} leg {k + 1} (waypoint {k} -> {k + 1}) {what} at {_where(plan, e, n)}")
     return out
 

@@ -24,6 +24,7 @@ import numpy as np
 from scipy import ndimage, optimize
 from scipy.sparse import csgraph
 
+from .chains import GeodesicField, search_chain
 from .cost import CoordinationProblem
 from .seeding import ROUTE_GRID_CELLS, _chain, _coarse, _grid_graph, _resample, _split_longest
 
@@ -73,6 +74,7 @@ class RoutePlanner:
         self._sdf: dict[int, np.ndarray] = {}
         self._graph: dict[int, object] = {}
         self._dijkstra: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._fields: dict[tuple, GeodesicField] = {}
         self.mask_id = [next(i for i in range(j + 1) if np.array_equal(problem.masks[i], problem.masks[j]))
                         for j in range(problem.n_uav)]
         lo, hi = problem.scenario.doc.path.seg_length_m
@@ -189,15 +191,42 @@ class RoutePlanner:
         return float(max(0.0, lo - x, x - hi))
 
     # ------------------------------------------------------------------ fit
-    def fit(self, j: int, route: np.ndarray, k_free: int, length_goal_m: float | None = None) -> Fit | None:
+    def fit(self, j: int, route: np.ndarray, k_free: int, length_goal_m: float | None = None,
+            thorough: bool = True) -> Fit | None:
         """``k_free`` segments along ``route`` within every limit (None: no fit found);
-        ``length_goal_m``: the path should be about that long (a stretch for the timing)."""
-        for guess in self._guesses(route, k_free, length_goal_m):
-            ok = not self.violations(j, guess) and self._length_ok(guess, length_goal_m)
-            pts = guess if ok else self._least_squares(j, guess, length_goal_m)
+        ``length_goal_m``: the path should be about that long (a stretch for the timing).
+        The route's own corners first, then the beam search of :mod:`.chains`, then
+        (``thorough``) a least-squares fit."""
+        guesses = self._guesses(route, k_free, length_goal_m)
+        for guess in guesses:
+            if not self.violations(j, guess) and self._length_ok(guess, length_goal_m):
+                return self._fit(guess)
+        pts = self._beam(j, route[-1], k_free, length_goal_m)
+        if pts is not None and not self.violations(j, pts) and self._length_ok(pts, length_goal_m):
+            return self._fit(pts)
+        if not thorough:
+            return None
+        for guess in guesses[:2]:
+            pts = self._least_squares(j, guess, length_goal_m)
             if pts is not None and not self.violations(j, pts) and self._length_ok(pts, length_goal_m):
-                return Fit(pts, float(np.hypot(*np.diff(pts, axis=0).T).sum()))
+                return self._fit(pts)
         return None
+
+    @staticmethod
+    def _fit(pts: np.ndarray) -> Fit:
+        return Fit(pts, float(np.hypot(*np.diff(pts, axis=0).T).sum()))
+
+    def field(self, j: int, gate: np.ndarray) -> GeodesicField:
+        key = (self.mask_id[j], round(float(gate[0]), 6), round(float(gate[1]), 6))
+        if key not in self._fields:
+            self._fields[key] = GeodesicField(self.routing_mask(j), self.p.terrain, self.f, gate)
+        return self._fields[key]
+
+    def _beam(self, j: int, gate: np.ndarray, k: int, goal: float | None) -> np.ndarray | None:
+        first = tuple(np.radians(self.p.scenario.first_angle_deg[j]))
+        return search_chain(self.field(j, gate), self.routing_mask(j), self.p.starts[j], gate, k,
+                            (self.seg_lo, self.seg_hi), (self.turn_lo, self.turn_hi), first,
+                            0.5 * self.p.sample_spacing_m, goal_m=goal)
 
     @staticmethod
     def _length_ok(pts: np.ndarray, goal: float | None) -> bool:

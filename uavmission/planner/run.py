@@ -211,7 +211,8 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     else:
         attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
         if construction is not None:  # the DE's last chance where no plan could be constructed
-            proven = {c.kind for c in construction.causes} & {"terminal geometry", "enclosed start"}
+            proven = ({c.kind for c in construction.causes} & {"terminal geometry", "enclosed start"}
+                      or (construction.causes and "no common arrival exists" in construction.causes[0].message))
             attempts = 1 if proven else min(2, 1 + de.restarts)
         best = None
         for k in range(attempts):
