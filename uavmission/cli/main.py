@@ -4,37 +4,52 @@
 Exit codes: 0 success, 1 runtime failure (including "no feasible plan"),
 2 bad input (scenario, terrain, options).  A user mistake never shows a
 traceback; ``-v`` adds detail, ``UAVMISSION_DEBUG=1`` re-raises.
+
+Each command's module is imported when that command runs (or its help is
+shown), so ``uavmission --version`` and ``uavmission plan --help`` load click
+and nothing of numpy, scipy, numba, pydantic or matplotlib.
 """
 
 from __future__ import annotations
+
+import importlib
 
 import click
 
 from .. import __version__
 from .common import EXIT_INPUT, EXIT_RUNTIME, handle_errors, setup_logging  # noqa: F401  (re-exported)
 
+#: Command name → (module in this package, attribute); listed in this order by ``--help``.
+COMMANDS = {
+    "plan": ("plan", "plan_cmd"),
+    "export": ("export", "export_cmd"),
+    "upload": ("upload", "upload_cmd"),
+    "download": ("download", "download_cmd"),
+    "start": ("start", "start_cmd"),
+    "validate": ("validate", "validate_cmd"),
+    "preflight": ("preflight", "preflight_cmd"),
+    "coordinate": ("coordinate", "coordinate_cmd"),
+}
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+
+class _LazyGroup(click.Group):
+    """A group whose commands are imported on first use (click's lazy-loading pattern)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(COMMANDS) + [c for c in super().list_commands(ctx) if c not in COMMANDS]
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in self.commands and cmd_name in COMMANDS:
+            module, attr = COMMANDS[cmd_name]
+            self.add_command(getattr(importlib.import_module(f"{__package__}.{module}"), attr), cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="uavmission")
 def cli() -> None:
     """Coordinated multi-UAV missions planned with Differential Evolution."""
 
-
-def _register() -> None:
-    from .coordinate import coordinate_cmd
-    from .download import download_cmd
-    from .export import export_cmd
-    from .plan import plan_cmd
-    from .preflight import preflight_cmd
-    from .start import start_cmd
-    from .upload import upload_cmd
-    from .validate import validate_cmd
-
-    for cmd in (plan_cmd, export_cmd, upload_cmd, download_cmd, start_cmd, validate_cmd, preflight_cmd,
-                coordinate_cmd):
-        cli.add_command(cmd)
-
-_register()
 
 if __name__ == "__main__":  # pragma: no cover
     cli()
