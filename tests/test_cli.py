@@ -238,7 +238,7 @@ def test_run_exits_0_and_prints_a_json_summary(case1_run):
     assert "Traceback" not in r.stderr
     s = json.loads(r.stdout)  # stdout is only the JSON (progress goes to stderr)
     for key in ("feasible", "cost", "terms", "arrival_spread_pct", "min_separation_m",
-                "generations_to_feasible", "evaluations", "optimizer_s", "seed", "uavs"):
+                "generations_to_feasible", "evaluations", "optimizer_s", "kernel_load_s", "seed", "uavs"):
         assert key in s, key
     assert s["feasible"] is True
     assert s["seed"] == 3
@@ -249,7 +249,7 @@ def test_run_exits_0_and_prints_a_json_summary(case1_run):
     assert s["min_separation_m"] >= 1250.0  # feasible: d_safe is kept
     assert isinstance(s["generations_to_feasible"], int) and 0 <= s["generations_to_feasible"] <= GENERATIONS
     assert s["evaluations"] >= 50 * GENERATIONS
-    assert s["optimizer_s"] >= 0.0
+    assert 0.0 <= s["kernel_load_s"] <= s["optimizer_s"] + 1e-3  # counted inside optimizer_s
     assert [(u["name"], u["sysid"]) for u in s["uavs"]] == [("uav1", 1), ("uav2", 2), ("uav3", 3)]
     for u in s["uavs"]:
         assert u["arrival_s"] > 0 and u["length_m"] > 0
@@ -396,7 +396,8 @@ def test_same_seed_gives_the_same_plan(tmp_path, write_scenario):
     assert a["convergence"] == b["convergence"]
     assert timelines[0] == timelines[1]
     for d in docs:
-        d["summary"].pop("optimizer_s")
+        d["summary"].pop("optimizer_s")  # wall times
+        d["summary"].pop("kernel_load_s")
     assert a == b
 
 

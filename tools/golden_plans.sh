@@ -3,7 +3,7 @@
 # then prints one sha256 per file, so two trees can be compared bit for bit:
 #   tools/golden_plans.sh /tmp/before > before.txt; ...; tools/golden_plans.sh /tmp/after > after.txt
 # plan.json records the scenario's absolute path, so run both from the same checkout path; its
-# summary.optimizer_s (wall time) is left out of the hash.
+# summary.optimizer_s and summary.kernel_load_s (wall times) are left out of the hash.
 set -euo pipefail
 out=${1:?usage: golden_plans.sh DIR}
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -19,7 +19,7 @@ done
 cd "$out"
 for f in $(find . -type f ! -name '*.png' | sort); do
   if [ "$(basename "$f")" = plan.json ]; then
-    printf '%s  %s\n' "$(python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["summary"].pop("optimizer_s",None); print(json.dumps(d,sort_keys=True))' "$f" | sha256sum | cut -d' ' -f1)" "$f"
+    printf '%s  %s\n' "$(python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); [d["summary"].pop(k,None) for k in ("optimizer_s","kernel_load_s")]; print(json.dumps(d,sort_keys=True))' "$f" | sha256sum | cut -d' ' -f1)" "$f"
   else
     sha256sum "$f"
   fi

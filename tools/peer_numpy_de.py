@@ -201,15 +201,15 @@ def solve(cost: PaperCost, seed: int) -> dict:
         return cost.cost(XT.T)
 
     seed_kw = "rng" if "rng" in inspect.signature(differential_evolution).parameters else "seed"
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = differential_evolution(func, list(zip(cost.lower, cost.upper)), strategy="rand1bin", maxiter=MAXITER,
                                      mutation=F, recombination=CR, init=init, polish=False, tol=0, atol=0,
                                      updating="deferred", vectorized=True, **{seed_kw: seed})
-    de_s = time.perf_counter() - t0
+    de_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     terms = cost.terms(res.x[None])[0]
-    return {"de_s": de_s, "evaluations": counted[0], "evaluations_per_s": counted[0] / de_s, "nit": int(res.nit),
+    return {"de_s": de_s, "de_cpu_s": cpu_s, "evaluations": counted[0], "evaluations_per_s": counted[0] / de_s, "nit": int(res.nit),
             "cost": float(res.fun), "terms": [float(t) for t in terms],
             "feasible": bool(terms[1] == 0 and terms[3] == 0), "seed": seed}
 
@@ -242,7 +242,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"scipy DE on the numpy cost: {out['de_s']:.3f} s, {out['evaluations']} evaluations "
+        print(f"scipy DE on the numpy cost: {out['de_s']:.3f} s (CPU {out['de_cpu_s']:.3f} s), {out['evaluations']} evaluations "
               f"({out['evaluations_per_s']:.0f}/s), cost {out['cost']:.4g}, feasible {out['feasible']}")
     return 0
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
+from . import _compiled
 from ..flight import (Flight, UniformWind, as_wind, leg_ground_speeds_m_s, leg_lengths_m, ramp_durations_s,
                       ramp_times_s)
 from ..scenario import ResolvedScenario
@@ -167,7 +167,7 @@ class CoordinationProblem:
             raise ValueError(f"design vectors have {X.shape[1]} variables; this problem has {self.n_var}")
         out = np.empty((X.shape[0], N_TERMS))
         t = self.terrain
-        _kernels.population_terms(
+        _compiled.kernels().population_terms(
             X, self.starts, self.target, self.v0, self.vf, self.n_free, self.masks,
             t.east0_m, t.north0_m, t.cell_m, self.sample_spacing_m, self.sample_penalty,
             self.path_penalty, self.d_safe_m, self.terminal_radius_m, self.dt_s, self.wind_e_m_s, self.wind_n_m_s,
@@ -182,8 +182,8 @@ class CoordinationProblem:
         (:func:`._kernels.retime_population`); the DE then searches geometry."""
         X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
         out = np.empty_like(X)
-        _kernels.retime_population(X, self.starts, self.target, self.v0, self.vf, self.n_free, self.vmin,
-                                   self.vmax, iterations, self.wind_e_m_s, self.wind_n_m_s, out)
+        _compiled.kernels().retime_population(X, self.starts, self.target, self.v0, self.vf, self.n_free, self.vmin,
+                                              self.vmax, iterations, self.wind_e_m_s, self.wind_n_m_s, out)
         return out
 
     def arrival_s(self, waypoints_m: np.ndarray, speeds_m_s: np.ndarray) -> np.ndarray:
@@ -220,8 +220,8 @@ class CoordinationProblem:
         if self.sync_weight > 0:
             X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
             spread = np.empty(X.shape[0])
-            _kernels.population_spread(X, self.starts, self.target, self.v0, self.vf, self.n_free, self.wind_e_m_s,
-                                       self.wind_n_m_s, spread)
+            _compiled.kernels().population_spread(X, self.starts, self.target, self.v0, self.vf, self.n_free,
+                                                  self.wind_e_m_s, self.wind_n_m_s, spread)
             cost = cost + self.sync_weight * np.maximum(spread - self.arrival_tolerance_s, 0.0)
         return cost, self.feasible(terms)
 
@@ -231,5 +231,5 @@ class CoordinationProblem:
         n_wp = self.n_free + 2
         wp = np.empty((self.n_uav, n_wp, 2))
         v = np.empty((self.n_uav, n_wp))
-        _kernels.decode_one(x, self.starts, self.target, self.v0, self.vf, self.n_free, wp, v)
+        _compiled.kernels().decode_one(x, self.starts, self.target, self.v0, self.vf, self.n_free, wp, v)
         return paths_from_waypoints(wp, v, self.wind)

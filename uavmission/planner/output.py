@@ -52,6 +52,7 @@ def summary(plan: Plan) -> dict[str, Any]:
         "generations": plan.result.nit,
         "evaluations": plan.result.nfev,
         "optimizer_s": _f(plan.optimizer_s, 3),
+        "kernel_load_s": _f(plan.kernel_load_s, 4),  # of optimizer_s: loading the compiled kernels
         "seed": plan.seed,
         "message": plan.result.message,
         "refinement": None if plan.refinement is None else plan.refinement.message,

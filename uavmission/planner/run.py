@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import _compiled
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import InfeasiblePlanWarning
@@ -72,6 +73,7 @@ class Plan:
     seed: int
     optimizer_s: float
     attempts: int = 1  # DE runs made (restarts of the default algorithm + 1)
+    kernel_load_s: float = 0.0  # of optimizer_s: loading the compiled kernels (0 when already loaded)
 
     @property
     def feasible(self) -> bool:
@@ -194,6 +196,7 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     problem = CoordinationProblem(sc, terrain)
     check_points(sc, terrain, problem)
     t0 = time.perf_counter()
+    kernel_load_s = _compiled.ensure_loaded()  # inside optimizer_s
     attempts = 1 + (de.restarts if de.algorithm == "retime" else 0)
     best = None
     for k in range(attempts):
@@ -219,4 +222,4 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
                       InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
-                attempts=k + 1)  # runs made (the plan is the best of them)
+                attempts=k + 1, kernel_load_s=kernel_load_s)  # runs made (the plan is the best of them)

@@ -1,0 +1,189 @@
+"""The compiled entry points the planner calls, loaded once per process.
+
+The four entry points of :mod:`._kernels` that the planner calls from Python
+(``population_terms``, ``retime_population``, ``population_spread``,
+``decode_one``) are built ahead of time with ``numba.pycc`` into one plain
+extension module: loading it takes about a millisecond and needs neither numba
+nor LLVM, where numba's own cache first initialises numba's compiler
+(0.2-0.3 s per process) and then loads each dispatcher.  The module is built
+on first use (about 20 s, once per version of :mod:`._kernels`, in a child
+process) into the package's ``__pycache__`` beside numba's cache, or the
+user's cache directory where the package is read-only; its name carries a hash
+of the kernels' source, the signatures and the numpy and numba installations,
+so an edit or an upgrade builds it again.  Where it cannot be built (no C
+compiler) the planner uses numba's JIT dispatchers (``cache=True``) as before,
+and says so once in the log.  ``UAVMISSION_KERNELS=jit`` forces the JIT.
+
+Both are the same numba compilation of the same source without fast-math, so
+the plans are bit for bit the same (``tests/test_compiled.py``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+log = logging.getLogger(__name__)
+
+_A1, _A2, _A3 = "f8[::1]", "f8[:,::1]", "f8[:,:,::1]"
+#: Entry point → its one signature (the types :mod:`.cost` passes: C-contiguous float64 arrays,
+#: int64 counts, a uint8 mask stack).
+SIGNATURES = {
+    "population_terms": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,u1[:,:,::1],f8,f8,f8,f8,f8,f8,f8,f8,f8,f8,f8,{_A2})",
+    "retime_population": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,{_A1},{_A1},i8,f8,f8,{_A2})",
+    "population_spread": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,f8,f8,{_A1})",
+    "decode_one": f"void({_A1},{_A2},{_A1},{_A1},{_A1},i8,{_A3},{_A2})",
+}
+BUILD_FORMAT = 1  # bump when the build recipe changes
+_HERE = Path(__file__).resolve().parent
+
+_kernels: SimpleNamespace | None = None
+_load_s = 0.0
+
+
+def kernels() -> SimpleNamespace:
+    """The entry points (``population_terms``, ... as attributes; ``kind``:
+    ``"aot"`` or ``"jit"``), loaded on the first call."""
+    if _kernels is None:
+        ensure_loaded()
+    assert _kernels is not None
+    return _kernels
+
+
+def ensure_loaded() -> float:
+    """Load the entry points if they are not yet; returns the seconds this
+    call spent on it (0 once loaded)."""
+    global _kernels, _load_s
+    if _kernels is not None:
+        return 0.0
+    t0 = time.perf_counter()
+    mode = os.environ.get("UAVMISSION_KERNELS", "aot").strip().lower()
+    module = _aot_module() if mode != "jit" else None
+    _kernels = _from_aot(module) if module is not None else _from_jit()
+    spent = time.perf_counter() - t0
+    _load_s += spent
+    log.debug("compiled kernels (%s) loaded in %.3f s", _kernels.kind, spent)
+    return spent
+
+
+def load_seconds() -> float:
+    """Seconds this process has spent loading the kernels (building included)."""
+    return _load_s
+
+
+def _from_aot(module) -> SimpleNamespace:
+    return SimpleNamespace(kind="aot", **{name: getattr(module, name) for name in SIGNATURES})
+
+
+def _from_jit() -> SimpleNamespace:
+    """numba's dispatchers, each made ready for the planner's argument types now
+    (numba's initialisation and its cache load), not at its first real call."""
+    import numpy as np
+
+    from . import _kernels as jit
+
+    f8 = np.float64
+    X, two, one = np.empty((0, 3)), np.empty((0, 2)), np.empty(2)
+    jit.population_terms(X, two, one, one, one, 1, np.zeros((1, 1, 1), np.uint8), f8(0), f8(0), f8(1), f8(1), f8(0),
+                         f8(0), f8(1), f8(0), f8(1), f8(0), f8(0), np.empty((0, 5)))
+    jit.retime_population(X, two, one, one, one, 1, one, one, 1, f8(0), f8(0), np.empty((0, 3)))
+    jit.population_spread(X, two, one, one, one, 1, f8(0), f8(0), np.empty(0))
+    jit.decode_one(np.empty(0), two, one, np.empty(0), np.empty(0), 1, np.empty((0, 3, 2)), np.empty((0, 3)))
+    return SimpleNamespace(kind="jit", **{name: getattr(jit, name) for name in SIGNATURES})
+
+
+def module_name() -> str:
+    """The extension's module name: the hash of what it is built from."""
+    import numpy as np
+
+    h = hashlib.sha256()
+    h.update((_HERE / "_kernels.py").read_bytes())
+    numba_spec = importlib.util.find_spec("numba")
+    numba_init = Path(numba_spec.origin) if numba_spec is not None and numba_spec.origin else None
+    stamp = "" if numba_init is None else f"{numba_init}:{numba_init.stat().st_mtime_ns}:{numba_init.stat().st_size}"
+    h.update(repr((sorted(SIGNATURES.items()), BUILD_FORMAT, np.__version__, stamp, sys.version)).encode())
+    return "_kernels_aot_" + h.hexdigest()[:20]
+
+
+def _cache_dirs() -> list[Path]:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return [_HERE / "__pycache__", Path(base) / "uavmission"]
+
+
+def _aot_module():
+    """The built extension module (building it first if needed), or None."""
+    name = module_name()
+    file = name + importlib.machinery.EXTENSION_SUFFIXES[0]
+    for d in _cache_dirs():
+        if (d / file).is_file():
+            return _import(name, d / file)
+    for d in _cache_dirs():
+        if (d / (name + ".failed")).exists():
+            return None  # a build here failed before: the JIT, without trying again
+    for d in _cache_dirs():
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(d, os.W_OK):
+            return _build(name, d, file)
+    return None
+
+
+def _import(name: str, path: Path):
+    try:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    except (ImportError, OSError) as exc:  # damaged or foreign: build again next time
+        log.info("compiled kernels %s unusable (%s); using numba's JIT", path, exc)
+        path.unlink(missing_ok=True)
+        return None
+
+
+def _build(name: str, directory: Path, file: str):
+    log.info("compiling the planner's kernels ahead of time into %s (once per version, about 20 s)", directory)
+    env = dict(os.environ)  # the child imports this very package
+    env["PYTHONPATH"] = os.pathsep.join([str(_HERE.parent.parent)] + env.get("PYTHONPATH", "").split(os.pathsep))
+    code = f"import sys; from {__name__} import build; print(build(sys.argv[1], __import__('pathlib').Path(sys.argv[2])))"
+    proc = subprocess.run([sys.executable, "-c", code, name, str(directory)], env=env,
+                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if proc.returncode != 0 or not (directory / file).is_file():
+        tail = "\n".join(proc.stdout.strip().splitlines()[-5:])
+        log.info("the ahead-of-time build failed (exit %s), using numba's JIT from now on:\n%s", proc.returncode, tail)
+        (directory / (name + ".failed")).write_text(proc.stdout, encoding="utf-8")
+        return None
+    return _import(name, directory / file)
+
+
+def build(name: str, directory: Path) -> Path:
+    """Build the extension ``name`` into ``directory`` (atomically: a temporary
+    directory beside it, then a rename) and return its path."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
+        from numba.pycc import CC
+
+        from . import _kernels as jit
+
+        cc = CC(name, source_module=jit)
+        cc.target_cpu = ""  # the generic CPU of the platform: the file may be shared between machines
+        for entry, signature in SIGNATURES.items():
+            cc.export(entry, signature)(getattr(jit, entry).py_func)
+        with tempfile.TemporaryDirectory(dir=directory, prefix=f".{name}-") as tmp:
+            cc.output_dir = tmp
+            cc.compile()
+            final = directory / cc.output_file
+            os.replace(Path(tmp) / cc.output_file, final)
+    return final
