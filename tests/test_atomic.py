@@ -85,9 +85,10 @@ def test_a_signal_during_plan_exits_cleanly_within_a_second(tmp_path, sig, code)
     # A long plan: the 24-UAV scenario with many generations, stopped mid-way.
     scenario = ROOT / "missions" / "unseen-24uav-8wp.toml"
     out = tmp_path / "out"
+    # With the image worker (a second process drawing the PNGs): it goes with the command.
     proc = subprocess.Popen([sys.executable, "-m", "uavmission.cli.main", "plan", str(scenario), "-o", str(out),
                              "--generations", "100000"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            cwd=tmp_path)
+                            cwd=tmp_path, env=dict(os.environ, UAVMISSION_IMAGE_WORKER="1"))
     err_chunks: list[bytes] = []
     reader = threading.Thread(target=lambda: err_chunks.extend(iter(lambda: proc.stderr.read1(4096), b"")),
                               daemon=True)

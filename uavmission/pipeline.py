@@ -12,19 +12,21 @@ from pathlib import Path
 from .errors import MissionError
 
 from .missions.export import write_plan_dir as _write_plan_dir
+from .planner.image_worker import ImageWorker
 from .planner.output import IMAGE_FILES, plan_files
 from .planner.run import Plan
 
 __all__ = ["write_plan_dir"]
 
 
-def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, missions: bool = True) -> list[Path]:
-    """Write ``plan.json``, ``timeline.csv``, (``images``) the PNGs and
-    (``missions``) the mission files of the scenario's ``[mission]`` section
-    into ``out_dir``.  If the missions cannot be built (a speed outside the
-    vehicle's limits) the rest is written and
+def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, missions: bool = True,
+                   image_worker: ImageWorker | None = None) -> list[Path]:
+    """Write ``plan.json``, ``timeline.csv``, (``images``) the PNGs (drawn by
+    ``image_worker`` if given) and (``missions``) the mission files of the
+    scenario's ``[mission]`` section into ``out_dir``.  If the missions cannot
+    be built (a speed outside the vehicle's limits) the rest is written and
     :class:`~uavmission.errors.MissionError` raised."""
-    doc, files = plan_files(plan, images=images)
+    doc, files = plan_files(plan, images=images, image_worker=image_worker)
     try:
         written = _write_plan_dir(doc, out_dir, files, missions=missions)
     except MissionError:  # plan.json was written all the same

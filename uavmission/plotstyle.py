@@ -116,7 +116,8 @@ def style_map_axes(ax: "Axes") -> None:
 
 
 def save_png(fig: "Figure", path, dpi: float = 100) -> None:
-    """Render ``fig`` on an Agg canvas and write it to ``path`` as PNG."""
+    """Render ``fig`` on an Agg canvas and write it to ``path`` (or a binary file object) as PNG."""
     FigureCanvasAgg(fig)
     # zlib level 1: a third of the encoding time of the default, for files about 1.5x larger.
-    fig.savefig(str(Path(path)), dpi=dpi, format="png", pil_kwargs={"compress_level": 1})
+    fig.savefig(path if hasattr(path, "write") else str(Path(path)), dpi=dpi, format="png",
+                pil_kwargs={"compress_level": 1})

@@ -27,6 +27,18 @@ def plan_cmd(scenario, output, seed, generations, population, images, as_json, v
     built-in paper case 1) and write plan.json, timeline.csv, map.png,
     convergence.png and the missions of the scenario's [mission] section
     (see `uavmission export`) to the output directory."""
+    from ..planner.image_worker import ImageWorker
+
+    # The images are drawn by a second process, which imports matplotlib while this one plans.
+    worker = ImageWorker.start() if images else None
+    try:
+        _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker)
+    finally:
+        if worker is not None:
+            worker.close()
+
+
+def _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker):
     from tqdm import tqdm
 
     from ..errors import MissionError
@@ -62,7 +74,7 @@ def plan_cmd(scenario, output, seed, generations, population, images, as_json, v
         bar.close()
     mission_error = None
     try:
-        write_plan_dir(result, out_dir, images=images)
+        write_plan_dir(result, out_dir, images=images, image_worker=worker)
     except MissionError as exc:  # the plan is written; report it, then the error
         mission_error = exc
     s = summary(result)

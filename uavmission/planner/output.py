@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 from pydantic import ValidationError
@@ -15,7 +15,11 @@ from .. import __version__
 from ..errors import PlannerError
 from ..plandir import PLAN_SCHEMA, PlanDocument, describe_error
 from .diagnose import plan_problems
+from .image_worker import convergence_title
 from .run import Plan, mission_separation_m
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .image_worker import ImageWorker
 
 
 
@@ -153,17 +157,22 @@ def timeline_csv(plan: Plan) -> str:
 IMAGE_FILES = ("map.png", "convergence.png")
 
 
-def plan_files(plan: Plan, *, images: bool = True) -> tuple[PlanDocument, dict[str, Callable[[Path], None]]]:
+def plan_files(plan: Plan, *, images: bool = True,
+               image_worker: "ImageWorker | None" = None) -> tuple[PlanDocument, dict[str, Callable[[Path], None]]]:
     """``plan.json``'s document and the writers of the planner's other files:
-    ``timeline.csv`` and (``images``) ``map.png`` and ``convergence.png``
+    ``timeline.csv`` and (``images``) ``map.png`` and ``convergence.png``, drawn
+    by ``image_worker`` if one is given (it gets the plan now), else here
     (nothing is written yet; :func:`uavmission.pipeline.write_plan_dir` writes them
     with the missions, atomically)."""
-    from . import plots  # matplotlib: only when images are written
-
     writers: dict[str, Callable[[Path], None]] = {
         "timeline.csv": lambda p: p.write_text(timeline_csv(plan), encoding="utf-8")}
-    if images:
+    if images and image_worker is not None:
+        image_worker.submit(plan)
+        for name in IMAGE_FILES:
+            writers[name] = lambda p, name=name: image_worker.png(name, p)
+    elif images:
+        from . import plots  # matplotlib: only when images are drawn here
+
         writers["map.png"] = lambda p: plots.plot_map(plan, p)
-        writers["convergence.png"] = lambda p: plots.plot_convergence(
-            plan.result, p, title=f"{plan.scenario.name}: convergence (seed {plan.seed})")
+        writers["convergence.png"] = lambda p: plots.plot_convergence(plan.result, p, title=convergence_title(plan))
     return plan_document(plan), writers

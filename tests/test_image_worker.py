@@ -1,0 +1,70 @@
+"""The image worker (``planner/image_worker.py``): the PNGs a second process
+draws are the bytes this process draws, and a failing worker costs nothing
+but its time."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import pytest
+
+from uavmission.planner import plots
+from uavmission.planner.image_worker import ImageWorker, convergence_title, plot_view, render
+from uavmission.planner.run import plan
+from uavmission.scenario import load_scenario, resolve
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def quick_plan():
+    sc = resolve(load_scenario(ROOT / "missions" / "paper-case1.toml"))
+    return plan(sc, generations=5)
+
+
+def _drawn_here(p) -> dict[str, bytes]:
+    out = {}
+    for name, draw in (("map.png", lambda b: plots.plot_map(p, b)),
+                       ("convergence.png", lambda b: plots.plot_convergence(p.result, b, title=convergence_title(p)))):
+        buf = io.BytesIO()
+        draw(buf)
+        out[name] = buf.getvalue()
+    return out
+
+
+def test_the_worker_draws_the_same_bytes_as_this_process(quick_plan, tmp_path, monkeypatch):
+    monkeypatch.setenv("UAVMISSION_IMAGE_WORKER", "1")
+    worker = ImageWorker.start()
+    try:
+        assert worker._proc is not None
+        worker.submit(quick_plan)
+        for name in ("map.png", "convergence.png"):
+            worker.png(name, tmp_path / name)
+        assert worker._pngs  # from the child, not drawn here
+    finally:
+        worker.close()
+    here = _drawn_here(quick_plan)
+    assert render(plot_view(quick_plan), convergence_title(quick_plan)) == here
+    for name, data in here.items():
+        assert (tmp_path / name).read_bytes() == data, name
+
+
+def test_a_dead_worker_leaves_the_drawing_to_this_process(quick_plan, tmp_path, monkeypatch):
+    monkeypatch.setenv("UAVMISSION_IMAGE_WORKER", "1")
+    worker = ImageWorker.start()
+    worker._proc.kill()
+    worker.submit(quick_plan)
+    worker.png("map.png", tmp_path / "map.png")
+    worker.png("convergence.png", tmp_path / "convergence.png")
+    worker.close()
+    here = _drawn_here(quick_plan)
+    assert (tmp_path / "map.png").read_bytes() == here["map.png"]
+    assert (tmp_path / "convergence.png").read_bytes() == here["convergence.png"]
+
+
+def test_no_worker_when_turned_off(monkeypatch):
+    monkeypatch.setenv("UAVMISSION_IMAGE_WORKER", "0")
+    worker = ImageWorker.start()
+    assert worker._proc is None
+    worker.close()
