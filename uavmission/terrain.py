@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from .errors import TerrainError, TerrainWarning
 from .frame import EnuFrame
@@ -121,7 +120,8 @@ class Terrain:
         solid = self.solid(alt_m, clearance_m)
         if margin_m <= 0 or not solid.any():
             return solid
-        return self.clear_distance_m(alt_m, clearance_m) <= margin_m
+        grown = _grown(solid, self.cell_m, margin_m)
+        return grown if grown is not None else self.clear_distance_m(alt_m, clearance_m) <= margin_m
 
     def solid(self, alt_m: float, clearance_m: float) -> np.ndarray:
         """Cells whose terrain reaches ``alt_m - clearance_m``, or that are
@@ -132,11 +132,64 @@ class Terrain:
         """Distance (m, centre to centre) from every cell to the nearest solid
         cell (:meth:`solid`), shape ``(ny, nx)``; 0 on solid cells, ``inf``
         everywhere when nothing is solid.  The one distance transform behind
-        the planner's grown obstacles and ``validate``'s terrain clearance."""
+        ``validate``'s terrain clearance and the grown obstacles (:meth:`obstacles`
+        grows them the same way without it where that is less work)."""
+        from scipy import ndimage  # here: scipy's import is a fifth of a plan command's start
+
         solid = self.solid(alt_m, clearance_m)
         if not solid.any():
             return np.full(solid.shape, np.inf)
         return ndimage.distance_transform_edt(~solid, sampling=self.cell_m)
+
+
+#: Most cell visits :func:`_grown` makes (cells x row offsets); beyond, the distance transform.
+_GROW_WORK = 20_000_000
+
+
+def _grown(solid: np.ndarray, cell_m: float, margin_m: float) -> np.ndarray | None:
+    """``solid`` grown by ``margin_m``: the cells whose centre is within
+    ``margin_m`` of a solid cell's centre, exactly ``distance_transform_edt(~solid,
+    sampling=cell_m) <= margin_m`` (the same distance ``sqrt((dr·cell)² + (dc·cell)²)``
+    of a row and column offset) without scipy: for each row offset the widest
+    column offset within the margin, a sliding window along the rows.  None
+    when that is more work than the distance transform (a wide margin on a
+    fine grid)."""
+    ny, nx = solid.shape
+    reach = min(int(margin_m // cell_m) + 1, ny - 1)
+    if solid.size * (2 * reach + 1) > _GROW_WORK:
+        return None
+    # A column prefix count of solid cells per row: window sums in O(1).
+    count = np.zeros((ny, nx + 1), dtype=np.int32)
+    np.cumsum(solid, axis=1, out=count[:, 1:])
+    cols = np.arange(nx)
+    out = np.zeros_like(solid, dtype=bool)
+    for dr in range(-reach, reach + 1):
+        w = _widest(dr, cell_m, margin_m, nx)
+        if w < 0:
+            continue
+        lo, hi = np.maximum(cols - w, 0), np.minimum(cols + w, nx - 1) + 1
+        rows_hit = count[:, hi] - count[:, lo] > 0  # (ny, nx): a solid cell within w columns, same row
+        # Cell (r, c) is grown by the solid cells of row r + dr.
+        if dr >= 0:
+            out[:ny - dr] |= rows_hit[dr:]
+        else:
+            out[-dr:] |= rows_hit[:ny + dr]
+    return out
+
+
+def _widest(dr: int, cell_m: float, margin_m: float, nx: int) -> int:
+    """The largest column offset ``dc <= nx - 1`` with ``sqrt((dr·cell)² + (dc·cell)²) <= margin``
+    (the distance transform's arithmetic), or -1."""
+    def within(dc: int) -> bool:
+        return math.sqrt((dr * cell_m) * (dr * cell_m) + (dc * cell_m) * (dc * cell_m)) <= margin_m
+
+    rest = margin_m * margin_m - (dr * cell_m) ** 2
+    w = min(int(math.sqrt(rest) // cell_m), nx - 1) if rest > 0 else 0
+    while w >= 0 and not within(w):
+        w -= 1
+    while w + 1 <= nx - 1 and within(w + 1):
+        w += 1
+    return w
 
 
 @dataclass(frozen=True)
@@ -278,6 +331,8 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     """Bilinear samples of the DEM at the centres of the ENU grid, and where
     they are off the DEM and on nodata: three arrays of shape ``(ny, nx)``
     (float, bool, bool).  Both kinds of sample get elevation 0."""
+    from scipy import ndimage  # GeoTIFF terrains only
+
     ce = west + (np.arange(nx) + 0.5) * cell_m
     cn = south + (np.arange(ny) + 0.5) * cell_m
     E, N = np.meshgrid(ce, cn)
