@@ -15,7 +15,7 @@ from matplotlib import colors as mcolors
 from matplotlib.cm import ScalarMappable
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter, NullLocator
 
 from ..plotstyle import (LAND_CMAP, OUTLINE_STYLES, cell_centres, draw_terrain, obstacle_outline, save_png,
                          sea_patch, style_map_axes, terminal_zone, uav_color)
@@ -194,9 +194,20 @@ def plot_convergence(result: "DEResult", path, title: str = "") -> None:
     ax.set_xlabel("generation")
     ax.set_ylabel("cost function")
     ax.grid(True, which="major", alpha=0.35)
-    ax.grid(True, which="minor", alpha=0.12)
+    _minor_grid(ax)
     ax.legend(loc="upper right", fontsize=9)
     ax.set_title(title or "Convergence history")
     ax.text(0.0, 1.0, f" {result.nfev} evaluations", transform=ax.transAxes, ha="left", va="bottom",
             fontsize=9, color="0.35")
     save_png(fig, path, dpi=100)
+
+
+def _minor_grid(ax) -> None:
+    """The log axis' minor grid (2..9 x 10^k) as lines of their own, without
+    minor ticks: matplotlib's minor ticks were half the convergence plot's time."""
+    lo, hi = ax.get_ylim()
+    minor = LogLocator(base=10.0, subs=np.arange(2.0, 10.0)).tick_values(lo, hi)
+    ax.yaxis.set_minor_locator(NullLocator())
+    ax.hlines(minor[(minor >= lo) & (minor <= hi)], 0.0, 1.0, transform=ax.get_yaxis_transform(),
+              colors=mcolors.to_rgba("#b0b0b0", 0.12), lw=0.8, zorder=1.5)
+    ax.set_ylim(lo, hi)  # the lines are not data: the limits stay
