@@ -209,8 +209,8 @@ def solve(cost: PaperCost, seed: int) -> dict:
                                      updating="deferred", vectorized=True, **{seed_kw: seed})
     de_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     terms = cost.terms(res.x[None])[0]
-    return {"de_s": de_s, "de_cpu_s": cpu_s, "evaluations": counted[0], "evaluations_per_s": counted[0] / de_s, "nit": int(res.nit),
-            "cost": float(res.fun), "terms": [float(t) for t in terms],
+    return {"de_s": de_s, "de_cpu_s": cpu_s, "evaluations": counted[0], "evaluations_per_s": counted[0] / de_s,
+            "nit": int(res.nit), "cost": float(res.fun), "terms": [float(t) for t in terms],
             "feasible": bool(terms[1] == 0 and terms[3] == 0), "seed": seed}
 
 
@@ -242,8 +242,9 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"scipy DE on the numpy cost: {out['de_s']:.3f} s (CPU {out['de_cpu_s']:.3f} s), {out['evaluations']} evaluations "
-              f"({out['evaluations_per_s']:.0f}/s), cost {out['cost']:.4g}, feasible {out['feasible']}")
+        print(f"scipy DE on the numpy cost: {out['de_s']:.3f} s (CPU {out['de_cpu_s']:.3f} s), "
+              f"{out['evaluations']} evaluations ({out['evaluations_per_s']:.0f}/s), cost {out['cost']:.4g}, "
+              f"feasible {out['feasible']}")
     return 0
 
 

@@ -154,8 +154,9 @@ def _import(name: str, path: Path):
 def _build(name: str, directory: Path, file: str):
     log.info("compiling the planner's kernels ahead of time into %s (once per version, about 20 s)", directory)
     env = dict(os.environ)  # the child imports this very package
-    env["PYTHONPATH"] = os.pathsep.join([str(_HERE.parent.parent)] + env.get("PYTHONPATH", "").split(os.pathsep))
-    code = f"import sys; from {__name__} import build; print(build(sys.argv[1], __import__('pathlib').Path(sys.argv[2])))"
+    paths = [str(_HERE.parent.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join(paths)
+    code = f"import sys, pathlib; from {__name__} import build; print(build(sys.argv[1], pathlib.Path(sys.argv[2])))"
     proc = subprocess.run([sys.executable, "-c", code, name, str(directory)], env=env,
                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     if proc.returncode != 0 or not (directory / file).is_file():

@@ -89,7 +89,8 @@ class ImageWorker:
         if not _cpu_free(os.environ.get("UAVMISSION_IMAGE_WORKER", "").strip()):
             return cls(None)
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([str(_PKG_ROOT)] + env.get("PYTHONPATH", "").split(os.pathsep))
+        paths = [str(_PKG_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+        env["PYTHONPATH"] = os.pathsep.join(paths)
         try:
             proc = subprocess.Popen([sys.executable, "-c", f"from {__name__} import serve; serve()"], env=env,
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
