@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, optimize
 from scipy.sparse import csgraph
 
 from .chains import GeodesicField, search_chain
@@ -91,6 +90,8 @@ class RoutePlanner:
 
     def sdf(self, j: int) -> np.ndarray:
         """Signed distance (m) to the routing mask's boundary: > 0 in open water."""
+        from scipy import ndimage  # only for the least-squares fit
+
         k = self.mask_id[j]
         if k not in self._sdf:
             m = self.routing_mask(j)
@@ -247,6 +248,8 @@ class RoutePlanner:
         k = len(guess) - 1
         if k < 2:
             return None
+        from scipy import optimize
+
         res = _Residuals(self, j, start, gate, k, goal)
         x0 = guess[1:-1].ravel()
         try:
@@ -292,6 +295,8 @@ class _Residuals:
         self.L0 = float(math.hypot(*(gate - start)))
 
     def _clearance(self, p: np.ndarray) -> np.ndarray:
+        from scipy import ndimage
+
         x = (p[..., 0] - self.e0) / self.cell - 0.5
         y = (p[..., 1] - self.n0) / self.cell - 0.5
         return ndimage.map_coordinates(self.sdf, [y.ravel(), x.ravel()], order=1, mode="constant",

@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import _compiled
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import InfeasiblePlanWarning
@@ -76,6 +77,7 @@ class Plan:
     attempts: int = 1  # DE runs made (restarts of the default algorithm + 1)
     construction: Construction | None = None  # the constructive planner's plan or its causes
     source: str = "de"  # where the plan comes from: "construction", "de refinement" or "de"
+    kernel_load_s: float = 0.0  # of optimizer_s: loading the compiled kernels (0 when already loaded)
 
     @property
     def feasible(self) -> bool:
@@ -199,6 +201,7 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     population = de.population if population is None else population
     terrain = build_terrain(sc) if terrain is None else terrain
     t0 = time.perf_counter()
+    kernel_load_s = _compiled.ensure_loaded()  # inside optimizer_s
     construction = None
     if de.algorithm == "constructive":
         sc, construction = construct_scenario(sc, terrain)
@@ -240,4 +243,4 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
                       InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
-                attempts=k + 1, construction=construction, source=source)
+                attempts=k + 1, construction=construction, source=source, kernel_load_s=kernel_load_s)
