@@ -180,3 +180,12 @@ def quick_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("quick") / "plan"
     write_plan_dir(p, d, images=False)
     return d
+
+
+def pytest_sessionstart(session) -> None:
+    """Build (or load) the planner's ahead-of-time kernels once, before any
+    test: on a fresh machine the first build takes 20-40 s, which would
+    otherwise land inside whichever test plans first (and its time limits)."""
+    from uavmission.planner import _compiled
+
+    _compiled.ensure_loaded()
