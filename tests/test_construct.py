@@ -16,7 +16,7 @@ from uavmission.planner.constructive import accepts
 from uavmission.planner.cost import CoordinationProblem, paths_from_waypoints
 from uavmission.planner.diagnose import grouped_problems
 from uavmission.planner.run import plan
-from uavmission.planner.separation import Tracks, pair_conflicts
+from uavmission.planner.separation import Tracks, pair_lower_bound_m
 from uavmission.planner.terminal import N_AZIMUTH, min_gap_rad, open_azimuths, slot_sets
 from uavmission.scenario import load_scenario, resolve
 from uavmission.terrain import build_terrain
@@ -161,8 +161,7 @@ def test_the_separation_bound_never_exceeds_the_true_closest_approach():
             v[j] = sp
         paths = paths_from_waypoints(wp, v)
         tr = Tracks(p, paths, step_s=0.25)
-        conf = pair_conflicts(tr, margin_m=1e6, only=0)  # every moment of the pair "conflicts"
-        c = next(c for c in conf if (c.a, c.b) == (0, 1))
+        bound = pair_lower_bound_m(tr, 0, 1)
         ta, tb = np.linalg.norm(a1 - a0) / va, np.linalg.norm(np.subtract(b1, b0)) / vb
         ua, ub = (a1 - a0) / ta, (np.subtract(b1, b0)) / tb
         t = np.linspace(0, min(ta, tb), 200001)
@@ -170,8 +169,8 @@ def test_the_separation_bound_never_exceeds_the_true_closest_approach():
         in_zone = (np.hypot(*(a0 + t[:, None] * ua).T) < p.terminal_radius_m) | \
                   (np.hypot(*(b0 + t[:, None] * ub).T) < p.terminal_radius_m)
         true_min = float(d.min())
-        assert c.distance_m <= true_min + 1e-6 or in_zone.any()
-        assert c.distance_m >= true_min - 0.5 * (40.0) * 0.25 - 1e-6 or in_zone.any()
+        assert bound <= true_min + 1e-6 or in_zone.any()
+        assert bound >= true_min - 0.5 * (40.0) * 0.25 - 1e-6 or in_zone.any()
 
 
 def _strait3(tmp_path):

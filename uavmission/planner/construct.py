@@ -192,8 +192,10 @@ def proven_window_cause(problem: CoordinationProblem) -> Cause | None:
     d = np.hypot(*(problem.starts - problem.target).T)
     fast = np.maximum(np.maximum(problem.vmax, problem.v0), problem.vf) + wind
     slow = np.maximum(np.minimum(np.minimum(problem.vmin, problem.v0), problem.vf) - wind, 0.1)
-    lmax = np.minimum(problem.n_free * problem.scenario.doc.path.seg_length_m[1] + reach,
-                      d + 2.0 * problem.n_free * problem.scenario.doc.path.seg_length_m[1] + reach)
+    # The last leg is no longer than the farthest the map reaches from the target, nor than the
+    # way back past the start (the K segments reach at most K * hi from it).
+    seg_hi = problem.scenario.doc.path.seg_length_m[1]
+    lmax = np.minimum(problem.n_free * seg_hi + reach, d + 2.0 * problem.n_free * seg_hi)
     early, late = d / fast, lmax / slow
     i, j = int(np.argmax(early)), int(np.argmin(late))
     if early[i] <= late[j]:
@@ -210,17 +212,18 @@ def proven_window_cause(problem: CoordinationProblem) -> Cause | None:
 def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float | None = None) -> Construction:
     """Build a coordinated plan for ``problem`` with planned clearance
     ``margin_m`` above d_safe (see :mod:`.separation`), or say why not.
-    ``time_limit_s`` (default ``6 + N / 4`` s): no new slot set or gate radius
-    is tried after it."""
+    ``time_limit_s`` (default ``6 + N / 4`` s of CPU time): no new slot set or
+    gate radius is tried after it."""
     n = problem.n_uav
     proven = proven_window_cause(problem)
     if proven is not None:
         return Construction(None, [proven])
     gap = min_gap_rad(problem.d_safe_m, problem.terminal_radius_m) if n > 1 else 0.0
     causes: list[Cause] = []
-    deadline = time.monotonic() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
+    # CPU time, so a busy machine does not cut the search short.
+    deadline = time.process_time() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
     for factor in GATE_FACTORS:
-        if time.monotonic() > deadline:
+        if time.process_time() > deadline:
             break
         R = _gate_radius(problem, factor)
         rp = RoutePlanner(problem, R)
@@ -234,7 +237,7 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
                 causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))
             continue
         for total, s, cols in _assign(problem, rp, sets, free)[:4]:
-            if time.monotonic() > deadline:
+            if time.process_time() > deadline:
                 causes.append(Cause("separation", "no plan was constructed within the planner's time limit"))
                 break
             if total >= 1e12:

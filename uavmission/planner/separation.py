@@ -106,7 +106,10 @@ def _pair(tracks: Tracks, tr, a: int, b: int, d_safe: float, margin: float, law:
     both_final = ca & cb
     slack = 0.5 * (tracks.g_max[a] + tracks.g_max[b]) * tracks.step_s
     bound = np.where(both_final, d, d - slack)
-    need = np.where(both_final, d_safe - 1e-6, d_safe + margin)
+    # Two starts closer than d_safe + margin cannot be given the margin at once: it grows from
+    # what they start with (never below d_safe), as fast as they can part.
+    part = np.maximum(d[0] - d_safe - 2.0 * slack, 0.0) + (tracks.g_max[a] + tracks.g_max[b]) * tracks.t
+    need = np.where(both_final, d_safe - 1e-6, d_safe + np.minimum(margin, part))
     deficit = np.where(live, need - bound, -np.inf)
     i = int(np.argmax(deficit))
     if deficit[i] <= 0:
@@ -135,3 +138,15 @@ def min_separation_m(tracks: Tracks) -> tuple[float, float]:
                 if ff.any():
                     final = min(final, float(d[ff].min()))
     return route, final
+
+
+def pair_lower_bound_m(tracks: Tracks, a: int, b: int, law: str = "ramp") -> float:
+    """A lower bound of the distance of UAVs ``a`` and ``b`` over every instant both fly
+    outside the exemption (inf: never): the smallest sample less the step's slack."""
+    pa, fa, ca, xa = tracks.laws[law][a]
+    pb, fb, cb, xb = tracks.laws[law][b]
+    live = fa & fb & ~xa & ~xb
+    if not live.any():
+        return float("inf")
+    d = np.hypot(pa[:, 0] - pb[:, 0], pa[:, 1] - pb[:, 1])[live]
+    return float(d.min() - 0.5 * (tracks.g_max[a] + tracks.g_max[b]) * tracks.step_s)
