@@ -106,10 +106,10 @@ def _pair(tracks: Tracks, tr, a: int, b: int, d_safe: float, margin: float, law:
     both_final = ca & cb
     slack = 0.5 * (tracks.g_max[a] + tracks.g_max[b]) * tracks.step_s
     bound = np.where(both_final, d, d - slack)
-    # Two starts closer than d_safe + margin cannot be given the margin at once: it grows from
-    # what they start with (never below d_safe), as fast as they can part.
-    part = np.maximum(d[0] - d_safe - 2.0 * slack, 0.0) + (tracks.g_max[a] + tracks.g_max[b]) * tracks.t
-    need = np.where(both_final, d_safe - 1e-6, d_safe + np.minimum(margin, part))
+    # Two starts closer than d_safe + margin cannot be given the margin: theirs is what they
+    # start with above d_safe (a team launched that close converges, it does not part).
+    margin = min(margin, max(float(d[0]) - d_safe - 2.0 * slack, 0.0))
+    need = np.where(both_final, d_safe - 1e-6, d_safe + margin)
     deficit = np.where(live, need - bound, -np.inf)
     i = int(np.argmax(deficit))
     if deficit[i] <= 0:
