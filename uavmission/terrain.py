@@ -349,7 +349,14 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     cols = np.where(inside, np.clip(cols, 0.0, nx_px - 1.0), cols)
     nan = np.isnan(dem.elevation)
     filled = np.where(nan, 0.0, dem.elevation)
-    elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
+    # A cell holds the highest DEM pixel within it, not only the one at its centre: the DEM is
+    # max-filtered over about a cell's width of pixels (and one more) before it is sampled, so a
+    # peak between two cell centres still makes its cells an obstacle.
+    rc = np.stack([rows.reshape(ny, nx), cols.reshape(ny, nx)])
+    step = max(float(np.abs(np.diff(rc, axis=2)).max(initial=0.0)), float(np.abs(np.diff(rc, axis=1)).max(initial=0.0)))
+    width = int(min(2 * math.ceil(0.5 * step) + 1 + 2, 65))
+    elev = ndimage.map_coordinates(ndimage.maximum_filter(filled, size=width, mode="nearest"), [rows, cols],
+                                   order=1, mode="constant", cval=0.0)
     # A sample mostly weighted on nodata pixels is nodata; neither it nor
     # anything outside the DEM has an elevation (0 here).
     nodata_weight = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
