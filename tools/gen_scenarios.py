@@ -708,7 +708,7 @@ def make_world(rng, source: str, scn_dir: Path, **kw) -> tuple[World, Raster]:
     return world, Raster(world)
 
 
-def gen_solvable(rng, kind: str, name: str, out: Path):
+def gen_solvable(rng, kind: str, name: str, out: Path, small: bool = False):
     t0 = time.time()
     cross_flag = bool(rng.random() < (0.55 if kind not in ("team24x8", "team64x6") else 0.3))
     for attempt in range(60):
@@ -723,6 +723,8 @@ def gen_solvable(rng, kind: str, name: str, out: Path):
                 src = kind
                 N = int(rng.choice([2, 3, 3, 4, 4, 5, 5, 6, 8, 10, 12, 16, 24] if src != "ok24" else [2, 3, 4, 5, 6, 8, 12]))
                 K = int(rng.integers(3, 9))
+                if small:
+                    N, K = int(rng.integers(2, 6)), int(rng.integers(3, 7))
             kw = {}
             if src == "syn" and N >= 16:
                 kw = {"side": 40000.0 if N < 64 else 60000.0, "land": rng.uniform(0.06, 0.15)}
@@ -803,28 +805,41 @@ def _max_packing_at_least(points: np.ndarray, dmin: float, k: int, budget: int =
 
 
 def terminal_certificate(r: Raster, target, N, d_safe, r_term, vmin, vmax, tol_s, margin):
-    """The packing proof that no plan can keep d_safe: returns dict (proved, rho, cells, ...)."""
+    """The packing proof that no plan can keep d_safe: returns dict (proved, rho_m, cells, ...).
+
+    At the moment tau the first UAV becomes exempt (inside the terminal zone on its final leg) no
+    UAV is exempt, so all N are pairwise >= d_safe apart; that UAV arrives by tau + R_t / v_min and
+    every other one within tol_s of it, so each lies within geodesic rho = v_max (R_t / v_min + tol)
+    of the target, in water it may fly (clearance > margin_m).  Where it may be is over-approximated
+    on the fine raster (clearance > margin - 2 cells - a DEM pixel), restricted to the part connected
+    to the target inside the disc of radius rho (a path that leaves the disc is longer than rho), and
+    snapped to cells of d_safe / 24; an exact search then finds no N of those cells pairwise
+    >= d_safe - one cell diagonal apart."""
     rho = vmax * (r_term / vmin + tol_s)
-    c = d_safe / 24.0
-    # a superset of where a UAV may be: clearance could exceed the margin somewhere in the cell
-    tol = c / math.sqrt(2) + r.f * 1.5 + r.pixel
-    ext = rho + c
-    g = np.arange(-ext, ext + c, c)
-    E, Nn = np.meshgrid(target[0] + g, target[1] + g)
-    P = np.column_stack([E.ravel(), Nn.ravel()])
-    inside = np.hypot(P[:, 0] - target[0], P[:, 1] - target[1]) <= rho + c / math.sqrt(2)
-    free = (r.clear_at(P) > margin - tol) & inside
-    lab, _ = ndimage.label(free.reshape(E.shape), structure=np.ones((3, 3)))
-    ti = np.argmin(np.hypot(P[:, 0] - target[0], P[:, 1] - target[1]))
-    tl = lab.ravel()[ti]
+    tol = 2.0 * r.f + r.pixel
+    i0, j0, _ = r.idx(np.asarray(target)[None])
+    k = int(math.ceil((rho + r.f) / r.f)) + 1
+    ia, ib = max(0, i0[0] - k), min(r.ny, i0[0] + k + 1)
+    ja, jb = max(0, j0[0] - k), min(r.nx, j0[0] + k + 1)
+    sub = r.clear[ia:ib, ja:jb]
+    E = r.w + (np.arange(ja, jb) + 0.5) * r.f
+    Nn = r.s + (np.arange(ia, ib) + 0.5) * r.f
+    EE, NN = np.meshgrid(E, Nn)
+    inside = np.hypot(EE - target[0], NN - target[1]) <= rho + r.f
+    free = (sub > margin - tol) & inside
+    lab, _ = ndimage.label(free, structure=np.ones((3, 3)))
+    tl = lab[i0[0] - ia, j0[0] - ja]
     if tl == 0:
         return {"proved": False}
-    region = P[lab.ravel() == tl]
-    if len(region) > 3000:
-        return {"proved": False, "cells": len(region)}
+    sel = lab == tl
+    c = d_safe / 24.0
+    q = np.unique(np.column_stack([np.floor((EE[sel] - target[0]) / c), np.floor((NN[sel] - target[1]) / c)]), axis=0)
+    region = target + (q + 0.5) * c
+    if len(region) > 2500:
+        return {"proved": False, "cells": int(len(region))}
     found = _max_packing_at_least(region, d_safe - c * math.sqrt(2), N)
     return {"proved": found is False, "rho_m": rho, "cell_m": c, "cells": int(len(region)),
-            "packing_threshold_m": d_safe - c * math.sqrt(2)}
+            "packing_threshold_m": d_safe - c * math.sqrt(2), "speed_class": [vmin, vmax]}
 
 
 def gen_inf_terminal(rng, name: str, out: Path):
@@ -833,17 +848,19 @@ def gen_inf_terminal(rng, name: str, out: Path):
             src = ["syn", "vestfold", "lisbon", "syn", "vestfold"][attempt % 5]
             world, r = make_world(rng, src, out)
             need = world.margin + planner_slack(r)
-            cand = np.argwhere((r.clear >= need) & (r.clear <= need + 3 * r.f + 0.6 * world.margin))
+            # narrow water (ridge cells of the clearance: a channel's centre line) or a coast
+            ridge = r.clear >= ndimage.maximum_filter(r.clear, size=7) - 1e-9
+            near = (r.clear >= need) & (r.clear <= need + max(3 * r.f, 0.8 * world.margin))
+            cand = np.argwhere(near & ridge) if rng.random() < 0.5 else np.argwhere(near)
             if len(cand) == 0:
                 continue
-            cls = [(12.0, 20.0), (14.0, 18.0), (10.0, 16.0), (15.0, 24.0)][int(rng.integers(4))]
-            for _ in range(25):
+            cls = [(14.0, 16.0), (15.0, 17.0), (12.0, 14.0), (18.0, 21.0), (13.0, 15.0)][int(rng.integers(5))]
+            for _ in range(40):
                 i, j = cand[rng.integers(len(cand))]
                 t = np.array([r.w + (j + 0.5) * r.f, r.s + (i + 0.5) * r.f])
-                # the local free width sets d_safe
-                N = int(rng.integers(3, 9))
+                N = int(rng.choice([3, 4, 4, 5, 5, 6]))
                 width = 2 * r.clear[i, j]
-                d_safe = float(round(max(width * rng.uniform(3, 7), 3 * world.margin), -1))
+                d_safe = float(round(max(rng.uniform(0.04, 0.12) * world.scale, 3 * world.margin, 2 * width), -1))
                 two_s = 2 * math.sin(math.pi / N)
                 r_term = d_safe / two_s
                 if r_term > 0.3 * world.scale:
@@ -1024,12 +1041,12 @@ def plan_kinds(count: int, kinds: list[str] | None) -> list[str]:
 
 
 def generate_one(args) -> dict:
-    out, seed, index, kind = args
+    out, seed, index, kind, small = args
     out = Path(out)
     rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
     name = f"g{seed}-{index:03d}-{kind}"
     if kind in SOLVABLE:
-        cert = gen_solvable(rng, kind, name, out)
+        cert = gen_solvable(rng, kind, name, out, small)
     elif kind == "inf-terminal":
         cert = gen_inf_terminal(rng, name, out)
     elif kind == "inf-window":
@@ -1044,11 +1061,12 @@ def generate_one(args) -> dict:
 
 
 def generate(out: str | Path, count: int, seed: int = 0, kinds: list[str] | None = None, jobs: int = 1,
-             start: int = 0, log=None) -> list[dict]:
+             start: int = 0, log=None, small: bool = False) -> list[dict]:
+    """Instances ``start .. start + count - 1`` of ``seed`` into ``out`` (small: N 2..5, K 3..6)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     seq = plan_kinds(count, kinds)
-    tasks = [(str(out), seed, start + i, k) for i, k in enumerate(seq)]
+    tasks = [(str(out), seed, start + i, k, small) for i, k in enumerate(seq)]
     res = []
     if jobs <= 1:
         for t in tasks:
