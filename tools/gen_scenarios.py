@@ -732,7 +732,7 @@ def gen_solvable(rng, kind: str, name: str, out: Path, small: bool = False):
             want_cross = cross_flag
             coastal = rng.random() < 0.5
             team = _draw_team(rng, world, raster, N, K, want_cross, coastal)
-            if want_cross and attempt < 45 and not any(team.crossing):
+            if want_cross and attempt < 6 and not any(team.crossing):
                 continue
             geo = bool(rng.random() < 0.4)
             desc = (f"{kind}: {N} UAVs x {K} free waypoints on {'eq. (20)' if src == 'syn' else DEMS[src]}"
