@@ -33,14 +33,29 @@ SEED = 17
 SOLVABLE_KINDS = ["syn", "lisbon", "syn", "ok03", "syn", "vestfold", "syn", "ok24", "syn", "lisbon", "syn", "vestfold"]
 INFEASIBLE_KINDS = ["inf-window", "inf-enclosed", "inf-terminal", "inf-window", "inf-enclosed", "inf-terminal"]
 PLAN_TIMEOUT_S = 60
+DEMS_USED = ("LisbonElevation.tif", "OK03.tif", "OK24.tif", "vestfold.tif")
 
 
 @pytest.fixture(scope="session")
-def general_set(tmp_path_factory) -> list[dict]:
-    find_shared_data("dem", "LisbonElevation.tif")
+def general_set(request) -> list[dict]:
+    """The set, generated once per version of the generator and the checker (kept in pytest's cache
+    directory, keyed by their source): the same seed gives the same files, so a cached set is the set."""
+    for name in DEMS_USED:
+        find_shared_data("dem", name)
+    import hashlib
+
     import gen_scenarios as gen
 
-    out = tmp_path_factory.mktemp("general")
+    h = hashlib.sha256()
+    for f in (ROOT / "tools" / "gen_scenarios.py", ROOT / "tests" / "independent_check.py"):
+        h.update(f.read_bytes())
+    h.update(repr((SEED, SOLVABLE_KINDS, INFEASIBLE_KINDS, str(gen.DEM_DIR))).encode())
+    out = Path(request.config.cache.mkdir(f"general-set-{h.hexdigest()[:16]}"))
+    index = out / "index.json"
+    if index.is_file():
+        recs = json.loads(index.read_text())
+        if all(Path(r["scenario"]).is_file() and Path(r["cert"]).is_file() for r in recs):
+            return recs
     return gen.generate(out, len(SOLVABLE_KINDS) + len(INFEASIBLE_KINDS), SEED, SOLVABLE_KINDS + INFEASIBLE_KINDS,
                         jobs=2, small=True)
 

@@ -202,8 +202,12 @@ def main(argv=None) -> int:
     recs: list[dict] = []
     done = [0]
 
+    log = open(out / "records.jsonl", "w", encoding="utf-8")
+
     def go(inst):
         r = run_one(inst, out, a.timeout)
+        log.write(json.dumps(r, default=str) + "\n")
+        log.flush()
         done[0] += 1
         print(f"[{done[0]}/{len(insts)}] {inst['name']}: rc={r['rc']} {r['time_s']:.1f}s "
               f"{'solved' if r['solved'] else ('check ' + str(r.get('check_kinds')) if r.get('check_ok') is False else '')}",
@@ -212,12 +216,16 @@ def main(argv=None) -> int:
 
     with ThreadPoolExecutor(max(1, a.jobs)) as ex:
         recs = list(ex.map(go, insts))
+    log.close()
     scale = None
     if a.scale:
-        s64 = out / "scale"
-        inst = gen.generate(s64, 1, a.seed, ["team64x6"], 1)[0]
-        scale = run_one(inst, out, max(a.timeout, 300.0))
-        print(f"64x6: rc={scale['rc']} {scale['time_s']:.1f}s", file=sys.stderr)
+        try:
+            s64 = out / "scale"
+            inst = gen.generate(s64, 1, a.seed, ["team64x6"], 1)[0]
+            scale = run_one(inst, out, max(a.timeout, 300.0))
+            print(f"64x6: rc={scale['rc']} {scale['time_s']:.1f}s", file=sys.stderr)
+        except Exception as exc:  # noqa: BLE001 - the table still prints
+            print(f"64x6: not run: {exc!r}", file=sys.stderr)
     (out / "results.json").write_text(json.dumps({"records": recs, "scale": scale}, indent=1, default=str) + "\n")
     cmd = " ".join(["python", "tools/bench_general.py"] + (argv if argv is not None else sys.argv[1:]))
     print(f"`{cmd}` (seed {a.seed}, {len(recs)} instances, jobs {a.jobs}, timeout {a.timeout:g} s)\n")
