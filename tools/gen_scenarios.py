@@ -756,8 +756,9 @@ def gen_solvable(rng, kind: str, name: str, out: Path, small: bool = False):
 # Planted-infeasible instances
 
 
-def _max_packing_at_least(points: np.ndarray, dmin: float, k: int, budget: int = 2_000_000) -> bool | None:
-    """Is there a subset of k points pairwise >= dmin apart?  Exact search (None: budget exhausted)."""
+def _max_packing_at_least(points: np.ndarray, dmin: float, k: int, budget: int = 20_000) -> bool | None:
+    """Is there a subset of k points pairwise >= dmin apart?  Exact search (None: budget of
+    search nodes exhausted, nothing proved)."""
     n = len(points)
     if k <= 1:
         return n >= k
@@ -791,7 +792,7 @@ def _max_packing_at_least(points: np.ndarray, dmin: float, k: int, budget: int =
             return True
         if len(cand) < need:
             return False
-        if need >= 2 and cover_bound(cand) < need:
+        if need >= 2 and len(cand) <= 400 and cover_bound(cand) < need:
             return False
         for idx in range(len(cand) - need + 1):
             v = cand[idx]
@@ -1045,6 +1046,9 @@ def generate_one(args) -> dict:
     out = Path(out)
     rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
     name = f"g{seed}-{index:03d}-{kind}"
+    if os.environ.get("GEN_RESUME") and (out / f"{name}.toml").is_file() and (out / f"{name}.cert.json").is_file():
+        cert = json.loads((out / f"{name}.cert.json").read_text())
+        return _index_row(out, name, kind, cert)
     if kind in SOLVABLE:
         cert = gen_solvable(rng, kind, name, out, small)
     elif kind == "inf-terminal":
@@ -1055,6 +1059,10 @@ def generate_one(args) -> dict:
         cert = gen_inf_enclosed(rng, name, out)
     else:
         raise ValueError(kind)
+    return _index_row(out, name, kind, cert)
+
+
+def _index_row(out: Path, name: str, kind: str, cert: dict) -> dict:
     return {"name": name, "kind": kind, "scenario": str(out / f"{name}.toml"), "cert": str(out / f"{name}.cert.json"),
             "solvable": cert["solvable"], "n_uav": cert["n_uav"], "free_waypoints": cert["free_waypoints"],
             "crosses_land": cert.get("crosses_land", False), "cause": cert.get("cause")}
