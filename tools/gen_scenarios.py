@@ -710,7 +710,7 @@ def make_world(rng, source: str, scn_dir: Path, **kw) -> tuple[World, Raster]:
 
 def gen_solvable(rng, kind: str, name: str, out: Path, small: bool = False):
     t0 = time.time()
-    cross_flag = bool(rng.random() < (0.55 if kind not in ("team24x8", "team64x6") else 0.3))
+    cross_flag = bool(rng.random() < (0.75 if kind not in ("team24x8", "team64x6") else 0.4))
     for attempt in range(60):
         try:
             if kind == "team8x5":
