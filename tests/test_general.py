@@ -50,7 +50,9 @@ def general_set(request) -> list[dict]:
     for f in (ROOT / "tools" / "gen_scenarios.py", ROOT / "tests" / "independent_check.py"):
         h.update(f.read_bytes())
     h.update(repr((SEED, SOLVABLE_KINDS, INFEASIBLE_KINDS, str(gen.DEM_DIR))).encode())
-    out = Path(request.config.cache.mkdir(f"general-set-{h.hexdigest()[:16]}"))
+    cache = getattr(request.config, "cache", None)  # absent under -p no:cacheprovider
+    name = f"general-set-{h.hexdigest()[:16]}"
+    out = Path(cache.mkdir(name)) if cache is not None else request.getfixturevalue("tmp_path_factory").mktemp(name)
     index = out / "index.json"
     if index.is_file():
         recs = json.loads(index.read_text())

@@ -400,41 +400,52 @@ def _schedule(problem: CoordinationProblem, wp: np.ndarray, T: np.ndarray, beta:
     return v, paths_from_waypoints(wp, full, problem.wind)
 
 
-def _score(conflicts) -> float:
-    return float(sum(c.deficit_m for c in conflicts))
+def _score(conflicts, wishes=()) -> float:
+    """Conflicts weigh a thousand times a wish (the margin on the final legs)."""
+    return 1000.0 * float(sum(c.deficit_m for c in conflicts)) + float(sum(c.deficit_m for c in wishes))
 
 
 def _resolve(problem: CoordinationProblem, wp: np.ndarray, T0: float, margin_m: float):
     """Speeds with every pair apart: tilts and small arrival shifts, greedily,
-    worst conflict first.  ``(speeds, paths, conflicts left)``."""
+    worst conflict first; once none is left, the same moves widen the final
+    legs' separation towards the margin too (staggered crossings of the terminal
+    radius) while they keep every pair apart.  ``(speeds, paths, conflicts left, tracks)``."""
     n = problem.n_uav
     beta, T = np.zeros(n), np.full(n, T0)
     shift = 0.25 * min(problem.arrival_tolerance_s, 0.001 * T0)
     v, paths = _schedule(problem, wp, T, beta)
     tracks = Tracks(problem, paths, step_s=min(0.25, problem.dt_s))
-    conf = pair_conflicts(tracks, margin_m)
+
+    def state(tr):
+        conf = pair_conflicts(tr, margin_m)
+        wish = pair_conflicts(tr, margin_m, final_margin=True)
+        return conf, wish
+
+    conf, wish = state(tracks)
     for _ in range(4 * n):
-        if not conf:
+        target = conf[0] if conf else (wish[0] if wish else None)
+        if target is None:
             break
-        c0 = conf[0]
         best = None
-        for u in (c0.a, c0.b):
+        for u in (target.a, target.b):
             for db, dt in ((0.5, 0), (-0.5, 0), (1.0, 0), (-1.0, 0), (0, 1), (0, -1)):
                 b2, T2 = beta.copy(), T.copy()
                 b2[u] = float(np.clip(beta[u] + db, -1.0, 1.0))
                 T2[u] = T0 + dt * shift
                 if b2[u] == beta[u] and T2[u] == T[u]:
                     continue
-                v2, p2 = _schedule(problem, wp, T2, b2)
+                _, p2 = _schedule(problem, wp, T2, b2)
                 tr2 = tracks.replace(u, p2)
                 rest = [c for c in conf if u not in (c.a, c.b)]
-                s = _score(rest + pair_conflicts(tr2, margin_m, only=u))
+                rest_w = [c for c in wish if u not in (c.a, c.b)]
+                s = _score(rest + pair_conflicts(tr2, margin_m, only=u),
+                           rest_w + pair_conflicts(tr2, margin_m, only=u, final_margin=True))
                 if best is None or s < best[0]:
                     best = (s, b2, T2, tr2)
-        if best is None or best[0] >= _score(conf) - 1e-9:
+        if best is None or best[0] >= _score(conf, wish) - 1e-9:
             break
         _, beta, T, tracks = best
-        conf = pair_conflicts(tracks, margin_m)
+        conf, wish = state(tracks)
     v, paths = _schedule(problem, wp, T, beta)
     return v, paths, conf, tracks
 

@@ -216,7 +216,7 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
         if construction is not None:  # the DE's last chance where no plan could be constructed
             proven = ({c.kind for c in construction.causes} & {"terminal geometry", "enclosed start"}
                       or (construction.causes and "no common arrival exists" in construction.causes[0].message))
-            attempts = 1 if proven else min(2, 1 + de.restarts)
+            attempts = 1 if proven else 1 + de.restarts
         best = None
         for k in range(attempts):
             result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,

@@ -77,16 +77,18 @@ class Tracks:
         return out
 
 
-def pair_conflicts(tracks: Tracks, margin_m: float, only: int | None = None) -> list[Conflict]:
+def pair_conflicts(tracks: Tracks, margin_m: float, only: int | None = None, final_margin: bool = False) -> list[Conflict]:
     """Every pair (or every pair with UAV ``only``) that breaks its requirement,
-    worst first."""
+    worst first; ``final_margin``: ask the margin of two UAVs on their final
+    legs too (a wish: the slots guarantee only d_safe there, and only staggered
+    crossings of the terminal radius give more)."""
     p = tracks.p
     n = p.n_uav
     out = []
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n) if only is None or only in (a, b)]
     for law, tr in tracks.laws.items():
         for a, b in pairs:
-            c = _pair(tracks, tr, a, b, p.d_safe_m, margin_m, law)
+            c = _pair(tracks, tr, a, b, p.d_safe_m, margin_m, law, final_margin)
             if c is not None:
                 out.append(c)
     best: dict[tuple[int, int], Conflict] = {}
@@ -96,7 +98,8 @@ def pair_conflicts(tracks: Tracks, margin_m: float, only: int | None = None) -> 
     return sorted(best.values(), key=lambda c: -c.deficit_m)
 
 
-def _pair(tracks: Tracks, tr, a: int, b: int, d_safe: float, margin: float, law: str) -> Conflict | None:
+def _pair(tracks: Tracks, tr, a: int, b: int, d_safe: float, margin: float, law: str,
+          final_margin: bool = False) -> Conflict | None:
     pa, fa, ca, xa = tr[a]
     pb, fb, cb, xb = tr[b]
     live = fa & fb & ~xa & ~xb
@@ -109,7 +112,7 @@ def _pair(tracks: Tracks, tr, a: int, b: int, d_safe: float, margin: float, law:
     # Two starts closer than d_safe + margin cannot be given the margin: theirs is what they
     # start with above d_safe (a team launched that close converges, it does not part).
     margin = min(margin, max(float(d[0]) - d_safe - 2.0 * slack, 0.0))
-    need = np.where(both_final, d_safe - 1e-6, d_safe + margin)
+    need = np.where(both_final, d_safe + margin if final_margin else d_safe - 1e-6, d_safe + margin)
     deficit = np.where(live, need - bound, -np.inf)
     i = int(np.argmax(deficit))
     if deficit[i] <= 0:
