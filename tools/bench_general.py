@@ -54,6 +54,7 @@ def run_one(inst: dict, out: Path, timeout: float) -> dict:
     except ValueError:
         js = {}
     rec["plan_feasible"] = js.get("feasible")
+    rec["optimizer_s"] = js.get("optimizer_s")  # the planning itself, without the process start
     rec["plan_spread_pct"] = js.get("arrival_spread_pct")
     rec["plan_min_sep_m"] = js.get("min_separation_m")
     margin = js.get("separation_margin_m")

@@ -10,7 +10,7 @@ import numpy as np
 
 from .construct import MAX_FREE_WAYPOINTS, Construction, construct, needed_free_waypoints
 from .cost import CoordinationProblem
-from .de import DEResult, DifferentialEvolution, Generation
+from .de import DEResult, DifferentialEvolution, Generation, Stagnation
 from .routes import RoutePlanner
 from .separation import Tracks, pair_conflicts
 from ..scenario import ResolvedScenario, resolve
@@ -22,6 +22,8 @@ __all__ = ["construct_scenario", "refine_constructed", "accepts"]
 
 #: How many of the DE's best feasible individuals are checked against the constructed plan.
 N_CANDIDATES = 8
+#: Generations the refinement goes on without a lower best cost before it stops.
+REFINE_PATIENCE = 25
 
 
 def _with_k(sc: ResolvedScenario, k: int) -> ResolvedScenario:
@@ -86,7 +88,8 @@ def refine_constructed(sc: ResolvedScenario, problem: CoordinationProblem, const
     x0 = construction.x
     solver = DifferentialEvolution(problem, population=population, F=de.F, Cr=de.Cr, seed=seed,
                                    repair=problem.retime, repair_once_feasible=True, initial=x0[None])
-    result = solver.solve(generations, callback=callback)
+    # The constructed plan is already coordinated: the DE stops once it stops improving.
+    result = solver.solve(Stagnation(generations, REFINE_PATIENCE), callback=callback)
     cost0 = float(problem.evaluate(x0[None])[0][0])
     order = [i for i in np.argsort(result.population_cost, kind="stable") if result.population_feasible[i]]
     margin = sc.doc.coordination.margin_m

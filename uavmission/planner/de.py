@@ -62,6 +62,23 @@ class MaxGenerations:
         return gen.nit >= self.n
 
 
+class Stagnation:
+    """Termination: stop after ``n`` generations, or after ``patience``
+    generations in a row without a lower best cost (the refinement of a
+    constructed plan, which rarely improves on it, stops early)."""
+
+    def __init__(self, n: int, patience: int):
+        self.n, self.patience = int(n), int(patience)
+        self._best, self._since = float("inf"), 0
+
+    def done(self, gen: Generation) -> bool:
+        if gen.best < self._best - 1e-12:
+            self._best, self._since = gen.best, 0
+        else:
+            self._since += 1
+        return gen.nit >= self.n or self._since > self.patience
+
+
 @dataclass(frozen=True, eq=False)
 class DEResult:
     """Typed result, after :func:`scipy.optimize.differential_evolution`.
@@ -210,7 +227,7 @@ class DifferentialEvolution:
         while True:
             yield self.step()
 
-    def solve(self, termination: MaxGenerations | int = 200,
+    def solve(self, termination: MaxGenerations | Stagnation | int = 200,
               callback: Callable[[Generation], object] | None = None) -> DEResult:
         """Run until ``termination``; ``callback(gen)`` after each generation
         (return ``True`` to stop early)."""
@@ -225,15 +242,18 @@ class DifferentialEvolution:
             if callback is not None and callback(gen) is True:
                 stopped = True
                 break
-        return self.result(stopped_early=stopped)
+        stagnated = isinstance(termination, Stagnation) and not stopped and gen.nit < termination.n
+        return self.result(stopped_early=stopped, stagnated=stagnated)
 
-    def result(self, stopped_early: bool = False) -> DEResult:
+    def result(self, stopped_early: bool = False, stagnated: bool = False) -> DEResult:
         # Prefer the cheapest feasible individual; cost order decides among equals.
         order = np.lexsort((self.cost, ~self.feas))
         i = int(order[0])
         feasible = bool(self.feas[i])
         if stopped_early:
             msg = f"stopped by the callback after {self.nit} generations"
+        elif stagnated:
+            msg = f"stopped after {self.nit} generations, the last of them without a better best"
         else:
             msg = f"maximum number of generations ({self.nit}) reached"
         msg += "; best individual is feasible" if feasible else "; no feasible individual found"
