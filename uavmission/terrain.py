@@ -56,6 +56,9 @@ class Terrain:
     elevation_m: np.ndarray
     source: str
     blocked: np.ndarray | None = None
+    #: ``(ny, nx)`` the highest terrain within each cell (a GeoTIFF's pixels between cell centres),
+    #: what :meth:`solid` judges obstacles by; None: the cell-centre elevation.
+    peak_m: np.ndarray | None = None
 
     def __post_init__(self):
         shape = np.shape(self.elevation_m)
@@ -126,7 +129,8 @@ class Terrain:
     def solid(self, alt_m: float, clearance_m: float) -> np.ndarray:
         """Cells whose terrain reaches ``alt_m - clearance_m``, or that are
         :attr:`blocked`; shape ``(ny, nx)`` bool."""
-        return (self.elevation_m >= (alt_m - clearance_m)) | self.blocked
+        top = self.elevation_m if self.peak_m is None else self.peak_m
+        return (top >= (alt_m - clearance_m)) | self.blocked
 
     def clear_distance_m(self, alt_m: float, clearance_m: float) -> np.ndarray:
         """Distance (m, centre to centre) from every cell to the nearest solid
@@ -328,9 +332,10 @@ def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None
 
 def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float, cell_m: float,
                   nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Bilinear samples of the DEM at the centres of the ENU grid, and where
-    they are off the DEM and on nodata: three arrays of shape ``(ny, nx)``
-    (float, bool, bool).  Both kinds of sample get elevation 0."""
+    """Bilinear samples of the DEM at the centres of the ENU grid, where they
+    are off the DEM and on nodata, and the highest terrain within each cell:
+    four arrays of shape ``(ny, nx)`` (float, bool, bool, float).  Off the
+    DEM and nodata get elevation 0."""
     from scipy import ndimage  # GeoTIFF terrains only
 
     ce = west + (np.arange(nx) + 0.5) * cell_m
@@ -355,7 +360,8 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     rc = np.stack([rows.reshape(ny, nx), cols.reshape(ny, nx)])
     step = max(float(np.abs(np.diff(rc, axis=2)).max(initial=0.0)), float(np.abs(np.diff(rc, axis=1)).max(initial=0.0)))
     width = int(min(2 * math.ceil(0.5 * step) + 1 + 2, 65))
-    elev = ndimage.map_coordinates(ndimage.maximum_filter(filled, size=width, mode="nearest"), [rows, cols],
+    elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
+    peak = ndimage.map_coordinates(ndimage.maximum_filter(filled, size=width, mode="nearest"), [rows, cols],
                                    order=1, mode="constant", cval=0.0)
     # A sample mostly weighted on nodata pixels is nodata; neither it nor
     # anything outside the DEM has an elevation (0 here).
@@ -363,7 +369,9 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
                                             mode="constant", cval=1.0)
     nodata = (nodata_weight > 0.5) & inside
     elev = np.where(nodata | ~inside, 0.0, elev)
-    return (np.maximum(elev, 0.0).reshape(ny, nx), (~inside).reshape(ny, nx), nodata.reshape(ny, nx))
+    peak = np.maximum(np.where(nodata | ~inside, 0.0, peak), elev)
+    return (np.maximum(elev, 0.0).reshape(ny, nx), (~inside).reshape(ny, nx), nodata.reshape(ny, nx),
+            np.maximum(peak, 0.0).reshape(ny, nx))
 
 
 #: Most cells a terrain grid may have (the synthetic one's ``cells`` is at most 2048 a side too).
@@ -415,7 +423,7 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
             "give a smaller terrain.extent_m")
     nx = max(1, int(math.floor((east - west) / cell_m)))
     ny = max(1, int(math.floor((north - south) / cell_m)))
-    elev, off, nod = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
+    elev, off, nod, peak = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
     blocked = np.zeros(elev.shape, dtype=bool)
     if outside == "obstacle":
         blocked |= off
@@ -424,7 +432,8 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
     if np.all(elev <= 0.0):
         what = " (all of it is off the DEM)" if off.all() else ""
         warnings.warn(f"{path}: no land above sea level inside the ENU extent{what}", TerrainWarning, stacklevel=2)
-    return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path), blocked)
+    return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path), blocked,
+                   np.ascontiguousarray(peak))
 
 
 def build_terrain(sc: ResolvedScenario) -> Terrain:

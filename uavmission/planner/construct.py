@@ -428,7 +428,9 @@ def _resolve(problem: CoordinationProblem, wp: np.ndarray, T0: float, margin_m: 
             break
         best = None
         for u in (target.a, target.b):
-            for db, dt in ((0.5, 0), (-0.5, 0), (1.0, 0), (-1.0, 0), (0, 1), (0, -1)):
+            # Arrival shifts only against a conflict: a wish is met by speed shapes alone.
+            moves = ((0.5, 0), (-0.5, 0), (1.0, 0), (-1.0, 0)) + (((0, 1), (0, -1)) if conf else ())
+            for db, dt in moves:
                 b2, T2 = beta.copy(), T.copy()
                 b2[u] = float(np.clip(beta[u] + db, -1.0, 1.0))
                 T2[u] = T0 + dt * shift

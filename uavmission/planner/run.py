@@ -161,7 +161,7 @@ def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, g
     ``coordinated``: feasible, apart at the missions' speeds and arriving
     within the scenario's ``arrival_tolerance_s``."""
     de = sc.doc.de
-    retime = de.algorithm == "retime"
+    retime = de.algorithm in ("retime", "constructive")  # the constructive fallback is the retime DE
     # A fifth of the initial population starts on the shortest routes around the obstacles.
     initial = (route_population(problem, np.random.default_rng(np.random.SeedSequence([seed, ROUTE_STREAM])),
                                 max(1, population // 5), gate_factor=gate_factor) if retime else None)
