@@ -248,7 +248,8 @@ def test_run_exits_0_and_prints_a_json_summary(case1_run):
     assert 0.0 <= s["arrival_spread_pct"] < 100.0
     assert s["min_separation_m"] >= 1250.0  # feasible: d_safe is kept
     assert isinstance(s["generations_to_feasible"], int) and 0 <= s["generations_to_feasible"] <= GENERATIONS
-    assert s["evaluations"] >= 50 * GENERATIONS
+    # The refinement of a constructed plan may stop before the budget once it stops improving.
+    assert 1 <= s["generations"] <= GENERATIONS and s["evaluations"] == 50 * (s["generations"] + 1)
     assert 0.0 <= s["kernel_load_s"] <= s["optimizer_s"] + 1e-3  # counted inside optimizer_s
     assert [(u["name"], u["sysid"]) for u in s["uavs"]] == [("uav1", 1), ("uav2", 2), ("uav3", 3)]
     for u in s["uavs"]:
@@ -286,7 +287,7 @@ def test_plan_json(case1_run):
         assert ts[0] == 0.0 and all(b > a for a, b in zip(ts, ts[1:]))
         assert ts[-1] == pytest.approx(su["arrival_s"], abs=1e-3)
     conv = d["convergence"]
-    assert len(conv["best"]) == len(conv["worst"]) == GENERATIONS + 1
+    assert len(conv["best"]) == len(conv["worst"]) == d["summary"]["generations"] + 1 <= GENERATIONS + 1
     assert all(b <= w for b, w in zip(conv["best"], conv["worst"]))
     assert all(b2 <= b1 for b1, b2 in zip(conv["best"], conv["best"][1:]))  # elitist DE
     assert d["summary"]["cost"] == s["cost"]
