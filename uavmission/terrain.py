@@ -369,7 +369,8 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
                                             mode="constant", cval=1.0)
     nodata = (nodata_weight > 0.5) & inside
     elev = np.where(nodata | ~inside, 0.0, elev)
-    peak = np.maximum(np.where(nodata | ~inside, 0.0, peak), elev)
+    # A cell mostly on nodata (sea) still holds any land pixel within it.
+    peak = np.maximum(np.where(~inside, 0.0, peak), elev)
     return (np.maximum(elev, 0.0).reshape(ny, nx), (~inside).reshape(ny, nx), nodata.reshape(ny, nx),
             np.maximum(peak, 0.0).reshape(ny, nx))
 
