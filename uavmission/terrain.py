@@ -355,11 +355,11 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     nan = np.isnan(dem.elevation)
     filled = np.where(nan, 0.0, dem.elevation)
     # A cell holds the highest DEM pixel within it, not only the one at its centre: the DEM is
-    # max-filtered over about a cell's width of pixels (and one more) before it is sampled, so a
+    # max-filtered over a cell's width of pixels before it is sampled, so a
     # peak between two cell centres still makes its cells an obstacle.
     rc = np.stack([rows.reshape(ny, nx), cols.reshape(ny, nx)])
     step = max(float(np.abs(np.diff(rc, axis=2)).max(initial=0.0)), float(np.abs(np.diff(rc, axis=1)).max(initial=0.0)))
-    width = int(min(2 * math.ceil(0.5 * step) + 1 + 2, 65))
+    width = int(min(2 * math.ceil(0.5 * step) + 1, 65))
     elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
     peak = ndimage.map_coordinates(ndimage.maximum_filter(filled, size=width, mode="nearest"), [rows, cols],
                                    order=1, mode="constant", cval=0.0)
