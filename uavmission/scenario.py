@@ -47,6 +47,10 @@ DEFAULT_MARGIN_FRACTION = 0.05  # default separation_margin_m, as a share of d_s
 #: until the planner has chosen (the work estimate, and the problem the start and
 #: target are checked on).
 AUTO_FREE_WAYPOINTS_ESTIMATE = 8
+#: The firmware's default waypoint acceptance radius of each ``[mission] profile`` (WP_RADIUS,
+#: NAV_ACC_RAD; the same values as ``missions.profiles``): the planner keeps the gates that far
+#: and more outside the terminal zone, since a vehicle turns for its final leg that early.
+ACCEPTANCE_RADIUS_M = {"arduplane": 90.0, "arducopter": 2.0, "px4-fixedwing": 10.0, "px4-multicopter": 10.0}
 #: Highest and lowest altitude (m above sea level) a UAV may fly at.
 ALT_RANGE_M = (-500.0, 20_000.0)
 #: Highest speed (m/s) a UAV may be given.
@@ -486,7 +490,10 @@ def resolve(loaded: LoadedScenario) -> ResolvedScenario:
             raise loaded.error(f"uav[{i}] ({u.name!r}).start", "the start point is the target; a UAV needs a distance to fly")
     r = doc.coordination.terminal_radius_m
     if r is None:
-        r = default_terminal_radius_m(doc.coordination.d_safe_m, len(doc.uav))
+        # The zone's edge holds N approaches d_safe plus the planned margin apart (the paper's DE:
+        # d_safe alone, as published), so the margin holds outside it, final approaches included.
+        margin = 0.0 if doc.de.algorithm == "paper" else doc.coordination.margin_m
+        r = default_terminal_radius_m(doc.coordination.d_safe_m + margin, len(doc.uav))
     check_work(loaded, target, starts)
     return ResolvedScenario(loaded, frame, target, starts, alts, np.array(first, dtype=float), float(r))
 

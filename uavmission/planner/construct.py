@@ -33,6 +33,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .cost import CoordinationProblem, paths_from_waypoints
+from ..scenario import ACCEPTANCE_RADIUS_M
 from .routes import RoutePlanner
 from .separation import Tracks, min_separation_m, pair_conflicts
 from .terminal import SlotSet, min_gap_rad, open_azimuths, ray_free, sectors_text, slot_sets, terminal_limits
@@ -86,10 +87,13 @@ def _names(problem: CoordinationProblem) -> list[str]:
     return [u.name for u in problem.scenario.doc.uav]
 
 
-def _gate_radius(problem: CoordinationProblem, factor: float) -> float:
+def _gate_radius(problem: CoordinationProblem, factor: float, turn_early: bool = False) -> float:
     # At least two cells beyond the terminal radius: the gate must be out of the zone on any grid.
+    # ``turn_early``: and two acceptance radii of the mission's vehicle, which turns onto its final
+    # leg that far before the gate (then it is on its radial before the zone).
     r_t = problem.terminal_radius_m
-    return max(factor * r_t, r_t + 2.0 * problem.terrain.cell_m, 2.0 * problem.terrain.cell_m)
+    acc = ACCEPTANCE_RADIUS_M.get(problem.scenario.doc.mission.profile, 0.0) if turn_early else 0.0
+    return max(factor * r_t, r_t + 2.0 * problem.terrain.cell_m, 2.0 * problem.terrain.cell_m, r_t + 2.0 * acc)
 
 
 def _cost_matrices(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray):
@@ -222,10 +226,13 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
     causes: list[Cause] = []
     # CPU time, so a busy machine does not cut the search short.
     deadline = time.process_time() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
-    for factor in GATE_FACTORS:
+    # The gates clear of the vehicle's early turn first; without that room, as close as the grid allows.
+    radii = [_gate_radius(problem, f, True) for f in GATE_FACTORS] + [_gate_radius(problem, f) for f in GATE_FACTORS]
+    for factor, R in zip(GATE_FACTORS * 2, radii):
         if time.process_time() > deadline:
             break
-        R = _gate_radius(problem, factor)
+        if R in radii[:radii.index(R)]:
+            continue
         rp = RoutePlanner(problem, R)
         free = open_azimuths(problem, R, 2.0 * problem.terrain.cell_m)
         sets = [SlotSet(np.array([0.0]), 2 * math.pi)] if n == 1 else slot_sets(free.all(axis=0), n, gap)
