@@ -119,7 +119,8 @@ def _ground_speeds(problem: CoordinationProblem, C_az: np.ndarray) -> tuple[np.n
     """Rough slowest and fastest ground speeds ``(n_uav, n)`` from each start towards each gate."""
     if problem.wind is None:
         return (np.repeat(problem.vmin[:, None], C_az.shape[1], 1), np.repeat(problem.vmax[:, None], C_az.shape[1], 1))
-    d = np.stack([np.cos(C_az), np.sin(C_az)], axis=-1) * 0.0 + (problem.target - problem.starts)[:, None, :]
+    # The wind along each start's line to the target (the same for every slot: a ranking, not a timing).
+    d = np.broadcast_to((problem.target - problem.starts)[:, None, :], C_az.shape + (2,))
     u = d / np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)[..., None]
     along = u[..., 0] * problem.wind_e_m_s + u[..., 1] * problem.wind_n_m_s
     return problem.vmin[:, None] + along, problem.vmax[:, None] + along

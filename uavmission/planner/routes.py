@@ -72,7 +72,7 @@ class RoutePlanner:
         self._routing: dict[int, np.ndarray] = {}  # mask id -> mask | disc
         self._sdf: dict[int, np.ndarray] = {}
         self._graph: dict[int, object] = {}
-        self._dijkstra: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._dijkstra: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, int]] = {}
         self._fields: dict[tuple, GeodesicField] = {}
         self.mask_id = [next(i for i in range(j + 1) if np.array_equal(problem.masks[i], problem.masks[j]))
                         for j in range(problem.n_uav)]
@@ -102,8 +102,8 @@ class RoutePlanner:
         return self._sdf[k]
 
     # ------------------------------------------------------------------ search
-    def _search(self, j: int) -> tuple[np.ndarray, np.ndarray]:
-        """Dijkstra from UAV ``j``'s start on its coarse routing grid: (dist, pred)."""
+    def _search(self, j: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Dijkstra from UAV ``j``'s start on its coarse routing grid: (dist, pred, grid width)."""
         k = self.mask_id[j]
         t, f = self.p.terrain, self.f
         sr, sc = (int(v) // f for v in t.cell_index(*self.p.starts[j]))
@@ -113,8 +113,8 @@ class RoutePlanner:
             free[sr, sc] = True
             g = _grid_graph(free, t.cell_m * f)
             nx = free.shape[1]
-            self._dijkstra[key] = csgraph.dijkstra(g, directed=False, indices=sr * nx + sc, return_predecessors=True)
-            self._dijkstra[key] = (*self._dijkstra[key], nx)
+            dist, pred = csgraph.dijkstra(g, directed=False, indices=sr * nx + sc, return_predecessors=True)
+            self._dijkstra[key] = (dist, pred, nx)
         return self._dijkstra[key]
 
     def _node(self, point: np.ndarray, nx: int) -> int:
