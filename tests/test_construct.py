@@ -112,12 +112,14 @@ def _write(tmp_path, name, text):
 
 def test_slot_sets_keep_the_minimum_gap_in_open_water():
     sc, p = _problem(MISSIONS / "paper-case3.toml")
-    gap = min_gap_rad(p.d_safe_m, p.terminal_radius_m)
-    # The default radius holds N approaches d_safe + margin apart: the gap d_safe needs is less.
+    gap = min_gap_rad(p.d_safe_m, p.approach_radius_m)
+    # The slots' default radius holds N approaches d_safe + margin apart: the gap d_safe needs is less.
     assert gap < 2 * math.pi / p.n_uav
-    assert 2 * p.terminal_radius_m * math.sin(math.pi / p.n_uav) == pytest.approx(
+    assert 2 * p.approach_radius_m * math.sin(math.pi / p.n_uav) == pytest.approx(
         p.d_safe_m + sc.doc.coordination.margin_m)
-    free = open_azimuths(p, 1.25 * p.terminal_radius_m, 2 * p.terrain.cell_m).all(axis=0)
+    # The exempt zone stays the paper's: N approaches exactly d_safe apart at its edge.
+    assert 2 * p.terminal_radius_m * math.sin(math.pi / p.n_uav) == pytest.approx(p.d_safe_m)
+    free = open_azimuths(p, 1.25 * p.approach_radius_m, 2 * p.terrain.cell_m).all(axis=0)
     sets = slot_sets(free, p.n_uav, gap)
     assert sets
     for s in sets:

@@ -430,7 +430,17 @@ class ResolvedScenario:
     starts_m: np.ndarray  # (n_uav, 2)
     alt_m: np.ndarray  # (n_uav,) flight altitude AMSL per UAV
     first_angle_deg: np.ndarray  # (n_uav, 2) bounds
+    #: The final-approach zone: pairs with a UAV inside it on its final leg are exempt from d_safe
+    #: (the scenario's ``terminal_radius_m``, default d_safe / (2 sin(pi / N)), the paper's).
     terminal_radius_m: float
+    #: Where the constructive planner lays its N approach slots: the scenario's ``terminal_radius_m``,
+    #: default (d_safe + planned margin) / (2 sin(pi / N)), so N final approaches at the zone's edge
+    #: are the margin more than d_safe apart whatever their timing (the paper's DE: the zone itself).
+    approach_radius_m: float = math.nan
+
+    def __post_init__(self):
+        if math.isnan(self.approach_radius_m):
+            object.__setattr__(self, "approach_radius_m", self.terminal_radius_m)
 
     @property
     def doc(self) -> Scenario:
@@ -488,14 +498,16 @@ def resolve(loaded: LoadedScenario) -> ResolvedScenario:
         dist = float(np.hypot(*(target - starts[i])))
         if dist <= 0.0:
             raise loaded.error(f"uav[{i}] ({u.name!r}).start", "the start point is the target; a UAV needs a distance to fly")
-    r = doc.coordination.terminal_radius_m
+    r = r_slots = doc.coordination.terminal_radius_m
     if r is None:
-        # The zone's edge holds N approaches d_safe plus the planned margin apart (the paper's DE:
+        r = default_terminal_radius_m(doc.coordination.d_safe_m, len(doc.uav))
+        # The slots' ring holds N approaches d_safe plus the planned margin apart (the paper's DE:
         # d_safe alone, as published), so the margin holds outside it, final approaches included.
         margin = 0.0 if doc.de.algorithm == "paper" else doc.coordination.margin_m
-        r = default_terminal_radius_m(doc.coordination.d_safe_m + margin, len(doc.uav))
+        r_slots = default_terminal_radius_m(doc.coordination.d_safe_m + margin, len(doc.uav))
     check_work(loaded, target, starts)
-    return ResolvedScenario(loaded, frame, target, starts, alts, np.array(first, dtype=float), float(r))
+    return ResolvedScenario(loaded, frame, target, starts, alts, np.array(first, dtype=float), float(r),
+                            float(r_slots))
 
 
 #: Most time steps the simulated flights may take, summed over the UAVs (the

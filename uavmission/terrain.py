@@ -59,6 +59,21 @@ class Terrain:
     #: ``(ny, nx)`` the highest terrain within each cell (a GeoTIFF's pixels between cell centres),
     #: what :meth:`solid` judges obstacles by; None: the cell-centre elevation.
     peak_m: np.ndarray | None = None
+    #: ``(ny * fine_div, nx * fine_div)`` the highest terrain within each sub-cell of a finer
+    #: grid (each cell cut ``fine_div`` times a side), what the planner's exact checks judge by;
+    #: None: :attr:`peak_m` (or the elevation) cell by cell.
+    fine_peak_m: np.ndarray | None = None
+    fine_div: int = 1
+
+    def fine_solid(self, alt_m: float, clearance_m: float) -> tuple[np.ndarray, float]:
+        """``(solid, sub_cell_m)``: the sub-cells whose highest terrain reaches ``alt_m -
+        clearance_m`` or that lie in a :attr:`blocked` cell, shape ``(ny * d, nx * d)`` bool
+        (``d``: :attr:`fine_div`), and the sub-cell's side."""
+        if self.fine_peak_m is None:
+            return self.solid(alt_m, clearance_m), self.cell_m
+        d = self.fine_div
+        blocked = np.repeat(np.repeat(self.blocked, d, axis=0), d, axis=1)
+        return (self.fine_peak_m >= (alt_m - clearance_m)) | blocked, self.cell_m / d
 
     def __post_init__(self):
         shape = np.shape(self.elevation_m)
@@ -112,27 +127,30 @@ class Terrain:
         north = self.north0_m + (np.arange(ny) + 0.5) * self.cell_m
         return np.meshgrid(east, north)
 
-    def obstacles(self, alt_m: float, clearance_m: float, margin_m: float) -> np.ndarray:
+    def obstacles(self, alt_m: float, clearance_m: float, margin_m: float, *, peak: bool = True) -> np.ndarray:
         """Obstacle mask, shape ``(ny, nx)``, dtype bool.
 
-        A cell is an obstacle when its elevation reaches ``alt_m - clearance_m``
+        A cell is an obstacle when its terrain reaches ``alt_m - clearance_m``
         or when it lies within ``margin_m`` (horizontally, centre to centre) of
         such a cell: the paper's "equivalent obstacle ground growing", which
         makes the point-mass UAV account for its size and track error.
+        ``peak``: judge a cell by the highest terrain within it (:attr:`peak_m`),
+        else by its centre's elevation (the paper's mesh model).
         """
-        solid = self.solid(alt_m, clearance_m)
+        solid = self.solid(alt_m, clearance_m, peak=peak)
         if margin_m <= 0 or not solid.any():
             return solid
         grown = _grown(solid, self.cell_m, margin_m)
-        return grown if grown is not None else self.clear_distance_m(alt_m, clearance_m) <= margin_m
+        return grown if grown is not None else self.clear_distance_m(alt_m, clearance_m, peak=peak) <= margin_m
 
-    def solid(self, alt_m: float, clearance_m: float) -> np.ndarray:
+    def solid(self, alt_m: float, clearance_m: float, *, peak: bool = True) -> np.ndarray:
         """Cells whose terrain reaches ``alt_m - clearance_m``, or that are
-        :attr:`blocked`; shape ``(ny, nx)`` bool."""
-        top = self.elevation_m if self.peak_m is None else self.peak_m
+        :attr:`blocked`; shape ``(ny, nx)`` bool.  ``peak``: the highest terrain
+        within the cell (:attr:`peak_m`) counts, else the centre's elevation."""
+        top = self.peak_m if (peak and self.peak_m is not None) else self.elevation_m
         return (top >= (alt_m - clearance_m)) | self.blocked
 
-    def clear_distance_m(self, alt_m: float, clearance_m: float) -> np.ndarray:
+    def clear_distance_m(self, alt_m: float, clearance_m: float, *, peak: bool = True) -> np.ndarray:
         """Distance (m, centre to centre) from every cell to the nearest solid
         cell (:meth:`solid`), shape ``(ny, nx)``; 0 on solid cells, ``inf``
         everywhere when nothing is solid.  The one distance transform behind
@@ -140,7 +158,7 @@ class Terrain:
         grows them the same way without it where that is less work)."""
         from scipy import ndimage  # here: scipy's import is a fifth of a plan command's start
 
-        solid = self.solid(alt_m, clearance_m)
+        solid = self.solid(alt_m, clearance_m, peak=peak)
         if not solid.any():
             return np.full(solid.shape, np.inf)
         return ndimage.distance_transform_edt(~solid, sampling=self.cell_m)
@@ -250,12 +268,55 @@ def synthetic_terrain(*, constants: SyntheticConstants, side_m: float, cells: in
     cell = side_m / cells
     centres = east0 + (np.arange(cells) + 0.5) * cell
     e, n = np.meshgrid(centres, centres)
-    elev = synthetic_elevation_m(
-        e, n, constants=constants, side_m=side_m, domain=domain, sea_level=sea_level,
-        height_scale_m=height_scale_m, east0_m=east0, north0_m=north0,
-    )
+    kw = dict(constants=constants, side_m=side_m, domain=domain, sea_level=sea_level,
+              height_scale_m=height_scale_m, east0_m=east0, north0_m=north0)
+    elev = synthetic_elevation_m(e, n, **kw)
+    d = fine_division(cells, cells)
+    fine = _synthetic_peak_m(cells * d, cell / d, east0, kw)
     return Terrain(east0, north0, cell, np.ascontiguousarray(elev, dtype=np.float64),
-                   "synthetic eq. (20)")
+                   "synthetic eq. (20)", peak_m=_block_max(fine, d), fine_peak_m=fine, fine_div=d)
+
+
+#: Most sub-cells of the fine grid the exact checks judge by (:attr:`Terrain.fine_peak_m`).
+FINE_CELLS_MAX = 9_000_000
+#: Most sub-cells a side of one cell.
+FINE_DIV_MAX = 3
+
+
+def fine_division(ny: int, nx: int) -> int:
+    """Sub-cells a side of each cell on the fine grid: odd (so a cell's centre is a sub-cell's),
+    at most :data:`FINE_DIV_MAX`, within :data:`FINE_CELLS_MAX` sub-cells in all."""
+    d = min(FINE_DIV_MAX, int(math.sqrt(FINE_CELLS_MAX / max(ny * nx, 1))))
+    return max(1, d if d % 2 else d - 1)
+
+
+def _block_max(fine: np.ndarray, d: int) -> np.ndarray:
+    """``(ny * d, nx * d)`` → ``(ny, nx)`` the maximum of each ``d x d`` block."""
+    ny, nx = fine.shape[0] // d, fine.shape[1] // d
+    return np.ascontiguousarray(fine.reshape(ny, d, nx, d).max(axis=(1, 3)))
+
+
+#: Sub-steps per (sub-)cell side at which the synthetic terrain's peaks are sampled.
+PEAK_SUBSTEPS = 2
+
+
+def _synthetic_peak_m(cells: int, cell_m: float, east0_m: float, kw: dict) -> np.ndarray:
+    """``(cells, cells)`` the highest of eq. (20) within each cell: its maximum over a lattice of
+    ``PEAK_SUBSTEPS + 1`` points a side, edges and corners included, shared with the neighbours.
+    The field is smooth, so the lattice misses the true maximum by a second-order amount
+    (its curvature times the squared spacing, centimetres for the paper's terrains)."""
+    s = PEAK_SUBSTEPS
+    fine = east0_m + np.arange(cells * s + 1) * (cell_m / s)
+    out = np.empty((cells, cells))
+    rows = max(1, 2_000_000 // (s * (cells * s + 1)))  # cell rows per chunk: a few MB of samples
+    for r0 in range(0, cells, rows):
+        r1 = min(cells, r0 + rows)
+        e, n = np.meshgrid(fine, fine[r0 * s:r1 * s + 1])
+        z = synthetic_elevation_m(e, n, **kw)
+        # Max over each cell's s + 1 lattice rows, then its s + 1 columns.
+        zr = np.max(np.stack([z[k:k + (r1 - r0) * s:s] for k in range(s + 1)]), axis=0)
+        out[r0:r1] = np.max(np.stack([zr[:, k:k + cells * s:s] for k in range(s + 1)]), axis=0)
+    return np.ascontiguousarray(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -334,8 +395,9 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
                   nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bilinear samples of the DEM at the centres of the ENU grid, where they
     are off the DEM and on nodata, and the highest terrain within each cell:
-    four arrays of shape ``(ny, nx)`` (float, bool, bool, float).  Off the
-    DEM and nodata get elevation 0."""
+    four arrays of shape ``(ny, nx)`` (float, bool, bool, float); then the
+    highest terrain within each sub-cell ``(ny * d, nx * d)`` and ``d``
+    (:func:`fine_division`).  Off the DEM and nodata get elevation 0."""
     from scipy import ndimage  # GeoTIFF terrains only
 
     ce = west + (np.arange(nx) + 0.5) * cell_m
@@ -354,15 +416,23 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     cols = np.where(inside, np.clip(cols, 0.0, nx_px - 1.0), cols)
     nan = np.isnan(dem.elevation)
     filled = np.where(nan, 0.0, dem.elevation)
-    # A cell holds the highest DEM pixel within it, not only the one at its centre: the DEM is
-    # max-filtered over a cell's width of pixels before it is sampled, so a
-    # peak between two cell centres still makes its cells an obstacle.
-    rc = np.stack([rows.reshape(ny, nx), cols.reshape(ny, nx)])
-    step = max(float(np.abs(np.diff(rc, axis=2)).max(initial=0.0)), float(np.abs(np.diff(rc, axis=1)).max(initial=0.0)))
-    width = int(min(2 * math.ceil(0.5 * step) + 1, 65))
+    # A cell also holds the highest DEM pixel within it, not only the bilinear sample at its
+    # centre, so a peak between two cell centres still makes its cell an obstacle.
     elev = ndimage.map_coordinates(filled, [rows, cols], order=1, mode="constant", cval=0.0)
-    peak = ndimage.map_coordinates(ndimage.maximum_filter(filled, size=width, mode="nearest"), [rows, cols],
-                                   order=1, mode="constant", cval=0.0)
+    # The sub-cells' centres in pixel space, through the local Jacobian of the cells' centres.
+    d = fine_division(ny, nx)
+    R, C = rows.reshape(ny, nx), cols.reshape(ny, nx)
+    off = (np.arange(d) + 0.5) / d - 0.5
+    fine = []
+    for a in (R, C):
+        de = np.gradient(a, axis=1) if nx > 1 else np.zeros_like(a)
+        dn = np.gradient(a, axis=0) if ny > 1 else np.zeros_like(a)
+        f = a[:, None, :, None] + off[None, None, None, :] * de[:, None, :, None] + off[None, :, None, None] * dn[:, None, :, None]
+        fine.append(f.reshape(ny * d, nx * d))
+    fine_peak = _cell_peaks(filled, fine[0], fine[1])
+    inside_f = np.repeat(np.repeat(inside.reshape(ny, nx), d, axis=0), d, axis=1)
+    fine_peak = np.maximum(np.where(inside_f, fine_peak, 0.0), 0.0)
+    peak = _block_max(fine_peak, d).ravel()
     # A sample mostly weighted on nodata pixels is nodata; neither it nor
     # anything outside the DEM has an elevation (0 here).
     nodata_weight = ndimage.map_coordinates(nan.astype(np.float64), [rows, cols], order=1,
@@ -372,7 +442,51 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     # A cell mostly on nodata (sea) still holds any land pixel within it.
     peak = np.maximum(np.where(~inside, 0.0, peak), elev)
     return (np.maximum(elev, 0.0).reshape(ny, nx), (~inside).reshape(ny, nx), nodata.reshape(ny, nx),
-            np.maximum(peak, 0.0).reshape(ny, nx))
+            np.maximum(peak, 0.0).reshape(ny, nx), np.ascontiguousarray(fine_peak), d)
+
+
+#: Most DEM lookups :func:`_cell_peaks` makes on its lattice; beyond, a coarser max filter.
+_PEAK_WORK = 60_000_000
+
+
+def _cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``(ny, nx)`` the highest DEM pixel within each ENU cell.  ``rows``, ``cols`` ``(ny, nx)``: the
+    cells' centres in pixel coordinates (pixel centres at integers).  Each cell is sampled on a
+    lattice at most half a pixel apart, edges and corners included, mapped to pixels through the
+    local Jacobian of the cells' centres, and the pixel holding each sample (the DEM's own value
+    there) counts.  A lattice that would be too much work falls back to a max filter as wide as a
+    cell's footprint at the four pixels around its centre, which covers every such pixel and more."""
+    from scipy import ndimage
+
+    ny, nx = rows.shape
+    ny_px, nx_px = z.shape
+    # Pixels per cell along east and north, per cell (one-sided at the grid's edges).
+    jac = []
+    for a in (rows, cols):
+        de = np.gradient(a, axis=1) if nx > 1 else np.zeros_like(a)
+        dn = np.gradient(a, axis=0) if ny > 1 else np.zeros_like(a)
+        jac.append((de, dn))
+    extent = max(float(np.max(np.abs(jac[0][0]) + np.abs(jac[0][1]), initial=0.0)),
+                 float(np.max(np.abs(jac[1][0]) + np.abs(jac[1][1]), initial=0.0)))
+    steps = int(math.ceil(2.0 * extent)) + 1  # lattice points a side: spacing <= half a pixel
+    if ny * nx * steps * steps > _PEAK_WORK:
+        half = [0.5 * extent, 0.5 * extent]
+        size = tuple(int(min(2 * math.ceil(h) + 1, 129)) for h in half)
+        mf = ndimage.maximum_filter(z, size=size, mode="nearest")
+        r0 = np.clip(np.floor(rows), 0, ny_px - 1).astype(np.int64)
+        c0 = np.clip(np.floor(cols), 0, nx_px - 1).astype(np.int64)
+        r1, c1 = np.minimum(r0 + 1, ny_px - 1), np.minimum(c0 + 1, nx_px - 1)
+        return np.maximum(np.maximum(mf[r0, c0], mf[r0, c1]), np.maximum(mf[r1, c0], mf[r1, c1]))
+    u = np.linspace(-0.5, 0.5, steps)
+    out = np.full((ny, nx), -np.inf)
+    for ue in u:
+        for un in u:
+            r = np.rint(rows + ue * jac[0][0] + un * jac[0][1])
+            c = np.rint(cols + ue * jac[1][0] + un * jac[1][1])
+            ok = (r >= 0) & (r < ny_px) & (c >= 0) & (c < nx_px)
+            v = z[np.clip(r, 0, ny_px - 1).astype(np.int64), np.clip(c, 0, nx_px - 1).astype(np.int64)]
+            out = np.maximum(out, np.where(ok, v, -np.inf))
+    return np.where(np.isfinite(out), out, 0.0)
 
 
 #: Most cells a terrain grid may have (the synthetic one's ``cells`` is at most 2048 a side too).
@@ -424,7 +538,7 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
             "give a smaller terrain.extent_m")
     nx = max(1, int(math.floor((east - west) / cell_m)))
     ny = max(1, int(math.floor((north - south) / cell_m)))
-    elev, off, nod, peak = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
+    elev, off, nod, peak, fine_peak, div = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
     blocked = np.zeros(elev.shape, dtype=bool)
     if outside == "obstacle":
         blocked |= off
@@ -434,7 +548,7 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
         what = " (all of it is off the DEM)" if off.all() else ""
         warnings.warn(f"{path}: no land above sea level inside the ENU extent{what}", TerrainWarning, stacklevel=2)
     return Terrain(float(west), float(south), float(cell_m), np.ascontiguousarray(elev), str(path), blocked,
-                   np.ascontiguousarray(peak))
+                   np.ascontiguousarray(peak), fine_peak, div)
 
 
 def build_terrain(sc: ResolvedScenario) -> Terrain:

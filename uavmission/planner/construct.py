@@ -91,7 +91,7 @@ def _gate_radius(problem: CoordinationProblem, factor: float, turn_early: bool =
     # At least two cells beyond the terminal radius: the gate must be out of the zone on any grid.
     # ``turn_early``: and two acceptance radii of the mission's vehicle, which turns onto its final
     # leg that far before the gate (then it is on its radial before the zone).
-    r_t = problem.terminal_radius_m
+    r_t = problem.approach_radius_m
     acc = ACCEPTANCE_RADIUS_M.get(problem.scenario.doc.mission.profile, 0.0) if turn_early else 0.0
     return max(factor * r_t, r_t + 2.0 * problem.terrain.cell_m, 2.0 * problem.terrain.cell_m, r_t + 2.0 * acc)
 
@@ -126,14 +126,24 @@ def _ground_speeds(problem: CoordinationProblem, C_az: np.ndarray) -> tuple[np.n
     return problem.vmin[:, None] + along, problem.vmax[:, None] + along
 
 
-def _assign(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray):
+#: A gate this close (rad) to one a UAV's route could not be fitted to is not given to it again.
+BAN_RAD = math.radians(4.0)
+#: Builds tried per gate radius.
+BUILDS_PER_RADIUS = 4
+
+
+def _assign(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray,
+            mats: list[np.ndarray] | None = None, banned: tuple = ()):
     """Slot sets and assignments ranked: ``[(total, slot set, assignment)]``.  Two rankings are
     merged: by total route length (LSA), and by route length plus the shortfall of the routes
     too short to arrive with the team (LSA on the timing-aware cost), so a UAV near the target
     takes a slot farther round instead of a stretch it may not be able to fly."""
-    mats = _cost_matrices(problem, rp, sets, free)
+    mats = _cost_matrices(problem, rp, sets, free) if mats is None else mats
     plain, timed = [], []
     for s, C in zip(sets, mats):
+        for j, az in banned:  # a UAV whose route could not be fitted to a gate there: not again
+            near = np.abs((s.az_rad - az + math.pi) % (2 * math.pi) - math.pi) < BAN_RAD
+            C = np.where(np.arange(C.shape[0])[:, None] == j, np.where(near[None], np.inf, C), C)
         big = np.where(np.isfinite(C), C, 1e12)
         rows, cols = linear_sum_assignment(big)
         plain.append((float(big[rows, cols].sum()), s, cols))
@@ -223,7 +233,7 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
     proven = proven_window_cause(problem)
     if proven is not None:
         return Construction(None, [proven])
-    gap = min_gap_rad(problem.d_safe_m, problem.terminal_radius_m) if n > 1 else 0.0
+    gap = min_gap_rad(problem.d_safe_m, problem.approach_radius_m) if n > 1 else 0.0
     causes: list[Cause] = []
     # CPU time, so a busy machine does not cut the search short.
     deadline = time.process_time() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
@@ -244,17 +254,30 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
             if not any(c.kind == "terminal geometry" for c in causes):  # the limits are asked once
                 causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))
             continue
-        for total, s, cols in _assign(problem, rp, sets, free)[:4]:
+        mats = _cost_matrices(problem, rp, sets, free)
+        banned: list[tuple[int, float]] = []
+        tried: set = set()
+        for _ in range(BUILDS_PER_RADIUS):
             if time.process_time() > deadline:
                 causes.append(Cause("separation", "no plan was constructed within the planner's time limit"))
                 break
-            if total >= 1e12:
-                causes.append(_enclosed_cause(problem, rp))
+            # Re-ranked after each failed build, without the gates a route could not be fitted to.
+            fresh = [(total, s, cols) for total, s, cols in _assign(problem, rp, sets, free, mats, tuple(banned))
+                     if (tuple(np.round(np.degrees(s.az_rad[cols]))), ) not in tried]
+            if not fresh:
                 break
-            result = _build(problem, rp, s.az_rad[cols], margin_m)
+            total, s, cols = fresh[0]
+            if total >= 1e12:
+                causes.append(_enclosed_cause(problem, rp) if not banned else
+                              next((c for c in reversed(causes) if c.kind == "free waypoints"), _enclosed_cause(problem, rp)))
+                break
+            az = s.az_rad[cols]
+            tried.add((tuple(np.round(np.degrees(az))), ))
+            result = _build(problem, rp, az, margin_m)
             if isinstance(result, Construction):
                 return result
             causes.extend(result)
+            banned.extend((j, float(az[j])) for c in result if isinstance(c, _FitCause) for j in c.uavs)
     return Construction(None, _dedupe([_with_needed_k(problem, c) for c in causes]))
 
 
@@ -287,13 +310,13 @@ def _terminal_cause(problem: CoordinationProblem, free: np.ndarray, R: float, fa
     n = problem.n_uav
     explicit = problem.scenario.doc.coordination.terminal_radius_m is not None
     team, d_max = terminal_limits(problem, factor, 2.0 * problem.terrain.cell_m, explicit)
-    need = math.degrees(min_gap_rad(problem.d_safe_m, problem.terminal_radius_m))
+    need = math.degrees(min_gap_rad(problem.d_safe_m, problem.approach_radius_m))
     fix = [f"at most {team} UAVs fit at d_safe = {problem.d_safe_m:g} m"]
     if d_max is not None and d_max >= 1.0:
         fix.append(f"{n} UAVs fit with d_safe <= {math.floor(d_max):.0f} m")
     msg = (f"terminal geometry: the open water around the target holds no {n} final approaches "
            f"{need:.1f}° apart (the chord d_safe = {problem.d_safe_m:g} m at the terminal radius "
-           f"{problem.terminal_radius_m:.0f} m); open approach sectors out to {R:.0f} m: {sectors_text(free)} "
+           f"{problem.approach_radius_m:.0f} m); open approach sectors out to {R:.0f} m: {sectors_text(free)} "
            f"(degrees counter-clockwise from east); " + " or ".join(fix))
     return Cause("terminal geometry", msg)
 

@@ -9,6 +9,7 @@ from typing import Callable
 import numpy as np
 
 from .construct import MAX_FREE_WAYPOINTS, Construction, construct, needed_free_waypoints
+from .clearance import path_violations
 from .cost import CoordinationProblem
 from .de import DEResult, DifferentialEvolution, Generation, Stagnation
 from .routes import RoutePlanner
@@ -73,6 +74,8 @@ def accepts(problem: CoordinationProblem, x: np.ndarray, margin_m: float) -> boo
     paths = problem.decode(x)
     a = paths.arrival_s
     if a.max() - a.min() > min(problem.arrival_tolerance_s, 0.001 * a.max()):
+        return False
+    if path_violations(problem, paths.waypoints_m):
         return False
     return not pair_conflicts(Tracks(problem, paths, step_s=min(0.25, problem.dt_s)), margin_m)
 

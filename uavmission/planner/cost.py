@@ -86,6 +86,10 @@ def paths_from_waypoints(waypoints_m: np.ndarray, speeds_m_s: np.ndarray,
     return Paths(wp, v, t, L, T, wind)
 
 
+#: Obstacle growth beyond margin_m, in cells, of every planner but the paper's (see CoordinationProblem).
+GRID_SLACK_CELLS = 0.5 * math.sqrt(2.0) + 0.125
+
+
 class CoordinationProblem:
     """The coordinated path-planning cost over one terrain.
 
@@ -111,23 +115,36 @@ class CoordinationProblem:
         self.n_free = free_waypoints_of(doc)
         self.n_var = self.n_uav * self.n_free * 3
         masks = []
-        cache: dict[float, np.ndarray] = {}
-        # The grid knows the terrain at cell centres only: a path through a free cell can pass up
-        # to half a cell diagonal closer to terrain than the centre is, so obstacles grow by that too.
-        # The paper's DE keeps the paper's model: obstacles grown by the vehicle's margin alone on the
-        # terrain's mesh, and the map's edge not grown (off the map stays an obstacle, in _blocked).
+        cache: dict = {}
+        # Every planner but the paper's: the grid closes a cell whose centre is within margin_m plus
+        # half a cell's diagonal (a path point is that far from its cell's centre) and an eighth of
+        # a cell (a leg sampled a quarter cell apart strays that far from its samples) of the terrain,
+        # judged on sub-cells by the highest terrain within each (clearance.py, which also checks
+        # the legs exactly).  The map's edge likewise: a cell closer to it than margin_m.
+        # The paper's DE keeps the paper's model: heights at the mesh points, obstacles grown by the
+        # vehicle's margin alone, and the map's edge not grown (off the map stays an obstacle).
         paper = doc.de.algorithm == "paper"
-        self.growth_m = doc.flight.margin_m + (0.0 if paper else 0.5 * math.sqrt(2.0) * terrain.cell_m)
-        for alt in scenario.alt_m:
-            if float(alt) not in cache:
-                cache[float(alt)] = terrain.obstacles(float(alt), doc.flight.vertical_clearance_m,
-                                                      self.growth_m).astype(np.uint8)
-            masks.append(cache[float(alt)])
-        # Off the map is an obstacle (f2), so it is grown too: the cells within the growth of its edge.
         ny, nx = terrain.shape
         edge = np.minimum.outer(np.minimum(np.arange(ny), ny - 1 - np.arange(ny)),
                                 np.minimum(np.arange(nx), nx - 1 - np.arange(nx)))
-        border = ((edge + 1) * terrain.cell_m <= (0.0 if paper else self.growth_m)).astype(np.uint8)
+        if paper:
+            self.growth_m = doc.flight.margin_m
+            for alt in scenario.alt_m:
+                if float(alt) not in cache:
+                    cache[float(alt)] = terrain.obstacles(float(alt), doc.flight.vertical_clearance_m,
+                                                          self.growth_m, peak=False).astype(np.uint8)
+                masks.append(cache[float(alt)])
+            border = np.zeros((ny, nx), dtype=np.uint8)
+        else:
+            from .clearance import altitude_clearances
+
+            self.growth_m = doc.flight.margin_m + GRID_SLACK_CELLS * terrain.cell_m
+            self._clearances = altitude_clearances(terrain, scenario)
+            for cl in self._clearances:
+                if id(cl) not in cache:
+                    cache[id(cl)] = cl.search_mask(GRID_SLACK_CELLS * terrain.cell_m).astype(np.uint8)
+                masks.append(cache[id(cl)])
+            border = (edge * terrain.cell_m < doc.flight.margin_m + terrain.cell_m / 8.0).astype(np.uint8)
         self.masks = np.ascontiguousarray(np.stack([m | border for m in masks]))
         lo = np.empty((self.n_uav, self.n_free, 3))
         hi = np.empty_like(lo)
@@ -149,7 +166,8 @@ class CoordinationProblem:
         # Half a cell: no cell can be stepped over between two samples.
         self.sample_spacing_m = terrain.cell_m / 2.0
         self.d_safe_m = doc.coordination.d_safe_m
-        self.terminal_radius_m = scenario.terminal_radius_m
+        self.terminal_radius_m = scenario.terminal_radius_m  # the exemption zone of f4
+        self.approach_radius_m = scenario.approach_radius_m  # where the constructive planner's slots lie
         self.dt_s = doc.coordination.dt_s
         self.arrival_tolerance_s = doc.coordination.arrival_tolerance_s
         # Coordination is a requirement of the default algorithm: desynchronising is no way out of d_safe.
@@ -162,6 +180,10 @@ class CoordinationProblem:
         self.wind = None if w is None else as_wind(UniformWind.from_metar(w.speed_m_s, w.from_deg))
         self.wind_e_m_s = 0.0 if self.wind is None else float(self.wind.east_m_s)
         self.wind_n_m_s = 0.0 if self.wind is None else float(self.wind.north_m_s)
+        if not paper:  # a start or target the grid's slack closes, though it is clear, is opened
+            from .clearance import carve_points
+
+            carve_points(self, self.masks)
 
     def terms(self, X: np.ndarray) -> np.ndarray:
         """Cost terms f1…f5 of a population: ``X (pop, n_var)`` → ``(pop, 5)``."""

@@ -53,8 +53,13 @@ def _obstacle_problems(plan: Plan) -> list[str]:
                 what = (f"crosses terrain of {elev:.0f} m (obstacles: terrain >= {limit:.0f} m)" if elev >= limit
                         else f"passes within {P.growth_m:.0f} m (margin_m = {plan.scenario.doc.flight.margin_m:g} m"
                              + ("" if P.growth_m <= plan.scenario.doc.flight.margin_m else
-                                " plus half a grid cell's diagonal") + f") of terrain >= {limit:.0f} m")
+                                " plus the grid's slack") + f") of terrain >= {limit:.0f} m")
             out.append(f"{u.name} leg {k + 1} (waypoint {k} -> {k + 1}) {what} at {_where(plan, e, n)}")
+    for c in plan.clearance:  # free on the grid, too close on the exact check
+        u = plan.scenario.doc.uav[c.uav]
+        out.append(f"{u.name} leg {c.leg + 1} (waypoint {c.leg} -> {c.leg + 1}) passes {c.distance_m:.0f} m from "
+                   f"terrain >= {plan.scenario.alt_m[c.uav] - plan.scenario.doc.flight.vertical_clearance_m:.0f} m "
+                   f"(margin_m = {plan.scenario.doc.flight.margin_m:g} m) at {_where(plan, c.east_m, c.north_m)}")
     return out
 
 
@@ -78,6 +83,11 @@ def _separation_problems(plan: Plan) -> list[str]:
                for c in ("east_m", "north_m")]
         out.append(f"{tl.names[s.a]} and {tl.names[s.b]} are {d:.0f} m apart at t = {t:.0f} s near "
                    f"{_where(plan, *mid)} (d_safe {P.d_safe_m:g} m; {n_bad} time step(s) below it)")
+    names = [u.name for u in sc.doc.uav]
+    for c in plan.separation_gaps:
+        out.append(f"{names[c.a]} and {names[c.b]} are {c.distance_m:.0f} m apart at t = {c.t_s:.1f} s near "
+                   f"{_where(plan, *c.where_m)} (d_safe {P.d_safe_m:g} m; between the planner's time steps, "
+                   f"{'the plan' if c.law == 'ramp' else 'at the missions constant leg speeds'})")
     if not out and plan.feasible:
         flown = mission_separation_m(P, plan.x)
         if flown < P.d_safe_m:

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.sparse import csgraph
 
 from .chains import GeodesicField, search_chain
+from .clearance import problem_clearances
 from .cost import CoordinationProblem
 from .seeding import ROUTE_GRID_CELLS, _chain, _coarse, _grid_graph, _resample, _split_longest
 
@@ -179,9 +180,11 @@ class RoutePlanner:
         if self._first_heading_excess(j, float(h[0])) > 1e-9:
             out.append("first heading")
         mask = self.p.masks[j]
-        if not all(segment_free(mask, self.p, pts[k], pts[k + 1]) for k in range(len(pts) - 1)):
+        exact = problem_clearances(self.p)[j]
+        if not all(segment_free(mask, self.p, pts[k], pts[k + 1]) and exact.leg_clear(pts[k], pts[k + 1])
+                   for k in range(len(pts) - 1)):
             out.append("obstacle")
-        if not segment_free(mask, self.p, pts[-1], self.p.target):
+        if not (segment_free(mask, self.p, pts[-1], self.p.target) and exact.leg_clear(pts[-1], self.p.target)):
             out.append("final leg")
         return out
 

@@ -11,6 +11,7 @@ from typing import Callable
 import numpy as np
 
 from . import _compiled
+from .clearance import LegClearance, path_violations
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import InfeasiblePlanWarning
@@ -19,6 +20,7 @@ from ..scenario import ResolvedScenario
 from .construct import Construction
 from .constructive import construct_scenario, refine_constructed
 from .seeding import GATE_FACTORS, route_population
+from .separation import Conflict, Tracks, pair_conflicts
 from .simulator import Timeline, min_separation_m, simulate
 from ..terrain import Terrain, build_terrain
 
@@ -43,10 +45,14 @@ def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationPr
                                        f"counts as an obstacle (terrain.outside = {getattr(spec, 'outside', None)!r}, "
                                        f"terrain.nodata = {getattr(spec, 'nodata', None)!r}); move it onto the DEM")
         ny, nx = terrain.shape
-        edge_m = (min(r, c, ny - 1 - r, nx - 1 - c) + 1) * terrain.cell_m
-        if edge_m <= problem.growth_m:
-            raise sc.loaded.error(key, f"{where} is within {problem.growth_m:.0f} m of the terrain's edge (off the map "
-                                       f"is an obstacle, grown like the others); {allowed}")
+        if sc.doc.de.algorithm == "paper":  # the paper's grid: the edge cells grown like the obstacles
+            edge_m, need_m = (min(r, c, ny - 1 - r, nx - 1 - c) + 1) * terrain.cell_m, problem.growth_m
+        else:  # the point itself keeps margin_m (and the samples' slack) from the edge
+            edge_m = min(p[0] - w, e - p[0], p[1] - s, n - p[1])
+            need_m = sc.doc.flight.margin_m + terrain.cell_m / 8.0
+        if edge_m <= need_m:
+            raise sc.loaded.error(key, f"{where} is within {need_m:.0f} m of the terrain's edge (off the map "
+                                       f"is an obstacle, kept margin_m away like the others); {allowed}")
         for jj in range(sc.n_uav) if j is None else [j]:
             if problem.masks[jj, r, c]:
                 elev = terrain.elevation_m[r, c]
@@ -55,7 +61,7 @@ def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationPr
                     f"{where} is inside an obstacle for {sc.doc.uav[jj].name!r} (terrain {elev:.0f} m, "
                     f"obstacles are terrain >= alt_m - vertical_clearance_m = "
                     f"{sc.alt_m[jj] - sc.doc.flight.vertical_clearance_m:.0f} m, grown by {problem.growth_m:.0f} m: "
-                    f"margin_m = {sc.doc.flight.margin_m:.0f} m plus half a grid cell's diagonal); move it to open water",
+                    f"margin_m = {sc.doc.flight.margin_m:.0f} m plus the grid's slack); move it to open water",
                 )
 
 
@@ -78,10 +84,15 @@ class Plan:
     construction: Construction | None = None  # the constructive planner's plan or its causes
     source: str = "de"  # where the plan comes from: "construction", "de refinement" or "de"
     kernel_load_s: float = 0.0  # of optimizer_s: loading the compiled kernels (0 when already loaded)
+    #: Legs closer to the terrain than margin_m on the exact check (:mod:`.clearance`), though the grid passes.
+    clearance: tuple[LegClearance, ...] = ()
+    #: Pairs closer than d_safe between the cost's time steps (a plan the DE alone made).
+    separation_gaps: tuple[Conflict, ...] = ()
 
     @property
     def feasible(self) -> bool:
-        return bool(self.problem.feasible(self.terms[None])[0])
+        return (bool(self.problem.feasible(self.terms[None])[0]) and not self.clearance
+                and not self.separation_gaps)
 
     @property
     def cost(self) -> float:
@@ -147,6 +158,19 @@ def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50
     return best[1].x, best[1]
 
 
+#: Time step (s) of the continuous-time separation verdict on a plan the DE alone made.
+VERDICT_STEP_S = 0.05
+
+
+def _exact_problems(problem: CoordinationProblem, x: np.ndarray) -> tuple[tuple[LegClearance, ...], list[Conflict]]:
+    """What the grid's verdict misses on a DE plan: legs too close to the terrain itself, and pairs
+    closer than d_safe between the cost's time steps (under either speed law); empty: none."""
+    paths = problem.decode(x)
+    clearance = tuple(path_violations(problem, paths.waypoints_m))
+    conflicts = pair_conflicts(Tracks(problem, paths, step_s=min(VERDICT_STEP_S, problem.dt_s)), 0.0)
+    return (clearance, conflicts) if (clearance or conflicts) else ()
+
+
 def attempt_seed(seed: int, attempt: int) -> int:
     """The DE seed of restart ``attempt`` (0: ``seed`` itself), derived from the
     one seed so the same seed still gives the same plan, bit for bit."""
@@ -175,7 +199,8 @@ def _solve_once(sc: ResolvedScenario, problem: CoordinationProblem, seed: int, g
     terms = problem.terms(x[None])
     arrival = problem.decode(x).arrival_s
     spread = float(arrival.max() - arrival.min())
-    apart = bool(problem.feasible(terms)[0]) and mission_separation_m(problem, x) >= problem.d_safe_m
+    apart = (bool(problem.feasible(terms)[0]) and mission_separation_m(problem, x) >= problem.d_safe_m
+             and (not retime or not _exact_problems(problem, x)))
     # Coordinated: within the scenario's tolerance; and the restarts aim at 0.1 % of the flight.
     coordinated = apart and spread <= sc.doc.coordination.arrival_tolerance_s
     together = coordinated and spread <= SPREAD_GOAL_FRACTION * float(arrival.max())
@@ -231,9 +256,28 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
         source = "de"
     optimizer_s = time.perf_counter() - t0
     feasible = bool(problem.feasible(problem.terms(x[None]))[0])
+    # The exact checks of every planner but the paper's (which keeps the paper's grid model): the
+    # terrain itself, and, on a plan the DE alone made, separation in continuous time.
+    clearance: tuple[LegClearance, ...] = ()
+    gaps: tuple[Conflict, ...] = ()
     if not feasible:
         warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
                       InfeasiblePlanWarning, stacklevel=2)
+    elif de.algorithm != "paper":
+        if source == "de":
+            clearance, gaps = _exact_problems(problem, x) or ((), [])
+        else:
+            clearance = tuple(path_violations(problem, problem.decode(x).waypoints_m))
+        clearance, gaps = tuple(clearance), tuple(gaps)
+        names = [u.name for u in sc.doc.uav]
+        for c in clearance[:1]:
+            warnings.warn(f"{sc.name}: {names[c.uav]} leg {c.leg + 1} passes {c.distance_m:.0f} m from the "
+                          f"terrain (margin_m = {sc.doc.flight.margin_m:g} m)", InfeasiblePlanWarning, stacklevel=2)
+        for c in gaps[:1]:
+            warnings.warn(f"{sc.name}: {names[c.a]} and {names[c.b]} come within {c.distance_m:.0f} m < d_safe = "
+                          f"{problem.d_safe_m:g} m at t = {c.t_s:.1f} s, between the planner's time steps",
+                          InfeasiblePlanWarning, stacklevel=2)
+        feasible = not (clearance or gaps)
     paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
     flown = mission_separation_m(problem, x)
@@ -243,4 +287,5 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
                       InfeasiblePlanWarning, stacklevel=2)
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
-                attempts=k + 1, construction=construction, source=source, kernel_load_s=kernel_load_s)
+                attempts=k + 1, construction=construction, source=source, kernel_load_s=kernel_load_s,
+                clearance=clearance, separation_gaps=gaps)

@@ -194,7 +194,7 @@ def terminal_limits(problem: CoordinationProblem, gate_factor: float, reach_m: f
     n, d = problem.n_uav, problem.d_safe_m
 
     def fits(n_: int, d_: float) -> bool:
-        r_t = problem.terminal_radius_m if explicit_radius else default_terminal_radius_m(d_, n_)
+        r_t = problem.approach_radius_m if explicit_radius else default_terminal_radius_m(d_, n_)
         free = open_azimuths(problem, gate_factor * r_t, reach_m).all(axis=0)
         return bool(slot_sets(free, n_, min_gap_rad(d_, r_t), limit=1))
 
