@@ -28,7 +28,7 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
     :class:`~uavmission.errors.MissionError` raised."""
     doc, files = plan_files(plan, images=images, image_worker=image_worker)
     try:
-        written = _write_plan_dir(doc, out_dir, files, missions=missions)
+        written = _write_plan_dir(doc, out_dir, files, missions=missions, terrain=plan.terrain)
     except MissionError:  # plan.json was written all the same
         _drop_old_images(out_dir, images)
         raise

@@ -152,12 +152,13 @@ def export_on_board_start(plan_dir: str | Path, go_wall_time_s: float | None, *,
     return missions
 
 
-def mission_writers(doc: PlanDocument, options: MissionOptions,
-                    formats: list[str]) -> tuple[list[Mission], dict[str, Writer], Manifest]:
-    """Build the missions and the writers of their files (nothing written yet)."""
+def mission_writers(doc: PlanDocument, options: MissionOptions, formats: list[str],
+                    terrain=None) -> tuple[list[Mission], dict[str, Writer], Manifest]:
+    """Build the missions and the writers of their files (nothing written yet); ``terrain``: the
+    plan's own, for the geofences (else rebuilt)."""
     missions = build_missions(doc, options)
     if options.geofence:
-        missions = with_fences(doc, missions)
+        missions = with_fences(doc, missions, terrain)
     writers: dict[str, Writer] = {}
 
     def text_writer(text: str) -> Writer:
@@ -173,11 +174,11 @@ def mission_writers(doc: PlanDocument, options: MissionOptions,
     return missions, writers, manifest(missions, options, formats)
 
 
-def with_fences(doc: PlanDocument, missions: list[Mission]) -> list[Mission]:
+def with_fences(doc: PlanDocument, missions: list[Mission], terrain=None) -> list[Mission]:
     """Each mission with its UAV's geofence (the grown obstacles at its altitude, :mod:`.fence`);
     without one, with a warning, if the terrain cannot be rebuilt."""
     try:
-        polygons = fence_polygons(doc)
+        polygons = fence_polygons(doc, terrain=terrain)
     except UavMissionError as exc:
         log.warning("no geofence: the terrain could not be rebuilt (%s)", exc)
         return missions
@@ -230,19 +231,20 @@ def export_plan_dir(plan_dir: str | Path, out_dir: str | Path | None = None, *,
 
 
 def write_plan_dir(doc: PlanDocument, out_dir: str | Path, files: dict[str, Writer], *,
-                   missions: bool = True) -> list[Path]:
+                   missions: bool = True, terrain=None) -> list[Path]:
     """Write a new plan: ``plan.json``, the planner's ``files`` (name →
     writer) and, with ``missions``, the missions of the scenario's
     ``[mission]`` section, in one atomic write into ``out_dir``.  If the
     missions cannot be built (a speed outside the vehicle's limits) the rest
-    is written and :class:`~uavmission.errors.MissionError` raised."""
+    is written and :class:`~uavmission.errors.MissionError` raised.  ``terrain``: the plan's
+    own, for the geofences (else rebuilt from the plan's scenario)."""
     out_dir = Path(out_dir)
     writers = dict(files)
     mission_error = None
     man = None
     if missions:
         try:
-            _, mission_files, man = mission_writers(doc, options_from(doc), formats_from(doc))
+            _, mission_files, man = mission_writers(doc, options_from(doc), formats_from(doc), terrain)
             writers.update(mission_files)
         except MissionError as exc:
             mission_error = exc

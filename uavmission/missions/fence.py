@@ -31,6 +31,7 @@ from .items import FRAME_GLOBAL, MissionItem, deg_to_e7, e7_to_deg
 
 if TYPE_CHECKING:
     from ..plandir import PlanDocument
+    from ..terrain import Terrain
 
 log = logging.getLogger(__name__)
 
@@ -120,14 +121,17 @@ def _rings_clear_of(loops, path: np.ndarray, tol: float) -> list[np.ndarray]:
     return rings
 
 
-def fence_polygons(doc: "PlanDocument", scenario_file: str | Path | None = None) -> list[list[FencePolygon]]:
-    """Per UAV (in the plan's order) the exclusion polygons of its grown obstacles."""
-    from ..scenario import LoadedScenario, resolve
-    from ..terrain import build_terrain
+def fence_polygons(doc: "PlanDocument", scenario_file: str | Path | None = None,
+                   terrain: "Terrain | None" = None) -> list[list[FencePolygon]]:
+    """Per UAV (in the plan's order) the exclusion polygons of its grown obstacles; ``terrain``:
+    the plan's own, when the caller has it (else rebuilt from the plan's scenario)."""
+    if terrain is None:
+        from ..scenario import LoadedScenario, resolve
+        from ..terrain import build_terrain
 
-    path = Path(scenario_file) if scenario_file else (Path(doc.scenario.file) if doc.scenario.file else None)
-    sc = resolve(LoadedScenario(doc.scenario.resolved, path, "plan.json scenario.resolved"))
-    terrain = build_terrain(sc)
+        path = Path(scenario_file) if scenario_file else (Path(doc.scenario.file) if doc.scenario.file else None)
+        sc = resolve(LoadedScenario(doc.scenario.resolved, path, "plan.json scenario.resolved"))
+        terrain = build_terrain(sc)
     flight = doc.scenario.resolved.flight
     frame = doc.frame.enu()
     out = []

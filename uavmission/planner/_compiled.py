@@ -1,8 +1,8 @@
 """The compiled entry points the planner calls, loaded once per process.
 
-The four entry points of :mod:`._kernels` that the planner calls from Python
+The entry points of :mod:`._kernels` that the planner calls from Python
 (``population_terms``, ``retime_population``, ``population_spread``,
-``decode_one``) are built ahead of time with ``numba.pycc`` into one plain
+``decode_one``, ``segments_free``) are built ahead of time with ``numba.pycc`` into one plain
 extension module: loading it takes about a millisecond and needs neither numba
 nor LLVM, where numba's own cache first initialises numba's compiler
 (0.2-0.3 s per process) and then loads each dispatcher.  The module is built
@@ -42,6 +42,7 @@ SIGNATURES = {
     "retime_population": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,{_A1},{_A1},i8,f8,f8,{_A2})",
     "population_spread": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,f8,f8,{_A1})",
     "decode_one": f"void({_A1},{_A2},{_A1},{_A1},{_A1},i8,{_A3},{_A2})",
+    "segments_free": f"void(u1[:,::1],f8,f8,f8,{_A2},{_A2},{_A1},u1[::1])",
 }
 BUILD_FORMAT = 1  # bump when the build recipe changes
 _HERE = Path(__file__).resolve().parent
@@ -98,6 +99,7 @@ def _from_jit() -> SimpleNamespace:
     jit.retime_population(X, two, one, one, one, 1, one, one, 1, f8(0), f8(0), np.empty((0, 3)))
     jit.population_spread(X, two, one, one, one, 1, f8(0), f8(0), np.empty(0))
     jit.decode_one(np.empty(0), two, one, np.empty(0), np.empty(0), 1, np.empty((0, 3, 2)), np.empty((0, 3)))
+    jit.segments_free(np.zeros((1, 1), np.uint8), f8(0), f8(0), f8(1), two, two, np.empty(0), np.empty(0, np.uint8))
     return SimpleNamespace(kind="jit", **{name: getattr(jit, name) for name in SIGNATURES})
 
 

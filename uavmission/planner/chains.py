@@ -21,6 +21,7 @@ import math
 import numpy as np
 from scipy.sparse import csgraph
 
+from . import _compiled
 from .seeding import _coarse, _grid_graph
 
 __all__ = ["GeodesicField", "search_chain"]
@@ -70,14 +71,17 @@ def _free(mask: np.ndarray, terrain, a: np.ndarray, b: np.ndarray, spacing: floa
     """Segments ``a``–``b`` ``(m, 2)`` with no blocked sample (``spacing`` apart): ``(m,)`` bool."""
     L = np.hypot(*(b - a).T)
     n_s = int(max(2, math.ceil(float(L.max(initial=0.0)) / spacing) + 1))
-    u = np.linspace(0.0, 1.0, n_s)
-    pts = a[:, None, :] + u[None, :, None] * (b - a)[:, None, :]
-    ny, nx = mask.shape
-    c = np.floor((pts[..., 0] - terrain.east0_m) / terrain.cell_m).astype(np.int64)
-    r = np.floor((pts[..., 1] - terrain.north0_m) / terrain.cell_m).astype(np.int64)
-    inside = (c >= 0) & (r >= 0) & (c < nx) & (r < ny)
-    hit = ~inside | (mask[np.clip(r, 0, ny - 1), np.clip(c, 0, nx - 1)] != 0)
-    return ~hit.any(axis=1)
+    out = np.empty(len(a), dtype=np.uint8)
+    _compiled.kernels().segments_free(as_u8(mask), terrain.east0_m, terrain.north0_m, terrain.cell_m,
+                                      np.ascontiguousarray(a, dtype=np.float64),
+                                      np.ascontiguousarray(b, dtype=np.float64), np.linspace(0.0, 1.0, n_s), out)
+    return out.astype(bool)
+
+
+def as_u8(mask: np.ndarray) -> np.ndarray:
+    """A 2-D mask as the C-contiguous uint8 array the kernels take (a bool mask is viewed, not copied)."""
+    m = np.ascontiguousarray(mask)
+    return m.view(np.uint8) if m.dtype == np.bool_ else m.astype(np.uint8, copy=False)
 
 
 def search_chain(field: GeodesicField, mask: np.ndarray, start: np.ndarray, gate: np.ndarray, k: int,

@@ -16,6 +16,7 @@ distance between two of them could dip below it).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +75,14 @@ class TerrainClearance:
         self._offsets = np.stack([dr[keep], dc[keep]], axis=1)
 
     def search_mask(self, slack_m: float) -> np.ndarray:
+        key = round(float(slack_m), 9)
+        memo = self.__dict__.setdefault("_masks", {})
+        if key not in memo:
+            memo[key] = self._search_mask(slack_m)
+            memo[key].setflags(write=False)
+        return memo[key]
+
+    def _search_mask(self, slack_m: float) -> np.ndarray:
         """``(ny, nx)`` bool, the planner's grid: cells whose centre is closer than ``margin_m +
         slack_m`` to a solid sub-cell's square (a lower bound from the sub-cells' centres), or
         that are :attr:`.Terrain.blocked`."""
@@ -182,15 +191,22 @@ def problem_clearances(problem) -> list[TerrainClearance]:
     return cache
 
 
+#: Terrain → {(alt_m, vertical clearance, margin): TerrainClearance}: the planner builds a problem
+#: several times over one terrain (a check, each count of free waypoints); the distance
+#: transforms are made once.
+_BY_TERRAIN: "weakref.WeakKeyDictionary[Terrain, dict]" = weakref.WeakKeyDictionary()
+
+
 def altitude_clearances(terrain: Terrain, scenario) -> list[TerrainClearance]:
     """One :class:`TerrainClearance` per UAV of a resolved scenario, shared by altitude."""
     fl = scenario.doc.flight
-    by_alt: dict[float, TerrainClearance] = {}
+    by_alt = _BY_TERRAIN.setdefault(terrain, {})
     out = []
     for alt in scenario.alt_m:
-        if float(alt) not in by_alt:
-            by_alt[float(alt)] = TerrainClearance(terrain, float(alt), fl.vertical_clearance_m, fl.margin_m)
-        out.append(by_alt[float(alt)])
+        key = (float(alt), float(fl.vertical_clearance_m), float(fl.margin_m))
+        if key not in by_alt:
+            by_alt[key] = TerrainClearance(terrain, *key)
+        out.append(by_alt[key])
     return out
 
 

@@ -4,7 +4,7 @@ Steps (each in its own module):
 
 1. **Terminal geometry** (:mod:`.terminal`): the open approach sectors at
    the gate radius, the N approach slots and the UAVs' assignment to them
-   (:func:`scipy.optimize.linear_sum_assignment` on route lengths).
+   (:func:`.assignment.min_cost_assignment`, the optimum of scipy's ``linear_sum_assignment``, on route lengths).
 2. **Routes** (:mod:`.routes`): each UAV's shortest obstacle-free route to
    its gate, pulled tight and fitted to the segment limits with the
    scenario's K free waypoints (or the number it needs).
@@ -30,8 +30,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
+from .assignment import min_cost_assignment
 from .cost import CoordinationProblem, paths_from_waypoints
 from ..scenario import ACCEPTANCE_RADIUS_M
 from .routes import RoutePlanner
@@ -145,13 +145,13 @@ def _assign(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet],
             near = np.abs((s.az_rad - az + math.pi) % (2 * math.pi) - math.pi) < BAN_RAD
             C = np.where(np.arange(C.shape[0])[:, None] == j, np.where(near[None], np.inf, C), C)
         big = np.where(np.isfinite(C), C, 1e12)
-        rows, cols = linear_sum_assignment(big)
+        rows, cols = min_cost_assignment(big)
         plain.append((float(big[rows, cols].sum()), s, cols))
         g_slow, g_fast = _ground_speeds(problem, np.repeat(s.az_rad[None], problem.n_uav, 0))
         t_need = float(np.max(np.where(np.isfinite(C[rows, cols]), C[rows, cols] / g_fast[rows, cols], 0.0)))
         short = np.maximum(t_need * g_slow - C, 0.0)
         big2 = np.where(np.isfinite(C), C + 3.0 * short, 1e12)
-        rows2, cols2 = linear_sum_assignment(big2)
+        rows2, cols2 = min_cost_assignment(big2)
         timed.append((float(big2[rows2, cols2].sum()), float(big[rows2, cols2].sum()), s, cols2))
     plain.sort(key=lambda r: r[0])
     timed.sort(key=lambda r: r[0])

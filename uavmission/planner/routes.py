@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csgraph
 
-from .chains import GeodesicField, search_chain
+from . import _compiled
+from .chains import GeodesicField, as_u8, search_chain
 from .clearance import problem_clearances
 from .cost import CoordinationProblem
 from .seeding import ROUTE_GRID_CELLS, _chain, _coarse, _grid_graph, _resample, _split_longest
@@ -45,13 +46,11 @@ def segment_free(mask: np.ndarray, problem: CoordinationProblem, a: np.ndarray, 
     passes f2 however its samples fall, and grazes no cell corner f2 would miss."""
     t = problem.terrain
     m = max(1, int(math.ceil(math.hypot(*(b - a)) / (0.5 * problem.sample_spacing_m))))
-    pts = a + (np.arange(m + 1)[:, None] / m) * (b - a)
-    ny, nx = mask.shape
-    c = np.floor((pts[:, 0] - t.east0_m) / t.cell_m).astype(np.int64)
-    r = np.floor((pts[:, 1] - t.north0_m) / t.cell_m).astype(np.int64)
-    if np.any((c < 0) | (r < 0) | (c >= nx) | (r >= ny)):
-        return False
-    return not np.any(mask[r, c])
+    out = np.empty(1, dtype=np.uint8)
+    _compiled.kernels().segments_free(as_u8(mask), t.east0_m, t.north0_m, t.cell_m,
+                                      np.asarray(a, dtype=np.float64).reshape(1, 2),
+                                      np.asarray(b, dtype=np.float64).reshape(1, 2), np.arange(m + 1) / m, out)
+    return bool(out[0])
 
 
 def _angle_wrap(a):

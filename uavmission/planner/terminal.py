@@ -13,7 +13,7 @@ The open sectors are the azimuths whose radial, from the target out past the
 gate, is free for the UAV (its grown-obstacle mask).  Slot sets are N
 azimuths in the open sectors with every cyclic gap at least the minimum
 (uniform where a rotation of the uniform set fits, else packed); the UAVs
-are assigned to slots by :func:`scipy.optimize.linear_sum_assignment` on
+are assigned to slots by :func:`.assignment.min_cost_assignment` (the optimum of scipy's ``linear_sum_assignment``) on
 their obstacle-free route lengths to the gates.
 """
 
