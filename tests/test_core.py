@@ -141,7 +141,9 @@ def test_batch_equals_one_by_one():
 
 
 def test_f2_counts_samples_inside_obstacles():
-    P = problem1()
+    # The paper's grid (obstacles grown by the margin alone): some random paths miss every island.
+    sc = resolve(load_scenario(MISSIONS / "paper-case1.toml").with_settings(de={"algorithm": "paper"}))
+    P = CoordinationProblem(sc, build_terrain(sc))
     X = random_population(P, 200, seed=11)
     T = P.terms(X)
     hits = T[:, 1] > 0

@@ -270,7 +270,8 @@ def test_waypoint_moved_onto_an_island_fails_terrain(case1):
     assert not ter.passed
     assert ter.value == 0.0  # inside land at or above alt_m - vertical clearance
     terrain = report.terrain
-    assert terrain.elevation_at(ter.where.east_m, ter.where.north_m) >= 60.0 - 50.0
+    # In a cell whose highest terrain reaches the floor (the point itself may be on its shore).
+    assert terrain.peak_at(ter.where.east_m, ter.where.north_m) >= 60.0 - 50.0
     assert ter.where.leg in (1, 2)  # on the way to or from the moved waypoint 2
     for other in ("uav2", "uav3"):
         assert report.uav(other).check("terrain").passed

@@ -20,7 +20,7 @@ from .common import EXIT_RUNTIME, handle_errors, output_options, setup_logging
 @click.option("--population", type=click.IntRange(min=4), help="DE population size [default: the scenario's].")
 @click.option("--images/--no-images", default=True, show_default=True,
               help="Draw map.png and convergence.png (about 0.3 s of the command).")
-@output_options(json_help="Print a JSON summary on stdout instead of the table.", quiet_help="No progress bar, only errors.")
+@output_options(json_help="Print a JSON summary on stdout instead of the table.", quiet_help="No progress bar and no warnings; the summary and errors still print.")
 @handle_errors
 def plan_cmd(scenario, output, seed, generations, population, images, as_json, verbose, quiet):
     """Plan coordinated paths for SCENARIO (a .toml file; default: the
@@ -60,17 +60,28 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
     terrain = build_terrain(sc)
     check_points(sc, terrain, CoordinationProblem(sc, terrain))  # bad points fail before the bar
     out_dir = output if output is not None else Path("out") / sc.name
+    from ..planner import _compiled
+
+    if _compiled.needs_build() and not quiet:  # once per install: not a generation's time in the bar
+        click.echo("uavmission: compiling the planner's kernels (once per installation, about 20 s) ...", err=True)
+    _compiled.ensure_loaded()
     n_gen = sc.doc.de.generations
     bar = tqdm(total=n_gen, desc=sc.name, unit="gen", file=sys.stderr, disable=quiet or not n_gen,
                leave=False, dynamic_ncols=True)
 
     def progress(gen):
+        if bar.n >= bar.total:  # a restart of the DE: the bar grows by an attempt
+            bar.total += n_gen
+            bar.set_description(f"{sc.name} (attempt {bar.n // n_gen + 1})", refresh=False)
         bar.update(1)
         bar.set_postfix_str(f"best {gen.best:.4g}" + (" feasible" if gen.any_feasible else ""), refresh=False)
 
     try:
         result = plan(sc, terrain=terrain, callback=progress)
     finally:
+        if bar.n < bar.total and not bar.disable:  # the refinement stopped early: a full bar at its end
+            bar.total = bar.n
+            bar.refresh()
         bar.close()
     mission_error = None
     try:
@@ -81,7 +92,7 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
     if as_json:
         s["output"] = str(out_dir)
         click.echo(json.dumps(s, indent=2))
-    elif not quiet:
+    else:  # -q hides the bar and the warnings, not the result
         click.echo(_table(s, out_dir, missions=mission_error is None, images=images))
     if s["problems"]:
         # Never a success for a broken plan: name the UAV and the constraint of each failure; the
@@ -106,8 +117,8 @@ def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -
         f"{'COORDINATED' if s['coordinated'] else 'FEASIBLE, NOT COORDINATED' if s['feasible'] else 'NOT FEASIBLE'}",
         f"cost {s['cost']:.4f}   f1 {t['f1']:.4f}  f2 {t['f2']:g}  f3 {t['f3']:.4f}  f4 {t['f4']:g}  f5 {t['f5']:.5f}",
         _source_line(s),
-        f"first feasible generation {s['generations_to_feasible']}   {s['evaluations']} evaluations in "
-        f"{s['optimizer_s']:.2f} s",
+        f"first feasible generation {s['generations_to_feasible']}   {s['attempts']} attempt(s), "
+        f"{s['generations_total']} generations, {s['evaluations_total']} evaluations in {s['optimizer_s']:.2f} s",
         f"arrival spread {s['arrival_spread_pct']:.3f} % (optimiser {s['arrival_spread_optimizer_pct']:.3f} %)   "
         f"min separation {s['min_separation_m']} m (d_safe {s['d_safe_m']:g} m, outside {s['terminal_radius_m']:.0f} m of the target)",
         "",

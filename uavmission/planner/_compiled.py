@@ -44,7 +44,15 @@ SIGNATURES = {
     "decode_one": f"void({_A1},{_A2},{_A1},{_A1},{_A1},i8,{_A3},{_A2})",
     "segments_free": f"void(u1[:,::1],f8,f8,f8,{_A2},{_A2},{_A1},u1[::1])",
 }
-BUILD_FORMAT = 1  # bump when the build recipe changes
+BUILD_FORMAT = 2  # bump when the build recipe changes
+#: Entry points defined outside :mod:`._kernels`, by module (beside it in this package).
+_OTHER_MODULES = {"segments_free": "_grid_kernels"}
+_SOURCES = ("_kernels.py", "_grid_kernels.py")
+
+
+def _source_module(entry: str):
+    """The module defining the JIT entry point ``entry``."""
+    return importlib.import_module(f"{__package__}.{_OTHER_MODULES.get(entry, '_kernels')}")
 _HERE = Path(__file__).resolve().parent
 
 _kernels: SimpleNamespace | None = None
@@ -76,6 +84,16 @@ def ensure_loaded() -> float:
     return spent
 
 
+def needs_build() -> bool:
+    """Whether loading the kernels would first build them (about 20 s): none is loaded, the JIT is
+    not forced, and no built module (nor a record of a failed build) is in the cache."""
+    if _kernels is not None or os.environ.get("UAVMISSION_KERNELS", "aot").strip().lower() == "jit":
+        return False
+    name = module_name()
+    file = name + importlib.machinery.EXTENSION_SUFFIXES[0]
+    return not any((d / file).is_file() or (d / (name + ".failed")).exists() for d in _cache_dirs())
+
+
 def load_seconds() -> float:
     """Seconds this process has spent loading the kernels (building included)."""
     return _load_s
@@ -99,8 +117,9 @@ def _from_jit() -> SimpleNamespace:
     jit.retime_population(X, two, one, one, one, 1, one, one, 1, f8(0), f8(0), np.empty((0, 3)))
     jit.population_spread(X, two, one, one, one, 1, f8(0), f8(0), np.empty(0))
     jit.decode_one(np.empty(0), two, one, np.empty(0), np.empty(0), 1, np.empty((0, 3, 2)), np.empty((0, 3)))
-    jit.segments_free(np.zeros((1, 1), np.uint8), f8(0), f8(0), f8(1), two, two, np.empty(0), np.empty(0, np.uint8))
-    return SimpleNamespace(kind="jit", **{name: getattr(jit, name) for name in SIGNATURES})
+    _source_module("segments_free").segments_free(np.zeros((1, 1), np.uint8), f8(0), f8(0), f8(1), two, two,
+                                                  np.empty(0), np.empty(0, np.uint8))
+    return SimpleNamespace(kind="jit", **{name: getattr(_source_module(name), name) for name in SIGNATURES})
 
 
 def module_name() -> str:
@@ -108,7 +127,8 @@ def module_name() -> str:
     import numpy as np
 
     h = hashlib.sha256()
-    h.update((_HERE / "_kernels.py").read_bytes())
+    for src in _SOURCES:
+        h.update((_HERE / src).read_bytes())
     numba_spec = importlib.util.find_spec("numba")
     numba_init = Path(numba_spec.origin) if numba_spec is not None and numba_spec.origin else None
     stamp = "" if numba_init is None else f"{numba_init}:{numba_init.stat().st_mtime_ns}:{numba_init.stat().st_size}"
@@ -183,7 +203,7 @@ def build(name: str, directory: Path) -> Path:
         cc = CC(name, source_module=jit)
         cc.target_cpu = ""  # the generic CPU of the platform: the file may be shared between machines
         for entry, signature in SIGNATURES.items():
-            cc.export(entry, signature)(getattr(jit, entry).py_func)
+            cc.export(entry, signature)(getattr(_source_module(entry), entry).py_func)
         with tempfile.TemporaryDirectory(dir=directory, prefix=f".{name}-") as tmp:
             cc.output_dir = tmp
             cc.compile()

@@ -66,7 +66,8 @@ class TerrainClearance:
         # Sub-cells farther than this from every solid centre are clear by the requirement wherever
         # a point lies in them (a sub-cell diagonal covers both squares' half diagonals).
         self._near = self.centre_dist <= self.required_m + math.sqrt(2.0) * f
-        w = int(math.ceil(self.required_m / f)) + 1
+        # At most the grid itself (a margin of many grids on a tiny map needs no more).
+        w = int(min(math.ceil(self.required_m / f) + 1, max(self.solid.shape)))
         d = np.arange(-w, w + 1)
         dr, dc = np.meshgrid(d, d, indexing="ij")
         # Offsets whose square can come within the requirement of a point in the centre sub-cell.
@@ -139,8 +140,8 @@ class TerrainClearance:
         best = max(min(px - w, e - px, py - s, n - py), 0.0)
         f = self.f
         r0, c0 = (int(v[0]) for v in self._cell_index(np.array([[px, py]])))
-        k = int(math.ceil(reach_m / f)) + 1
         ny, nx = self.solid.shape
+        k = int(min(math.ceil(reach_m / f) + 1, max(ny, nx)))
         ra, rb, ca, cb = max(r0 - k, 0), min(r0 + k + 1, ny), max(c0 - k, 0), min(c0 + k + 1, nx)
         rr, cc = np.nonzero(self.solid[ra:rb, ca:cb])
         if rr.size:
@@ -232,7 +233,7 @@ def carve_points(problem, masks: np.ndarray) -> None:
             rho = (problem.growth_m + 2.0 * c if math.isinf(d) else d) - cl[j].margin_m
             if rho <= 0:
                 continue
-            k = int(math.ceil(rho / c)) + 1
+            k = int(min(math.ceil(rho / c) + 1, max(ny, nx)))
             ra, rb, ca, cb = max(r0 - k, 0), min(r0 + k + 1, ny), max(c0 - k, 0), min(c0 + k + 1, nx)
             rr, cc = np.mgrid[ra:rb, ca:cb]
             x0 = t.east0_m + cc * c

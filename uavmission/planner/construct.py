@@ -77,6 +77,9 @@ class Construction:
     min_separation_route_m: float | None = None
     min_separation_final_m: float | None = None
     arrival_s: float | None = None
+    #: The pairs apart by d_safe but not by the planned margin too (a plan kept only when no
+    #: assignment gives every pair the margin), as the causes' sentences; empty: the full margin.
+    short_of_margin: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -235,6 +238,7 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
         return Construction(None, [proven])
     gap = min_gap_rad(problem.d_safe_m, problem.approach_radius_m) if n > 1 else 0.0
     causes: list[Cause] = []
+    reduced: Construction | None = None  # the best plan apart by d_safe but short of the margin
     # CPU time, so a busy machine does not cut the search short.
     deadline = time.process_time() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
     # The gates clear of the vehicle's early turn first; without that room, as close as the grid allows.
@@ -275,9 +279,17 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
             tried.add((tuple(np.round(np.degrees(az))), ))
             result = _build(problem, rp, az, margin_m)
             if isinstance(result, Construction):
-                return result
+                if not result.short_of_margin:
+                    return result
+                if reduced is None or result.min_separation_route_m > reduced.min_separation_route_m:
+                    reduced = result
+                continue
             causes.extend(result)
             banned.extend((j, float(az[j])) for c in result if isinstance(c, _FitCause) for j in c.uavs)
+    if reduced is not None:
+        log.warning("%s: the constructed plan keeps d_safe but not all of separation_margin_m = %g m: %s",
+                    problem.scenario.name, margin_m, "; ".join(reduced.short_of_margin[:3]))
+        return reduced
     return Construction(None, _dedupe([_with_needed_k(problem, c) for c in causes]))
 
 
@@ -347,7 +359,7 @@ def _fit_one(problem: CoordinationProblem, rp: RoutePlanner, j: int, az: float):
     far = float(np.hypot(*(problem.starts[j] - problem.target)))
     radii = [R0] + [R0 + f * (far - R0) for f in (0.25, 0.45, 0.65)] if far > R0 + rp.seg_lo else [R0]
     first = None
-    mask = problem.masks[j]
+    mask = problem.route_masks[j]
     for R in radii:
         gate = problem.target + R * u
         if R > R0 and not ray_free(mask, problem, np.array([az]), 0.0, R + 0.5 * rp.seg_lo)[0]:
@@ -495,12 +507,20 @@ def _build(problem: CoordinationProblem, rp: RoutePlanner, az: np.ndarray, margi
     T0 = common_arrival_s(problem, wp, *win)
     v, paths, conf, tracks = _resolve(problem, wp, T0, margin_m)
     names = _names(problem)
+
+    def sentence(c) -> str:
+        return (f"{names[c.a]} and {names[c.b]} come within {c.distance_m:.0f} m (required {c.required_m:.0f} m: "
+                f"d_safe plus separation_margin_m) at t = {c.t_s:.0f} s near E{c.where_m[0]:.0f} "
+                f"N{c.where_m[1]:.0f} m on their routes")
+
+    short: tuple[str, ...] = ()
     if conf:
-        c = conf[0]
-        return [Cause("separation", f"separation: {names[c.a]} and {names[c.b]} come within {c.distance_m:.0f} m "
-                      f"(required {c.required_m:.0f} m: d_safe plus separation_margin_m) at t = {c.t_s:.0f} s "
-                      f"near E{c.where_m[0]:.0f} N{c.where_m[1]:.0f} m on their routes ({len(conf)} pair(s))",
-                      (c.a, c.b))]
+        hard = pair_conflicts(tracks, 0.0)
+        if hard:
+            c = conf[0]
+            return [Cause("separation", f"separation: {sentence(c)} ({len(conf)} pair(s))", (c.a, c.b))]
+        # Every pair keeps d_safe; some not the margin beyond it: kept if nothing better is built.
+        short = tuple(sentence(c) for c in conf)
     x = _encode(problem, wp, v)
     terms = problem.terms(x[None])[0]
     if terms[1] != 0 or terms[3] != 0:
@@ -509,4 +529,4 @@ def _build(problem: CoordinationProblem, rp: RoutePlanner, az: np.ndarray, margi
                                     f"f4 = {terms[3]:g})")]
     route_sep, final_sep = min_separation_m(tracks)
     return Construction(x, [], rp.gate_radius_m, np.degrees(az) % 360.0, route_sep, final_sep,
-                        float(paths.arrival_s.max()))
+                        float(paths.arrival_s.max()), short)

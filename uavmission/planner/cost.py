@@ -86,8 +86,10 @@ def paths_from_waypoints(waypoints_m: np.ndarray, speeds_m_s: np.ndarray,
     return Paths(wp, v, t, L, T, wind)
 
 
-#: Obstacle growth beyond margin_m, in cells, of every planner but the paper's (see CoordinationProblem).
+#: Obstacle growth beyond margin_m, in cells, of the constructive planner's routes (see CoordinationProblem).
 GRID_SLACK_CELLS = 0.5 * math.sqrt(2.0) + 0.125
+#: The same of the cost's f2 (the DE's grid; legs are judged exactly after it).
+COST_SLACK_CELLS = 0.125
 
 
 class CoordinationProblem:
@@ -116,11 +118,13 @@ class CoordinationProblem:
         self.n_var = self.n_uav * self.n_free * 3
         masks = []
         cache: dict = {}
-        # Every planner but the paper's: the grid closes a cell whose centre is within margin_m plus
-        # half a cell's diagonal (a path point is that far from its cell's centre) and an eighth of
-        # a cell (a leg sampled a quarter cell apart strays that far from its samples) of the terrain,
-        # judged on sub-cells by the highest terrain within each (clearance.py, which also checks
-        # the legs exactly).  The map's edge likewise: a cell closer to it than margin_m.
+        # Every planner but the paper's: the routes' grid closes a cell whose centre is within
+        # margin_m plus half a cell's diagonal (a path point is that far from its cell's centre) and
+        # an eighth of a cell (a leg sampled a quarter cell apart strays that far from its samples)
+        # of the terrain, judged on sub-cells by the highest terrain within each (clearance.py), so
+        # a route free on it keeps margin_m.  The cost's f2 closes only the cells whose centre is
+        # within margin_m and an eighth of a cell: narrower water stays open to the DE, and every
+        # plan's legs are then checked exactly (clearance.py).  The map's edge: cells closer than margin_m.
         # The paper's DE keeps the paper's model: heights at the mesh points, obstacles grown by the
         # vehicle's margin alone, and the map's edge not grown (off the map stays an obstacle).
         paper = doc.de.algorithm == "paper"
@@ -138,14 +142,20 @@ class CoordinationProblem:
         else:
             from .clearance import altitude_clearances
 
-            self.growth_m = doc.flight.margin_m + GRID_SLACK_CELLS * terrain.cell_m
+            self.growth_m = doc.flight.margin_m + COST_SLACK_CELLS * terrain.cell_m
             self._clearances = altitude_clearances(terrain, scenario)
+            route_masks = []
             for cl in self._clearances:
                 if id(cl) not in cache:
-                    cache[id(cl)] = cl.search_mask(GRID_SLACK_CELLS * terrain.cell_m).astype(np.uint8)
-                masks.append(cache[id(cl)])
+                    cache[id(cl)] = (cl.search_mask(COST_SLACK_CELLS * terrain.cell_m).astype(np.uint8),
+                                     cl.search_mask(GRID_SLACK_CELLS * terrain.cell_m).astype(np.uint8))
+                masks.append(cache[id(cl)][0])
+                route_masks.append(cache[id(cl)][1])
             border = (edge * terrain.cell_m < doc.flight.margin_m + terrain.cell_m / 8.0).astype(np.uint8)
         self.masks = np.ascontiguousarray(np.stack([m | border for m in masks]))
+        #: ``(n_uav, ny, nx)`` uint8: the constructive planner's grid (every route on it keeps margin_m).
+        self.route_masks = (self.masks if paper
+                            else np.ascontiguousarray(np.stack([m | border for m in route_masks])))
         lo = np.empty((self.n_uav, self.n_free, 3))
         hi = np.empty_like(lo)
         for j, u in enumerate(doc.uav):
@@ -184,6 +194,7 @@ class CoordinationProblem:
             from .clearance import carve_points
 
             carve_points(self, self.masks)
+            carve_points(self, self.route_masks)
 
     def terms(self, X: np.ndarray) -> np.ndarray:
         """Cost terms f1…f5 of a population: ``X (pop, n_var)`` → ``(pop, 5)``."""

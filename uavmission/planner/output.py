@@ -55,10 +55,15 @@ def summary(plan: Plan) -> dict[str, Any]:
         # As the missions fly it: each leg at its mean speed.
         "min_separation_missions_m": _f(mission_separation_m(plan.problem, plan.x), 2),
         "d_safe_m": plan.scenario.doc.coordination.d_safe_m,
-        "terminal_radius_m": _f(plan.scenario.terminal_radius_m, 2),
+        "terminal_radius_m": _f(plan.scenario.approach_radius_m, 2),
+        # The paper's zone d_safe / (2 sin(pi / N)) (or the scenario's): the plan keeps d_safe outside it.
+        "exempt_radius_m": _f(plan.scenario.terminal_radius_m, 2),
         "generations_to_feasible": ff,
         "generations": plan.result.nit,
         "evaluations": plan.result.nfev,
+        # Over every attempt (restarts of the DE included): what the run cost.
+        "generations_total": plan.generations_total or plan.result.nit,
+        "evaluations_total": plan.evaluations_total or plan.result.nfev,
         "optimizer_s": _f(plan.optimizer_s, 3),
         "kernel_load_s": _f(plan.kernel_load_s, 4),  # of optimizer_s: loading the compiled kernels
         "seed": plan.seed,
@@ -150,7 +155,9 @@ def plan_document(plan: Plan) -> PlanDocument:
         "target": {"east_m": _f(sc.target_m[0], 3), "north_m": _f(sc.target_m[1], 3),
                    "lat_deg": _f(tlat, 9), "lon_deg": _f(tlon, 9)},
         "d_safe_m": sc.doc.coordination.d_safe_m,
-        "terminal_radius_m": _f(sc.terminal_radius_m, 3),
+        # The zone validate and coordinate exempt from d_safe in flight: the ring the approach slots
+        # lie on (the plan keeps d_safe down to the paper's smaller zone, summary.terminal_radius_m).
+        "terminal_radius_m": _f(sc.approach_radius_m, 3),
         "dt_s": sc.doc.coordination.dt_s,
         "design_vector": [float(v) for v in plan.x],
         "summary": summary(plan),

@@ -111,13 +111,21 @@ def _map_limits(ax, plan: "Plan") -> None:
     ax.set_ylim(lo[1] - pad * (lo[1] < s), hi[1] + pad * (hi[1] > n))
 
 
+def _attempts(plan) -> str:
+    """"A attempt(s), G generations, E evaluations", over every attempt of the DE."""
+    n = int(getattr(plan, "attempts", 1) or 1)
+    gens = int(getattr(plan, "generations_total", 0) or plan.result.nit)
+    evals = int(getattr(plan, "evaluations_total", 0) or plan.result.nfev)
+    return f"{n} attempt{'s' if n != 1 else ''}, {gens} generations, {evals} evaluations"
+
+
 def _map_title(fig: Figure, plan: "Plan") -> None:
     status = "feasible" if plan.feasible else "INFEASIBLE"
     ref = getattr(plan, "refinement", None)
     refined = ", arrival times refined" if ref is not None and getattr(ref, "applied", False) else ""
     fig.suptitle(f"{plan.scenario.name}: {status}, arrival spread {plan.arrival_spread_pct:.2f} %, "
                  f"cost {plan.cost:.4g}\n"
-                 f"seed {plan.seed}, {plan.result.nit} generations, {plan.result.nfev} evaluations{refined}; "
+                 f"seed {plan.seed}, {_attempts(plan)}{refined}; "
                  f"approach azimuth = target \u2192 last free waypoint, deg CCW from east", fontsize=12)
 
 

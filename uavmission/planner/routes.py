@@ -74,7 +74,7 @@ class RoutePlanner:
         self._graph: dict[int, object] = {}
         self._dijkstra: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, int]] = {}
         self._fields: dict[tuple, GeodesicField] = {}
-        self.mask_id = [next(i for i in range(j + 1) if np.array_equal(problem.masks[i], problem.masks[j]))
+        self.mask_id = [next(i for i in range(j + 1) if np.array_equal(problem.route_masks[i], problem.route_masks[j]))
                         for j in range(problem.n_uav)]
         lo, hi = problem.scenario.doc.path.seg_length_m
         self.seg_lo, self.seg_hi = float(lo), float(hi)
@@ -85,7 +85,7 @@ class RoutePlanner:
     def routing_mask(self, j: int) -> np.ndarray:
         k = self.mask_id[j]
         if k not in self._routing:
-            self._routing[k] = (self.p.masks[j] != 0) | self.disc
+            self._routing[k] = (self.p.route_masks[j] != 0) | self.disc
         return self._routing[k]
 
     def sdf(self, j: int) -> np.ndarray:

@@ -88,6 +88,9 @@ class Plan:
     clearance: tuple[LegClearance, ...] = ()
     #: Pairs closer than d_safe between the cost's time steps (a plan the DE alone made).
     separation_gaps: tuple[Conflict, ...] = ()
+    #: Over every attempt: the DE's generations and cost evaluations (``result`` is the kept one's).
+    generations_total: int = 0
+    evaluations_total: int = 0
 
     @property
     def feasible(self) -> bool:
@@ -105,7 +108,9 @@ class Plan:
 
     @property
     def min_separation_m(self) -> float:
-        return min_separation_m(self.timeline, self.scenario.target_m, self.scenario.terminal_radius_m,
+        # Outside the zone plan.json records (what validate exempts); the planner itself kept d_safe
+        # down to the paper's zone, which may be smaller.
+        return min_separation_m(self.timeline, self.scenario.target_m, self.scenario.approach_radius_m,
                                 self.problem.dt_s, self.paths.t_s[:, -2])
 
     @property
@@ -171,6 +176,33 @@ def _exact_problems(problem: CoordinationProblem, x: np.ndarray) -> tuple[tuple[
     return (clearance, conflicts) if (clearance or conflicts) else ()
 
 
+def _verdict(sc: ResolvedScenario, problem: CoordinationProblem, result: DEResult, x: np.ndarray, source: str,
+             feasible: bool) -> tuple[tuple[LegClearance, ...], tuple[Conflict, ...]]:
+    """Warn of what breaks the plan ``x``; beyond the grid's verdict ``feasible``, the exact checks
+    of every planner but the paper's (which keeps the paper's grid model): the terrain itself,
+    and, on a plan the DE alone made (``source`` "de"), separation in continuous time.
+    ``(legs too close to the terrain, pairs too close between the time steps)``."""
+    if not feasible:
+        warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
+                      InfeasiblePlanWarning, stacklevel=3)
+        return (), ()
+    if sc.doc.de.algorithm == "paper":
+        return (), ()
+    if source == "de":
+        clearance, gaps = _exact_problems(problem, x) or ((), [])
+    else:
+        clearance, gaps = path_violations(problem, problem.decode(x).waypoints_m), []
+    names = [u.name for u in sc.doc.uav]
+    for c in clearance[:1]:
+        warnings.warn(f"{sc.name}: {names[c.uav]} leg {c.leg + 1} passes {c.distance_m:.0f} m from the "
+                      f"terrain (margin_m = {sc.doc.flight.margin_m:g} m)", InfeasiblePlanWarning, stacklevel=3)
+    for c in gaps[:1]:
+        warnings.warn(f"{sc.name}: {names[c.a]} and {names[c.b]} come within {c.distance_m:.0f} m < d_safe = "
+                      f"{problem.d_safe_m:g} m at t = {c.t_s:.1f} s, between the planner's time steps",
+                      InfeasiblePlanWarning, stacklevel=3)
+    return tuple(clearance), tuple(gaps)
+
+
 def attempt_seed(seed: int, attempt: int) -> int:
     """The DE seed of restart ``attempt`` (0: ``seed`` itself), derived from the
     one seed so the same seed still gives the same plan, bit for bit."""
@@ -234,6 +266,7 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     check_points(sc, terrain, problem)
     if construction is not None and construction.ok:
         result, x, source = refine_constructed(sc, problem, construction, seed, generations, population, callback)
+        totals = [result.nit, result.nfev]
         refinement = None
         k = 0
     else:
@@ -243,9 +276,11 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
                       or (construction.causes and "no common arrival exists" in construction.causes[0].message))
             attempts = 1 if proven else 1 + de.restarts
         best = None
+        totals = [0, 0]
         for k in range(attempts):
             result, x, refinement, rank = _solve_once(sc, problem, attempt_seed(seed, k), generations, population,
                                                       callback, GATE_FACTORS[k % len(GATE_FACTORS)])
+            totals = [totals[0] + result.nit, totals[1] + result.nfev]
             log.info("%s: attempt %d: %s (%d evaluations)%s", sc.name, k + 1, result.message, result.nfev,
                      "" if refinement is None else f"; time-on-target refinement: {refinement.message}")
             if best is None or rank < best[0]:
@@ -256,28 +291,8 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
         source = "de"
     optimizer_s = time.perf_counter() - t0
     feasible = bool(problem.feasible(problem.terms(x[None]))[0])
-    # The exact checks of every planner but the paper's (which keeps the paper's grid model): the
-    # terrain itself, and, on a plan the DE alone made, separation in continuous time.
-    clearance: tuple[LegClearance, ...] = ()
-    gaps: tuple[Conflict, ...] = ()
-    if not feasible:
-        warnings.warn(f"{sc.name}: {result.message}; the plan crosses an obstacle or breaks d_safe",
-                      InfeasiblePlanWarning, stacklevel=2)
-    elif de.algorithm != "paper":
-        if source == "de":
-            clearance, gaps = _exact_problems(problem, x) or ((), [])
-        else:
-            clearance = tuple(path_violations(problem, problem.decode(x).waypoints_m))
-        clearance, gaps = tuple(clearance), tuple(gaps)
-        names = [u.name for u in sc.doc.uav]
-        for c in clearance[:1]:
-            warnings.warn(f"{sc.name}: {names[c.uav]} leg {c.leg + 1} passes {c.distance_m:.0f} m from the "
-                          f"terrain (margin_m = {sc.doc.flight.margin_m:g} m)", InfeasiblePlanWarning, stacklevel=2)
-        for c in gaps[:1]:
-            warnings.warn(f"{sc.name}: {names[c.a]} and {names[c.b]} come within {c.distance_m:.0f} m < d_safe = "
-                          f"{problem.d_safe_m:g} m at t = {c.t_s:.1f} s, between the planner's time steps",
-                          InfeasiblePlanWarning, stacklevel=2)
-        feasible = not (clearance or gaps)
+    clearance, gaps = _verdict(sc, problem, result, x, source, feasible)
+    feasible = feasible and not (clearance or gaps)
     paths = problem.decode(x)
     timeline = simulate(paths, sc.doc.coordination.dt_s, tuple(u.name for u in sc.doc.uav))
     flown = mission_separation_m(problem, x)
@@ -288,4 +303,4 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
                 attempts=k + 1, construction=construction, source=source, kernel_load_s=kernel_load_s,
-                clearance=clearance, separation_gaps=gaps)
+                clearance=clearance, separation_gaps=gaps, generations_total=totals[0], evaluations_total=totals[1])

@@ -66,9 +66,9 @@ def open_azimuths(problem: CoordinationProblem, gate_radius_m: float, reach_m: f
     out = np.zeros((problem.n_uav, N_AZIMUTH), dtype=bool)
     done: dict[int, np.ndarray] = {}
     for j in range(problem.n_uav):
-        key = next(i for i in range(j + 1) if np.array_equal(problem.masks[i], problem.masks[j]))
+        key = next(i for i in range(j + 1) if np.array_equal(problem.route_masks[i], problem.route_masks[j]))
         if key not in done:
-            done[key] = ray_free(problem.masks[j], problem, az, 0.0, gate_radius_m + reach_m)
+            done[key] = ray_free(problem.route_masks[j], problem, az, 0.0, gate_radius_m + reach_m)
         out[j] = done[key]
     return out
 

@@ -346,10 +346,13 @@ def _terrain_check(plan: ValidationPlan, u: PlannedUav, fl: _Flown, terrain_fiel
     ok = bool(dist[i] > lim) if lim > 0 else bool(dist[i] > 0)
     off = not bool(ter.contains(te[i], tn[i]))
     elev = float(ter.elevation_at(te[i], tn[i])) if not off else math.nan
+    peak = float(ter.peak_at(te[i], tn[i])) if not off else math.nan
     solid = alt_q[i] - terrain_field.clearance_m
+    # A cell is judged by its highest terrain: say so where that is above the ground at the point.
+    ground = f"ground here {elev:.0f} m" + (f", up to {peak:.0f} m within this cell" if peak > elev + 0.5 else "")
     what = ("leaves the terrain" if off else
             f"passes {dist[i]:.0f} m from terrain at or above {solid:.0f} m "
-            f"(alt {alt_d[i]:.0f} m - clearance {terrain_field.clearance_m:.0f} m; ground here {elev:.0f} m)")
+            f"(alt {alt_d[i]:.0f} m - clearance {terrain_field.clearance_m:.0f} m; {ground})")
     return CheckResult("terrain", name, ok, float(dist[i]) if math.isfinite(dist[i]) else None, lim, "m",
                        f"> {_num(lim)} m", _where(plan, td[i], te[i], tn[i], leg=legi),
                        f"{name}: {what} at t = {td[i]:.1f} s (leg {legi})")
