@@ -116,7 +116,52 @@ class CoordinationProblem:
         self.n_uav = scenario.n_uav
         self.n_free = free_waypoints_of(doc)
         self.n_var = self.n_uav * self.n_free * 3
-        masks = []
+        self.masks, self.route_masks = self._grids(scenario, terrain)
+        lo = np.empty((self.n_uav, self.n_free, 3))
+        hi = np.empty_like(lo)
+        for j, u in enumerate(doc.uav):
+            lo[j, :, 0], hi[j, :, 0] = doc.path.seg_length_m
+            lo[j, :, 1], hi[j, :, 1] = doc.path.seg_angle_deg
+            lo[j, 0, 1], hi[j, 0, 1] = scenario.first_angle_deg[j]
+            lo[j, :, 2], hi[j, :, 2] = u.speed_min_m_s, u.speed_max_m_s
+        self.lower = lo.ravel()
+        self.upper = hi.ravel()
+        c = doc.cost
+        self.weights = np.array([c.w1, c.w2, c.w3, c.w4, c.w5], dtype=float)
+        self.starts = np.ascontiguousarray(scenario.starts_m, dtype=float)
+        self.target = np.ascontiguousarray(scenario.target_m, dtype=float)
+        self.v0 = np.array([u.speed_initial_m_s for u in doc.uav], dtype=float)
+        self.vf = np.array([u.speed_final_m_s for u in doc.uav], dtype=float)
+        self.vmin = np.array([u.speed_min_m_s for u in doc.uav], dtype=float)
+        self.vmax = np.array([u.speed_max_m_s for u in doc.uav], dtype=float)
+        # Half a cell: no cell can be stepped over between two samples.
+        self.sample_spacing_m = terrain.cell_m / 2.0
+        self.d_safe_m = doc.coordination.d_safe_m
+        self.terminal_radius_m = scenario.terminal_radius_m  # the exemption zone of f4
+        self.approach_radius_m = scenario.approach_radius_m  # where the constructive planner's slots lie
+        self.dt_s = doc.coordination.dt_s
+        self.arrival_tolerance_s = doc.coordination.arrival_tolerance_s
+        # Coordination is a requirement of the default algorithm: desynchronising is no way out of d_safe.
+        self.sync_weight = 0.0 if doc.de.algorithm == "paper" else SYNC_WEIGHT_PER_S
+        self.sample_penalty = c.obstacle_sample_penalty
+        self.path_penalty = c.obstacle_path_penalty
+        # The wind the plan is flown in: speeds are airspeeds, f4 and f5 (and the
+        # retime repair) fly the ground tracks in it.  None: calm air.
+        w = doc.wind
+        self.wind = None if w is None else as_wind(UniformWind.from_metar(w.speed_m_s, w.from_deg))
+        self.wind_e_m_s = 0.0 if self.wind is None else float(self.wind.east_m_s)
+        self.wind_n_m_s = 0.0 if self.wind is None else float(self.wind.north_m_s)
+        if doc.de.algorithm != "paper":  # a start or target the grid's slack closes, though it is clear, is opened
+            from .clearance import carve_points
+
+            carve_points(self, self.masks)
+            carve_points(self, self.route_masks)
+
+    def _grids(self, scenario: ResolvedScenario, terrain: Terrain) -> tuple[np.ndarray, np.ndarray]:
+        """``(masks, route_masks)``, each ``(n_uav, ny, nx)`` uint8: the cost's f2 grid and the
+        constructive planner's routes' grid (every route free on it keeps margin_m)."""
+        doc = scenario.doc
+        masks: list[np.ndarray] = []
         cache: dict = {}
         # Every planner but the paper's: the routes' grid closes a cell whose centre is within
         # margin_m plus half a cell's diagonal (a path point is that far from its cell's centre) and
@@ -152,49 +197,8 @@ class CoordinationProblem:
                 masks.append(cache[id(cl)][0])
                 route_masks.append(cache[id(cl)][1])
             border = (edge * terrain.cell_m < doc.flight.margin_m + terrain.cell_m / 8.0).astype(np.uint8)
-        self.masks = np.ascontiguousarray(np.stack([m | border for m in masks]))
-        #: ``(n_uav, ny, nx)`` uint8: the constructive planner's grid (every route on it keeps margin_m).
-        self.route_masks = (self.masks if paper
-                            else np.ascontiguousarray(np.stack([m | border for m in route_masks])))
-        lo = np.empty((self.n_uav, self.n_free, 3))
-        hi = np.empty_like(lo)
-        for j, u in enumerate(doc.uav):
-            lo[j, :, 0], hi[j, :, 0] = doc.path.seg_length_m
-            lo[j, :, 1], hi[j, :, 1] = doc.path.seg_angle_deg
-            lo[j, 0, 1], hi[j, 0, 1] = scenario.first_angle_deg[j]
-            lo[j, :, 2], hi[j, :, 2] = u.speed_min_m_s, u.speed_max_m_s
-        self.lower = lo.ravel()
-        self.upper = hi.ravel()
-        c = doc.cost
-        self.weights = np.array([c.w1, c.w2, c.w3, c.w4, c.w5], dtype=float)
-        self.starts = np.ascontiguousarray(scenario.starts_m, dtype=float)
-        self.target = np.ascontiguousarray(scenario.target_m, dtype=float)
-        self.v0 = np.array([u.speed_initial_m_s for u in doc.uav], dtype=float)
-        self.vf = np.array([u.speed_final_m_s for u in doc.uav], dtype=float)
-        self.vmin = np.array([u.speed_min_m_s for u in doc.uav], dtype=float)
-        self.vmax = np.array([u.speed_max_m_s for u in doc.uav], dtype=float)
-        # Half a cell: no cell can be stepped over between two samples.
-        self.sample_spacing_m = terrain.cell_m / 2.0
-        self.d_safe_m = doc.coordination.d_safe_m
-        self.terminal_radius_m = scenario.terminal_radius_m  # the exemption zone of f4
-        self.approach_radius_m = scenario.approach_radius_m  # where the constructive planner's slots lie
-        self.dt_s = doc.coordination.dt_s
-        self.arrival_tolerance_s = doc.coordination.arrival_tolerance_s
-        # Coordination is a requirement of the default algorithm: desynchronising is no way out of d_safe.
-        self.sync_weight = 0.0 if doc.de.algorithm == "paper" else SYNC_WEIGHT_PER_S
-        self.sample_penalty = c.obstacle_sample_penalty
-        self.path_penalty = c.obstacle_path_penalty
-        # The wind the plan is flown in: speeds are airspeeds, f4 and f5 (and the
-        # retime repair) fly the ground tracks in it.  None: calm air.
-        w = doc.wind
-        self.wind = None if w is None else as_wind(UniformWind.from_metar(w.speed_m_s, w.from_deg))
-        self.wind_e_m_s = 0.0 if self.wind is None else float(self.wind.east_m_s)
-        self.wind_n_m_s = 0.0 if self.wind is None else float(self.wind.north_m_s)
-        if not paper:  # a start or target the grid's slack closes, though it is clear, is opened
-            from .clearance import carve_points
-
-            carve_points(self, self.masks)
-            carve_points(self, self.route_masks)
+        cost_grid = np.ascontiguousarray(np.stack([m | border for m in masks]))
+        return cost_grid, (cost_grid if paper else np.ascontiguousarray(np.stack([m | border for m in route_masks])))
 
     def terms(self, X: np.ndarray) -> np.ndarray:
         """Cost terms f1…f5 of a population: ``X (pop, n_var)`` → ``(pop, 5)``."""
