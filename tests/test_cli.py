@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import assert_exit
 from conftest import MISSIONS
 from click.testing import CliRunner, Result
 
@@ -402,22 +403,32 @@ def test_same_seed_gives_the_same_plan(tmp_path, write_scenario):
     assert a == b
 
 
-def test_missions_outside_the_profile_limits_keep_the_plan_and_exit_2(tmp_path, write_scenario, case1_text):
+def test_speeds_outside_the_profile_are_refused_before_planning(tmp_path, write_scenario, case1_text):
     src = write_scenario("mc.toml", text=case1_text + '\n[mission]\nprofile = "px4-multicopter"\n')
     out = tmp_path / "out"
-    # An earlier run's missions are there; they would be stale after this one.
     r = invoke("plan", write_scenario("ok.toml"), "-o", out, "--generations", "20", "-q")
-    assert (out / "uav1.plan").is_file()
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
     r = invoke("plan", src, "-o", out, "--generations", "20", "-q")
-    assert r.exit_code == 2, r.output
-    assert "MPC_XY_VEL_MAX = 12 m/s" in r.stderr and f"uavmission export {out}" in r.stderr
-    assert "Traceback" not in r.output
-    # The optimisation is not lost: the plan is there, the missions are not.
-    assert {p.name for p in out.iterdir()} == {"plan.json", "timeline.csv", "map.png", "convergence.png"}
-    assert read_json(out / "plan.json")["missions"] is None
-    r = invoke("export", out, "--speed-max", "20", "-q")
-    assert r.exit_code == 0, r.stderr
-    assert (out / "uav1.plan").is_file()
+    assert_exit(r, 2)
+    # Up front, naming the UAV, the key and the firmware's limit; the earlier plan is untouched.
+    assert "uav[0] ('uav1').speed_max_m_s" in r.stderr and "MPC_XY_VEL_MAX = 12 m/s" in r.stderr
+    assert "--fit-profile" in r.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # Asked to, it plans within the vehicle's limits and the missions are written.
+    r = invoke("plan", src, "-o", out, "--generations", "20", "--fit-profile", "--json")
+    assert r.exit_code in (0, 1), r.output
+    doc = read_json(out / "plan.json")
+    assert max(w["speed_m_s"] for u in doc["uavs"] for w in u["waypoints"]) <= 12.0 + 1e-6
+    assert doc["missions"] is not None
+
+
+def test_an_export_for_a_slower_vehicle_keeps_the_plan_and_exits_2(tmp_path, write_scenario):
+    out = tmp_path / "out"
+    assert invoke("plan", write_scenario("ok.toml"), "-o", out, "--generations", "20", "-q").exit_code == 0
+    r = invoke("export", out, "--vehicle", "px4-multicopter", "-q")
+    assert_exit(r, 2)
+    assert "MPC_XY_VEL_MAX = 12 m/s" in r.stderr
+    assert (out / "plan.json").is_file()
 
 
 def test_unfinished_plan_names_each_uav_and_constraint(tmp_path, write_scenario):
@@ -468,3 +479,25 @@ def test_no_images_writes_the_plan_and_missions_without_pngs(tmp_path, write_sce
     assert r2.exit_code in (0, 1), r2.output
     # No images, and none left over from the first run (they would show another plan).
     assert {p.name for p in out.iterdir()} == PLAN_FILES - {"map.png", "convergence.png"}
+
+
+def test_a_point_in_degrees_is_echoed_in_degrees_and_a_swap_is_suggested(tmp_path, write_scenario, case1_text):
+    sc = resolve(load_scenario(MISSIONS / "paper-case1.toml"))
+    lat, lon = (float(v) for v in sc.frame.horizontal_to_geodetic(*sc.target_m))
+    text = case1_text.replace(TARGET, f"[target]\nlat_deg = {lon:.7f}\nlon_deg = {lat:.7f}")
+    assert text != case1_text
+    r = invoke("plan", write_scenario("swapped.toml", text=text), "-o", tmp_path / "o", "-q")
+    assert_exit(r, 2)
+    assert f"lat_deg = {lon:.7f}".rstrip("0") in r.stderr and "outside the terrain" in r.stderr
+    assert f"with lat and lon swapped (lat_deg = {lat:.7f}".rstrip("0") in r.stderr
+
+
+def test_a_missing_relative_dem_names_the_directory_it_was_looked_for_in(tmp_path):
+    text = (MISSIONS / "islands-geotiff.toml").read_text()
+    text = re.sub(r'(?m)^path = .*$', 'path = "dems/nowhere.tif"', text, count=1)
+    src = tmp_path / "sub" / "s.toml"
+    src.parent.mkdir()
+    src.write_text(text)
+    r = invoke("plan", src, "-o", tmp_path / "o", "-q")
+    assert_exit(r, 2)
+    assert "dems/nowhere.tif" in r.stderr and f"directory {src.parent.resolve()}" in r.stderr

@@ -650,3 +650,12 @@ def test_a_dem_finer_than_the_grid_limit_is_read_on_coarser_cells(tmp_path):
     # Asked for explicitly, the fine grid is refused before it is allocated.
     with pytest.raises(TerrainError, match="grid cells; the limit"):
         geotiff_terrain(path, EnuFrame(ORIGIN), cell_m=5.0)
+
+
+def test_an_extent_that_is_not_whole_cells_is_trimmed_with_a_warning():
+    with pytest.warns(TerrainWarning, match=r"not a whole number of 100 m cells.*50 m less to the east"):
+        t = geotiff_terrain(PROJECT_TIF, EnuFrame(ORIGIN), cell_m=100.0, extent_m=(-2000.0, -2000.0, 1950.0, 2000.0))
+    assert t.extent_m == (-2000.0, -2000.0, 1900.0, 2000.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TerrainWarning)
+        geotiff_terrain(PROJECT_TIF, EnuFrame(ORIGIN), cell_m=100.0, extent_m=(-2000.0, -2000.0, 2000.0, 2000.0))

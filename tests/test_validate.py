@@ -860,3 +860,24 @@ def test_altitude_check_follows_the_exporters_layers_with_per_uav_altitudes(tmp_
     report = validate_plan_dir(tmp_path / "p")
     alt = {u.name: next(c for c in u.checks if c.check == "altitude") for u in report.uavs}
     assert all(c.passed for c in alt.values()), [c.message for c in alt.values()]
+
+
+def test_the_table_stays_aligned_with_long_names_and_gives_lat_lon(case1):
+    from dataclasses import replace
+
+    from uavmission.validate.report import format_table
+
+    report = validate_plan_dir(case1)
+    long = "north/northwest-approach-uav"
+    uavs = tuple(replace(u, checks=tuple(replace(c, subject=c.subject.replace("uav1", long)) for c in u.checks))
+                 for u in report.uavs)
+    table = format_table(replace(report, uavs=uavs)).splitlines()
+    head = next(i for i, ln in enumerate(table) if ln.startswith("subject"))
+    rows = table[head:table.index("", head)]
+    assert any(ln.startswith(long) for ln in rows)
+    # Every row's result column starts where the header's does: nothing runs into the next column.
+    col = rows[0].index("result")
+    assert all(ln[col:col + 4] in ("resu", "PASS", "FAIL") for ln in rows), "\n".join(rows)
+    assert all(ln[col - 2:col] == "  " for ln in rows)
+    # A place is also given in lat/lon where the check has one.
+    assert any(ln.rstrip().endswith(")") and "(37." in ln for ln in rows), "\n".join(rows)

@@ -289,7 +289,7 @@ def test_wind_plan_reflown_in_its_wind_keeps_the_schedule(short_wind):
     worst, spread = _schedule(report)
     assert worst <= 1.0 and spread <= 1.0, (worst, spread)
     assert report.passed, [c.message for c in report.failures]
-    assert report.source["wind"]["flown"]["text"] == "6 m/s from 250°"
+    assert report.source["wind"]["flown"]["text"] == "6.0 m/s from 250°"
     r = validate(short_wind, "--no-plot")
     assert r.exit_code == 0, r.output
     assert "wind: planned 6 m/s from 250°, flown 6 m/s from 250°" in r.output

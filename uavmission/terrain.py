@@ -536,6 +536,7 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
     dem = _read_dem(path)
     to_dem = Transformer.from_crs("EPSG:4979", dem.crs, always_xy=True)
     to_geo = Transformer.from_crs(dem.crs, "EPSG:4979", always_xy=True)
+    asked_extent = extent_m
     cell_m, extent_m = _dem_footprint_grid(dem, frame, to_geo, cell_m, extent_m, path)
     west, south, east, north = extent_m
     if not (east > west and north > south):
@@ -548,6 +549,13 @@ def geotiff_terrain(path: Path, frame: EnuFrame, *, cell_m: float | None = None,
             "give a smaller terrain.extent_m")
     nx = max(1, int(math.floor((east - west) / cell_m)))
     ny = max(1, int(math.floor((north - south) / cell_m)))
+    short_e, short_n = east - (west + nx * cell_m), north - (south + ny * cell_m)
+    if max(short_e, short_n) > 1e-3 and asked_extent is not None:  # the user's extent, trimmed: say so
+        warnings.warn(f"{path}: terrain.extent_m = {tuple(float(v) for v in asked_extent)} is not a whole number of "
+                      f"{cell_m:g} m cells: the grid covers east {west:g}..{west + nx * cell_m:g} m, north "
+                      f"{south:g}..{south + ny * cell_m:g} m ({short_e:.0f} m less to the east, {short_n:.0f} m "
+                      f"to the north); make the extent a multiple of terrain.cell_m to keep all of it",
+                      TerrainWarning, stacklevel=2)
     elev, off, nod, peak, fine_peak, div = _resample_dem(dem, frame, to_dem, west, south, cell_m, nx, ny)
     blocked = np.zeros(elev.shape, dtype=bool)
     if outside == "obstacle":
@@ -573,7 +581,11 @@ def build_terrain(sc: ResolvedScenario) -> Terrain:
     assert isinstance(spec, GeoTiffTerrainSpec)
     path = sc.geotiff_path()
     if not path.is_file():
-        raise TerrainError(f"{sc.loaded.label}: terrain.path = {spec.path!r}: no such GeoTIFF file ({path})")
+        rel = not Path(spec.path).expanduser().is_absolute()
+        base = (f"; a relative path is resolved against the scenario file's directory {path.parent.resolve()}"
+                if rel and sc.loaded.path is not None else
+                "; a relative path is resolved against the current directory" if rel else "")
+        raise TerrainError(f"{sc.loaded.label}: terrain.path = {spec.path!r}: no such GeoTIFF file ({path}){base}")
     try:
         return geotiff_terrain(path, sc.frame, cell_m=spec.cell_m, extent_m=spec.extent_m,
                                outside=spec.outside, nodata=spec.nodata)

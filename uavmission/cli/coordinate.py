@@ -95,7 +95,7 @@ def coordinate_cmd(plan_dir, connect, signing_key, timeout_s, item_timeout_s, re
     tolerance_s = float(doc.scenario.resolved.coordination.arrival_tolerance_s)
     started = _parse_started_at(started_at, plan_dir)
     tlog = TlogWriter(tlog_path or plan_dir / "coordinate.tlog")
-    table = None if quiet or as_json else _LiveTable(sys.stderr)
+    table = None if quiet else _LiveTable(sys.stderr)  # on stderr: --json's stdout stays JSON alone
     try:
         with LinkGroup.open(endpoints, signing=key, source_system=source_system) as group:
             result = coordinate(group, schedules, frame, planned_wind=doc.planned_wind, settings=settings,
@@ -129,8 +129,9 @@ class _LiveTable:
         if now - self.last < (1.0 if self.tty else 5.0):
             return
         self.last = now
+        nw = max([3] + [len(s.schedule.name) for s in states]) + 1  # long names keep the columns
         rows = [f"t = {'-' if t_now is None else f'{t_now:.0f} s'}",
-                f"{'uav':<10}{'leg':>5}{'eta_err_s':>11}{'cmd_m_s':>9}{'wind':>18}  state"]
+                f"{'uav':<{nw}}{'leg':>5}{'eta_err_s':>11}{'cmd_m_s':>9}{'wind':>20}  state"]
         for s in states:
             c = s.last_command
             leg = "-" if s.leg is None else str(min(s.leg, s.schedule.n_leg - 1) + 1)
@@ -140,7 +141,7 @@ class _LiveTable:
             wind = "-" if w is None else w.text()
             state = "lost" if s.lost else "arrived" if s.arrived_s is not None else (
                 "at limit" if c is not None and c.saturated else "flying")
-            rows.append(f"{s.schedule.name:<10}{leg:>5}{eta:>11}{cmd:>9}{wind:>18}  {state}")
+            rows.append(f"{s.schedule.name:<{nw}}{leg:>5}{eta:>11}{cmd:>9}{wind:>20}  {state}")
         if self.tty and self.lines:
             self.stream.write(f"\x1b[{self.lines}F\x1b[J")
         self.stream.write("\n".join(rows) + "\n")

@@ -20,9 +20,12 @@ from .common import EXIT_RUNTIME, handle_errors, output_options, setup_logging
 @click.option("--population", type=click.IntRange(min=4), help="DE population size [default: the scenario's].")
 @click.option("--images/--no-images", default=True, show_default=True,
               help="Draw map.png and convergence.png (about 0.3 s of the command).")
+@click.option("--fit-profile", is_flag=True,
+              help="Plan each UAV's speeds within the [mission] vehicle's limits (clamped, with a warning) "
+                   "instead of refusing a speed outside them.")
 @output_options(json_help="Print a JSON summary on stdout instead of the table.", quiet_help="No progress bar and no warnings; the summary and errors still print.")
 @handle_errors
-def plan_cmd(scenario, output, seed, generations, population, images, as_json, verbose, quiet):
+def plan_cmd(scenario, output, seed, generations, population, images, fit_profile, as_json, verbose, quiet):
     """Plan coordinated paths for SCENARIO (a .toml file; default: the
     built-in paper case 1) and write plan.json, timeline.csv, map.png,
     convergence.png and the missions of the scenario's [mission] section
@@ -32,13 +35,13 @@ def plan_cmd(scenario, output, seed, generations, population, images, as_json, v
     # The images are drawn by a second process, which imports matplotlib while this one plans.
     worker = ImageWorker.start() if images else None
     try:
-        _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker)
+        _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker, fit_profile)
     finally:
         if worker is not None:
             worker.close()
 
 
-def _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker):
+def _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker, fit_profile):
     from tqdm import tqdm
 
     from ..errors import MissionError
@@ -56,6 +59,11 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
                  if v is not None}
     if overrides:
         loaded = loaded.with_settings(de=overrides)
+    from ..missions.speed_check import check_speeds, fit_to_profile
+
+    # The vehicle's speed limits before any work: a speed its firmware would refuse is bad input.
+    loaded = fit_to_profile(loaded) if fit_profile else loaded
+    check_speeds(loaded)
     sc = resolve(loaded)
     terrain = build_terrain(sc)
     check_points(sc, terrain, CoordinationProblem(sc, terrain))  # bad points fail before the bar

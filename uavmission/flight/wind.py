@@ -80,8 +80,8 @@ class UniformWind:
         return self.east_m_s == 0.0 and self.north_m_s == 0.0
 
     def text(self) -> str:
-        """``6 m/s from 250°`` (or ``calm``)."""
-        return "calm" if self.calm else f"{self.speed_m_s:g} m/s from {self.from_deg:.0f}°"
+        """``6.0 m/s from 250°`` (or ``calm``): a tenth of a m/s, what a table has room for."""
+        return "calm" if self.calm else f"{self.speed_m_s:.1f} m/s from {self.from_deg:.0f}°"
 
     def leg_components(self, waypoints_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Wind along and across (to the left, positive) each leg of waypoints

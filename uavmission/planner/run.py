@@ -14,7 +14,7 @@ from . import _compiled
 from .clearance import LegClearance, path_violations
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
-from ..errors import InfeasiblePlanWarning
+from ..errors import FrameError, InfeasiblePlanWarning
 from .refine import Refinement, time_on_target
 from ..scenario import ResolvedScenario
 from .construct import Construction
@@ -27,17 +27,40 @@ from ..terrain import Terrain, build_terrain
 log = logging.getLogger(__name__)
 
 
+def _as_given(spec, p: np.ndarray) -> str:
+    """The point as the user wrote it (lat/lon or ENU), with its ENU position if given in degrees."""
+    if getattr(spec, "lat_deg", None) is not None:
+        # As written: a float's repr is the shortest text that reads back to it.
+        return (f"lat_deg = {float(spec.lat_deg)!r}, lon_deg = {float(spec.lon_deg)!r} "
+                f"(east_m = {p[0]:.1f}, north_m = {p[1]:.1f})")
+    return f"east_m = {p[0]:.1f}, north_m = {p[1]:.1f}"
+
+
+def _swap_hint(sc: ResolvedScenario, terrain: Terrain, spec) -> str:
+    """A hint when the point given in degrees would be on the terrain with lat and lon swapped."""
+    lat, lon = getattr(spec, "lat_deg", None), getattr(spec, "lon_deg", None)
+    if lat is None or abs(lon) > 90:
+        return ""
+    try:
+        e, n = sc.frame.horizontal_to_enu(lon, lat)
+    except FrameError:  # a hint only: none where the swapped point has no ENU position
+        return ""
+    if bool(terrain.contains(float(e), float(n))):
+        return f"; with lat and lon swapped (lat_deg = {float(lon)!r}, lon_deg = {float(lat)!r}) it would be on it"
+    return ""
+
+
 def check_points(sc: ResolvedScenario, terrain: Terrain, problem: CoordinationProblem) -> None:
     """Start and target points must be on the terrain and outside obstacles."""
     w, s, e, n = terrain.extent_m
     allowed = f"the terrain covers east {w:.0f}..{e:.0f} m, north {s:.0f}..{n:.0f} m"
-    pts = [("target", sc.target_m, None)] + [
-        (f"uav[{j}] ({u.name!r}).start", sc.starts_m[j], j) for j, u in enumerate(sc.doc.uav)
+    pts = [("target", sc.target_m, None, sc.doc.target)] + [
+        (f"uav[{j}] ({u.name!r}).start", sc.starts_m[j], j, u.start) for j, u in enumerate(sc.doc.uav)
     ]
-    for key, p, j in pts:
-        where = f"east_m = {p[0]:.1f}, north_m = {p[1]:.1f}"
+    for key, p, j, spec in pts:
+        where = _as_given(spec, p)
         if not bool(terrain.contains(p[0], p[1])):
-            raise sc.loaded.error(key, f"{where} is outside the terrain; {allowed}")
+            raise sc.loaded.error(key, f"{where} is outside the terrain; {allowed}{_swap_hint(sc, terrain, spec)}")
         r, c = terrain.cell_index(p[0], p[1])
         if terrain.blocked is not None and terrain.blocked[r, c]:
             spec = sc.doc.terrain

@@ -105,11 +105,17 @@ def format_table(report: ValidationReport) -> str:
         lines.append(f"wind: planned {wind['planned']['text']}, flown {wind['flown']['text']}")
         lines += _schedule_lines(report)
     lines.append("")
-    lines.append(f"{'subject':<14}{'check':<16}{'result':<8}{'worst':>12}  {'limit':<26}{'where / when'}")
-    for c in report.checks:
-        val = "-" if c.value is None else f"{c.value:.2f} {c.unit}"
-        where = "" if c.where is None else c.where.text()
-        lines.append(f"{c.subject:<14}{c.check:<16}{'PASS' if c.passed else 'FAIL':<8}{val:>12}  {c.limit:<26}{where}")
+    rows = [(c.subject, c.check, "PASS" if c.passed else "FAIL", "-" if c.value is None else f"{c.value:.2f} {c.unit}",
+             c.limit, "" if c.where is None else c.where.text()) for c in report.checks]
+    head = ("subject", "check", "result", "worst", "limit", "where / when")
+    # Columns as wide as their longest entry (long UAV names and pairs stay aligned), two spaces apart.
+    w = [max([len(head[i])] + [len(r[i]) for r in rows]) for i in range(5)]
+
+    def row(r) -> str:
+        return (f"{r[0]:<{w[0]}}  {r[1]:<{w[1]}}  {r[2]:<{w[2]}}  {r[3]:>{w[3]}}  {r[4]:<{w[4]}}  {r[5]}").rstrip()
+
+    lines.append(row(head))
+    lines += [row(r) for r in rows]
     lines.append("")
     if report.passed:
         lines.append(f"all {len(report.checks)} checks pass")

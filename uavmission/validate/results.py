@@ -67,6 +67,8 @@ class Where:
             parts.append(f"leg {self.leg}")
         if self.east_m is not None and self.north_m is not None:
             parts.append(f"E{self.east_m:.0f} N{self.north_m:.0f}")
+        if self.lat_deg is not None and self.lon_deg is not None:
+            parts.append(f"({self.lat_deg:.6f}, {self.lon_deg:.6f})")
         return " ".join(parts)
 
 
