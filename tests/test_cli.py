@@ -501,3 +501,11 @@ def test_a_missing_relative_dem_names_the_directory_it_was_looked_for_in(tmp_pat
     r = invoke("plan", src, "-o", tmp_path / "o", "-q")
     assert_exit(r, 2)
     assert "dems/nowhere.tif" in r.stderr and f"directory {src.parent.resolve()}" in r.stderr
+
+
+def test_quiet_hides_the_bar_and_warnings_but_not_the_summary(tmp_path, write_scenario):
+    r = invoke("plan", write_scenario("ok.toml"), "-o", tmp_path / "o", "--generations", "5", "-q")
+    assert_exit(r, 0)
+    assert r.stdout.startswith("scenario ") and "COORDINATED" in r.stdout
+    assert "attempt(s)" in r.stdout and "evaluations in" in r.stdout
+    assert "gen/s" not in r.stderr and "it/s" not in r.stderr and "WARNING" not in r.stderr

@@ -205,7 +205,8 @@ def test_no_common_arrival_names_the_arrival_windows(tmp_path):
     tail = (tail.replace("speed_initial_m_s = 15.0", "speed_initial_m_s = 2.5")
             .replace("speed_final_m_s = 15.0", "speed_final_m_s = 2.5")
             .replace("speed_min_m_s = 12.0", "speed_min_m_s = 2.0").replace("speed_max_m_s = 20.0", "speed_max_m_s = 3.0"))
-    path = _write(tmp_path, "slow.toml", head + "[[uav]]" + tail)
+    # A copter team (its profile flies 0.2..20 m/s): the speeds are the vehicles', the windows do not meet.
+    path = _write(tmp_path, "slow.toml", head + "[[uav]]" + tail + '\n[mission]\nprofile = "arducopter"\n')
     r = invoke("plan", path, "-o", tmp_path / "out", "-q", "--no-images", "--generations", "20")
     assert_exit(r, 1)
     first = next(line for line in r.stderr.splitlines() if "error:" in line)

@@ -205,7 +205,9 @@ def test_deeply_nested_toml_exits_2(tmp_path, case1_text):
 
 @pytest.mark.slow
 def test_scenario_values_that_may_be_valid_exit_cleanly(tmp_path, base_scenario):
-    cases = _scenario_mutations(base_scenario, SLOW_VALUES)
+    # The second and third UAVs' keys are the first's again: planning with them damaged proves no more.
+    cases = [(p, v) for p, v in _scenario_mutations(base_scenario, SLOW_VALUES)
+             if not (p[0] == "uav" and p[1] > 0)]
     for path, value in cases:
         doc = copy.deepcopy(base_scenario)
         set_at(doc, path, value)

@@ -292,7 +292,7 @@ def test_wind_plan_reflown_in_its_wind_keeps_the_schedule(short_wind):
     assert report.source["wind"]["flown"]["text"] == "6.0 m/s from 250°"
     r = validate(short_wind, "--no-plot")
     assert r.exit_code == 0, r.output
-    assert "wind: planned 6 m/s from 250°, flown 6 m/s from 250°" in r.output
+    assert "wind: planned 6.0 m/s from 250°, flown 6.0 m/s from 250°" in r.output
     # In calm air the same missions (airspeeds) scatter.
     assert validate(short_wind, "--no-plot", "--wind", "calm", "-q").exit_code == 3
 
@@ -306,14 +306,14 @@ def test_calm_plan_in_the_wind_scatters_and_exits_3(short_calm):
     assert max(abs(u["arrival_error_s"]) for u in doc["uavs"]) > 3.0
     assert doc["source"]["wind"]["planned"]["text"] == "calm"
     table = validate(short_calm, "--no-plot", "--wind", "6@250")
-    assert table.exit_code == 3 and "waypoint time errors" in table.output and "flown 6 m/s from 250°" in table.output
+    assert table.exit_code == 3 and "waypoint time errors" in table.output and "flown 6.0 m/s from 250°" in table.output
     assert validate(short_calm, "--no-plot", "-q").exit_code == 0  # in its own (calm) air it keeps the plan
 
 
 def test_validate_refuses_a_wind_the_vehicles_cannot_fly(short_calm):
     r = validate(short_calm, "--no-plot", "--wind", "25@250")
     assert r.exit_code == 2, r.output
-    assert "cannot hold its track in the wind 25 m/s from 250°" in r.stderr
+    assert "cannot hold its track in the wind 25.0 m/s from 250°" in r.stderr
     r = validate(short_calm, "--no-plot", "--wind", "6-250")
     assert r.exit_code == 2 and "expected SPEED@FROM" in r.stderr
 

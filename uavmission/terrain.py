@@ -267,6 +267,13 @@ def synthetic_elevation_m(east_m, north_m, *, constants: SyntheticConstants, sid
     return np.maximum(height_scale_m * (eq20(x, y, constants) - sea_level), 0.0)
 
 
+def _synthetic_grid_m(east_m: np.ndarray, north_m: np.ndarray, **kw) -> np.ndarray:
+    """:func:`synthetic_elevation_m` on the grid ``north_m (ny,)`` x ``east_m (nx,)`` → ``(ny, nx)``,
+    the same numbers: the terms of eq. (20) in x or y alone are computed once per column or row
+    and broadcast, only the radial ones on the whole grid."""
+    return synthetic_elevation_m(np.asarray(east_m)[None, :], np.asarray(north_m)[:, None], **kw)
+
+
 def synthetic_terrain(*, constants: SyntheticConstants, side_m: float, cells: int,
                       domain: tuple[float, float] = (-6.0, 6.0), sea_level: float = 0.0,
                       height_scale_m: float = 100.0) -> Terrain:
@@ -277,10 +284,9 @@ def synthetic_terrain(*, constants: SyntheticConstants, side_m: float, cells: in
     east0 = north0 = -side_m / 2.0
     cell = side_m / cells
     centres = east0 + (np.arange(cells) + 0.5) * cell
-    e, n = np.meshgrid(centres, centres)
     kw = dict(constants=constants, side_m=side_m, domain=domain, sea_level=sea_level,
               height_scale_m=height_scale_m, east0_m=east0, north0_m=north0)
-    elev = synthetic_elevation_m(e, n, **kw)
+    elev = _synthetic_grid_m(centres, centres, **kw)
     d = fine_division(cells, cells)
     fine = _synthetic_peak_m(cells * d, cell / d, east0, kw)
     return Terrain(east0, north0, cell, np.ascontiguousarray(elev, dtype=np.float64),
@@ -321,8 +327,7 @@ def _synthetic_peak_m(cells: int, cell_m: float, east0_m: float, kw: dict) -> np
     rows = max(1, 2_000_000 // (s * (cells * s + 1)))  # cell rows per chunk: a few MB of samples
     for r0 in range(0, cells, rows):
         r1 = min(cells, r0 + rows)
-        e, n = np.meshgrid(fine, fine[r0 * s:r1 * s + 1])
-        z = synthetic_elevation_m(e, n, **kw)
+        z = _synthetic_grid_m(fine, fine[r0 * s:r1 * s + 1], **kw)
         # Max over each cell's s + 1 lattice rows, then its s + 1 columns.
         zr = np.max(np.stack([z[k:k + (r1 - r0) * s:s] for k in range(s + 1)]), axis=0)
         out[r0:r1] = np.max(np.stack([zr[:, k:k + cells * s:s] for k in range(s + 1)]), axis=0)

@@ -63,8 +63,8 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
 
     # The vehicle's speed limits before any work: a speed its firmware would refuse is bad input.
     loaded = fit_to_profile(loaded) if fit_profile else loaded
-    check_speeds(loaded)
     sc = resolve(loaded)
+    check_speeds(loaded)
     terrain = build_terrain(sc)
     check_points(sc, terrain, CoordinationProblem(sc, terrain))  # bad points fail before the bar
     out_dir = output if output is not None else Path("out") / sc.name

@@ -110,13 +110,22 @@ def _path_samples(points_m, step_m: float) -> np.ndarray:
     return np.vstack(out)
 
 
-def _rings_clear_of(loops, path: np.ndarray, tol: float) -> list[np.ndarray]:
-    """The simplified outlines; one that a simplification moved over the planned path is kept exact."""
+def _rings_clear_of(loops, path: np.ndarray, tol: float, memo: dict | None = None) -> list[np.ndarray]:
+    """The simplified outlines; one that a simplification moved over the planned path is kept exact.
+    ``memo``: simplified rings by (loop, tolerance), shared by the UAVs of one altitude."""
+    memo = {} if memo is None else memo
+
+    def ring(i: int, lp: np.ndarray, t: float) -> np.ndarray:
+        key = (id(loops), i, t)
+        if key not in memo:
+            memo[key] = _ring(lp, t)
+        return memo[key]
+
     rings = []
-    for lp in loops:
-        r = _ring(lp, tol)
+    for i, lp in enumerate(loops):
+        r = ring(i, lp, tol)
         if len(r) >= 3 and _inside(r, path).any():
-            r = _ring(lp, 1e-6)  # the cell-edge outline itself, which the path stays out of
+            r = ring(i, lp, 1e-6)  # the cell-edge outline itself, which the path stays out of
         rings.append(r)
     return rings
 
@@ -135,15 +144,19 @@ def fence_polygons(doc: "PlanDocument", scenario_file: str | Path | None = None,
     flight = doc.scenario.resolved.flight
     frame = doc.frame.enu()
     out = []
+    by_alt: dict[float, list[np.ndarray]] = {}  # the outlines of one altitude, for all its UAVs
+    memo: dict = {}
     for u in doc.uavs:
-        mask = terrain.obstacles(u.alt_m, flight.vertical_clearance_m, flight.margin_m)
-        loops = outlines_m(mask, terrain.east0_m, terrain.north0_m, terrain.cell_m)
+        if float(u.alt_m) not in by_alt:
+            mask = terrain.obstacles(u.alt_m, flight.vertical_clearance_m, flight.margin_m)
+            by_alt[float(u.alt_m)] = outlines_m(mask, terrain.east0_m, terrain.north0_m, terrain.cell_m)
+        loops = by_alt[float(u.alt_m)]
         path = _path_samples(u.points_m, terrain.cell_m / 4)
         tol = terrain.cell_m / 2
-        rings = _rings_clear_of(loops, path, tol)
+        rings = _rings_clear_of(loops, path, tol, memo)
         while sum(len(r) for r in rings) > MAX_FENCE_ITEMS and tol < 50 * terrain.cell_m:
             tol *= 1.5  # a coarser outline, vertices off the grown edge by at most tol
-            rings = _rings_clear_of(loops, path, tol)
+            rings = _rings_clear_of(loops, path, tol, memo)
         polys = []
         for r in rings:
             if len(r) < 3:

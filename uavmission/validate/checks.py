@@ -107,7 +107,8 @@ def check_flight(plan: ValidationPlan, flown: Timeline, thresholds: Thresholds =
     label = source.get("label", "flown timeline")
     if terrain is None:
         terrain = plan.terrain()
-    tfield = _TerrainField(terrain, plan.vertical_clearance_m) if terrain is not None else None
+    tfield = (_TerrainField(terrain, plan.vertical_clearance_m, th.min_obstacle_distance_m)
+              if terrain is not None else None)
     if planned is None:
         planned = planned_timeline(plan)
     uav_reports, arrivals, tracks, final_approach = [], [], [], []

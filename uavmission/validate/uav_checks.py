@@ -97,26 +97,33 @@ _ALT_STEP_M = 5.0
 
 
 class _TerrainField:
-    """Distance from every cell centre to the nearest solid cell (terrain at
-    or above ``alt − clearance``), cached per altitude: the terrain's
-    :meth:`~uavmission.terrain.Terrain.clear_distance_m`, the distance
-    transform the planner grows its obstacles with."""
+    """The distance from points to the terrain at or above ``alt − clearance``, per altitude:
+    exact (:class:`~uavmission.clearance.TerrainClearance`, the sub-cells' squares and the map's
+    edge, what the planner holds its legs to) wherever it is below the limit and a little more;
+    beyond that, the distance of the point's cell centre to the nearest solid cell
+    (:meth:`~uavmission.terrain.Terrain.clear_distance_m`), at least that much."""
 
-    def __init__(self, terrain, clearance_m: float):
+    def __init__(self, terrain, clearance_m: float, limit_m: float = 0.0):
         self.terrain = terrain
         self.clearance_m = clearance_m
-        self._cache: dict[float, np.ndarray] = {}
+        self.limit_m = float(limit_m or 0.0)
+        self._cache: dict[float, tuple] = {}
 
-    def distance(self, alt_m: float) -> np.ndarray:
+    def _fields(self, alt_m: float):
         if alt_m not in self._cache:
-            self._cache[alt_m] = self.terrain.clear_distance_m(alt_m, self.clearance_m)
+            from ..clearance import TerrainClearance
+
+            self._cache[alt_m] = (self.terrain.clear_distance_m(alt_m, self.clearance_m),
+                                  TerrainClearance(self.terrain, alt_m, self.clearance_m, self.limit_m))
         return self._cache[alt_m]
 
     def at(self, alt_m: float, e: np.ndarray, n: np.ndarray) -> np.ndarray:
-        dist = self.distance(alt_m)
+        dist, exact = self._fields(alt_m)
         row, col = self.terrain.cell_index(e, n)
         ny, nx = self.terrain.shape
-        v = dist[np.clip(row, 0, ny - 1), np.clip(col, 0, nx - 1)]
+        coarse = dist[np.clip(row, 0, ny - 1), np.clip(col, 0, nx - 1)]
+        d = exact.distance_m(np.column_stack([np.ravel(e), np.ravel(n)])).reshape(np.shape(e))
+        v = np.where(np.isfinite(d), d, np.maximum(coarse, exact.required_m))
         return np.where(self.terrain.contains(e, n), v, 0.0)  # off the map counts as an obstacle (f2)
 
 
