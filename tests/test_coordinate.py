@@ -180,7 +180,14 @@ class Team:
 def short3_dirs(tmp_path_factory) -> list[Path]:
     root = tmp_path_factory.mktemp("coordinate")
     first = root / "plan"
-    r = gcs("plan", ROOT / "missions" / "short3.toml", "-o", first, "-q", "--no-images")
+    # Flown in a wind the plan does not know, the vehicles stray some 10 m from their planned
+    # tracks even when kept on time: the team plans 20 m of margin above d_safe, as a user would.
+    text = (ROOT / "missions" / "short3.toml").read_text()
+    text = text.replace("d_safe_m = 150.0\n", "d_safe_m = 150.0\nseparation_margin_m = 20.0\n", 1)
+    assert "separation_margin_m = 20.0" in text
+    src = root / "short3.toml"
+    src.write_text(text)
+    r = gcs("plan", src, "-o", first, "-q", "--no-images")
     assert r.returncode == 0, r.stderr
     dirs = []
     for name in ("alone", "kept", "lost"):

@@ -198,21 +198,29 @@ def wait_state(vehicle: Vehicle, firmware: str, ok, *, timeout_s: float, what: s
 
 
 def read_params(vehicle: Vehicle, names: Sequence[str], *, timing: ProtocolTiming,
-                tries: int = 3) -> dict[str, float]:
+                tries: int = 3, alternatives: Sequence[Sequence[str]] = ()) -> dict[str, float]:
     """PARAM_REQUEST_READ of each name (all at once, the missing ones asked
     again ``tries`` times): the values the vehicle answered with PARAM_VALUE
-    (an unknown name is simply absent)."""
+    (an unknown name is simply absent).  ``alternatives``: groups of names of
+    one parameter across firmware versions (``("AIRSPEED_MIN", "ARSPD_FBW_MIN")``):
+    once one of a group has answered, the others are not waited for or asked
+    again (a firmware does not answer a name it does not have)."""
     got: dict[str, float] = {}
     want = list(dict.fromkeys(names))
+    others = {n: [m for m in g if m != n] for g in alternatives for n in g}
+
+    def pending(n: str) -> bool:
+        return n not in got and not any(m in got for m in others.get(n, ()))
+
     match = Match(("PARAM_VALUE",), what="PARAM_VALUE")
     for k in range(max(1, tries)):
-        missing = [n for n in want if n not in got]
+        missing = [n for n in want if pending(n)]
         if not missing or (k and not got):  # nothing answered at all: the vehicle serves no parameters
             break
         for n in missing:
             vehicle.send(vehicle.mav.param_request_read_encode(vehicle.sysid, vehicle.compid, n.encode(), -1))
         deadline = time.monotonic() + timing.timeout_s
-        while any(n not in got for n in missing):
+        while any(pending(n) for n in missing):
             try:
                 pv = vehicle.recv(match, max(0.0, deadline - time.monotonic()))
             except LinkTimeout:

@@ -61,6 +61,9 @@ REQUIRED = {
     "px4-fixedwing": (("FW_AIRSPD_MIN",), ("FW_AIRSPD_MAX",), ("NAV_ACC_RAD",)),
     "px4-multicopter": (("MPC_XY_VEL_MAX",), ("NAV_ACC_RAD",)),
 }
+# One parameter's names across firmware versions: the firmware answers only the one it has.
+ALTERNATIVES = {"ardupilot-plane": (("AIRSPEED_MIN", "ARSPD_FBW_MIN"), ("AIRSPEED_MAX", "ARSPD_FBW_MAX"),
+                                    ("RTL_ALTITUDE", "ALT_HOLD_RTL"))}
 EARTH_RADIUS_M = 6371008.8
 
 
@@ -167,7 +170,8 @@ def vehicle_speed_limits(vehicle, *, timing: ProtocolTiming) -> tuple[float | No
     if kind not in REQUIRED:
         return None, None
     names = [n for group in REQUIRED[kind] for n in group if n not in ("WP_RADIUS", "NAV_ACC_RAD")]
-    lo, hi, _ = _limits(kind, read_params(vehicle, names, timing=timing, tries=1))
+    lo, hi, _ = _limits(kind, read_params(vehicle, names, timing=timing, tries=1,
+                                          alternatives=[g for g in REQUIRED[kind] if len(g) > 1]))
     return (None if lo is None else lo[1]), (None if hi is None else hi[1])
 
 
@@ -215,7 +219,7 @@ def preflight_one(group: LinkGroup, m: UavMission, *, timing: ProtocolTiming,
         kind = preflight_kind(v.info.autopilot, v.info.mav_type)
         if kind not in PARAMS:
             return PreflightRow(m.name, m.sysid, kind)
-        params = read_params(v, PARAMS[kind], timing=timing)
+        params = read_params(v, PARAMS[kind], timing=timing, alternatives=ALTERNATIVES.get(kind, ()))
         return PreflightRow(m.name, m.sysid, kind, params, tuple(check_mission(m, kind, params)))
     except UavMissionError as exc:
         return PreflightRow(m.name, m.sysid, None, error=_naming(exc, m))
