@@ -376,3 +376,12 @@ def test_geotiff_grids_too_large_to_allocate_exit_2(tmp_path, edit, key):
     assert_clean(result, elapsed, edit[1])
     assert result.exit_code == 2 and key in result.stderr, result.output
     assert not (tmp_path / "out").exists() and no_staging(tmp_path) == []
+
+
+def test_a_key_dotted_50000_deep_is_refused_at_once(tmp_path, case1_text):
+    src = tmp_path / "dotted.toml"
+    src.write_text(case1_text + "\n" + "x" + ".x" * 50_000 + " = 1\n", encoding="utf-8")
+    result, elapsed = invoke(["plan", src, "-o", tmp_path / "out", *PLAN_FLAGS])
+    assert_clean(result, elapsed, "dotted key")
+    assert result.exit_code == 2 and "50001 levels deep" in result.stderr, result.output
+    assert not (tmp_path / "out").exists()

@@ -659,3 +659,10 @@ def test_an_extent_that_is_not_whole_cells_is_trimmed_with_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error", TerrainWarning)
         geotiff_terrain(PROJECT_TIF, EnuFrame(ORIGIN), cell_m=100.0, extent_m=(-2000.0, -2000.0, 2000.0, 2000.0))
+
+
+def test_a_dem_without_a_single_valid_pixel_is_bad_input(tmp_path):
+    path = tmp_path / "empty.tif"
+    frame = _write_utm_dem(path, np.full((10, 10), -9999.0), nodata=-9999.0)
+    with pytest.raises(TerrainError, match=r"empty\.tif: every pixel of band 1 is nodata"):
+        geotiff_terrain(path, frame, cell_m=100.0)

@@ -10,6 +10,7 @@ key, the value and what is allowed.  See README.md for the format.
 from __future__ import annotations
 
 import math
+import re
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
@@ -399,7 +400,26 @@ def parse_scenario(text: str, label: str = "<string>") -> LoadedScenario:
     return _parse(text, None, label)
 
 
+#: Most dots a key or table header of a scenario may hold (its tables nest three deep).
+MAX_KEY_DOTS = 32
+_KEY_CHARS = r"[A-Za-z0-9_\-.\"' \t]+"
+_HEADER = re.compile(rf"^\s*\[\[?({_KEY_CHARS})\]\]?\s*(?:#.*)?$")
+_KEY = re.compile(rf"^\s*({_KEY_CHARS})=")
+
+
+def _check_key_depth(text: str, label: str) -> None:
+    """Refuse a key or ``[table]`` header dotted absurdly deep before TOML reads it (its parser
+    takes minutes, and may run out of memory, on a key of 50,000 parts)."""
+    for i, line in enumerate(text.splitlines(), 1):
+        m = _HEADER.match(line) or _KEY.match(line)  # not a value's continuation line (an array of floats)
+        key = m.group(1) if m else ""
+        if key.count(".") > MAX_KEY_DOTS:
+            raise ScenarioError(f"{label}: line {i}: a key dotted {key.count('.') + 1} levels deep; a scenario's "
+                                f"keys are at most a few levels deep (e.g. terrain.constants.a)")
+
+
 def _parse(text: str, path: Path | None, label: str) -> LoadedScenario:
+    _check_key_depth(text, label)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -365,7 +365,11 @@ def _read_dem(path: Path) -> _Dem:
         if ds.count < 1:
             raise TerrainError(f"{path}: the GeoTIFF has no band")
         band = ds.read(1, masked=True).astype(np.float64)
-        return _Dem(band.filled(np.nan), CRS.from_user_input(ds.crs.to_wkt()), ds.transform, ds.bounds, ds.res)
+        elevation = band.filled(np.nan)
+        if not np.isfinite(elevation).any():  # nothing to plan over: not a sea, a DEM without data
+            raise TerrainError(f"{path}: every pixel of band 1 is nodata (or not a number); a DEM needs at least "
+                               f"one valid elevation (is the nodata value {ds.nodata!r} right?)")
+        return _Dem(elevation, CRS.from_user_input(ds.crs.to_wkt()), ds.transform, ds.bounds, ds.res)
 
 
 def _dem_footprint_grid(dem: _Dem, frame: EnuFrame, to_geo, cell_m: float | None,
