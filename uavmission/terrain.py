@@ -123,11 +123,9 @@ class Terrain:
     def peak_at(self, east_m, north_m) -> np.ndarray:
         """The highest terrain (m AMSL) within the cells holding the points (:attr:`peak_m`, else
         their elevation); NaN off the terrain.  Shapes follow the inputs."""
-        if self.peak_m is None:
-            return self.elevation_at(east_m, north_m)
         row, col = self.cell_index(east_m, north_m)
-        ny, nx = self.shape
-        z = self.peak_m[np.clip(row, 0, ny - 1), np.clip(col, 0, nx - 1)]
+        z = (self.elevation_m if self.peak_m is None else self.peak_m)[np.clip(row, 0, self.shape[0] - 1),
+                                                                        np.clip(col, 0, self.shape[1] - 1)]
         return np.where(self.contains(east_m, north_m), z, np.nan)
 
     def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
