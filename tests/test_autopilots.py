@@ -615,3 +615,34 @@ def test_an_abandoned_upload_is_given_up_as_the_firmware_does(kind, cancel_ack):
             gcs.close()
     assert acks == ([15] if cancel_ack else []), acks
     assert 2 <= requests <= 6  # re-requested until it gave up, then no more
+
+
+@pytest.mark.parametrize("answer", ["unsupported", "silent"])
+def test_a_vehicle_without_geofences_is_named_and_the_mission_kept(kind_dirs, answer):
+    """A firmware built without fences answers a FENCE MISSION_COUNT with MAV_MISSION_UNSUPPORTED
+    (ArduPilot ``libraries/GCS_MAVLink/GCS_Common.cpp``, ``GCS_MAVLINK::handle_common_mission_message``:
+    no protocol for the mission type); an older one says nothing.  Either way the error says it was
+    the geofence, that the mission is on the vehicle and verified, and how to go on."""
+    from uavmission.vehicles.base import FENCE
+
+    d = kind_dirs["ardupilot-plane"]
+    with fleet("ardupilot-plane", 1) as (vs, connect):
+        v = vs[0]
+        plain = v._on_mission_count
+
+        def no_fences(msg, partner):
+            if msg.mission_type != FENCE:
+                return plain(msg, partner)
+            if answer == "unsupported":
+                v._ack(2, FENCE, partner)  # MAV_MISSION_UNSUPPORTED
+
+        v._on_mission_count = no_fences
+        # Short protocol timeouts: the silent vehicle is given up on sooner (the rules are the same).
+        r = invoke("upload", d, *connect, "--only", "uav1", "-q", "--timeout", "0.3", "--retries", "1",
+                   "--attempts", "1")
+        assert r.exit_code != 0 and "Traceback" not in r.stderr
+        assert "geofence" in r.stderr and "uploaded and verified" in r.stderr and "--no-fence" in r.stderr
+        if answer == "unsupported":
+            assert "does not take geofence missions" in r.stderr
+        assert v.item_count(0) > 0  # the mission itself is there
+        assert_exit(invoke("upload", d, *connect, "--only", "uav1", "--no-fence", "-q"), 0)

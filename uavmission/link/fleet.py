@@ -25,7 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import AckLost, InputError, PlanDirError, SelectionError, UavMissionError, VerificationError
+from ..errors import (AckLost, InputError, LinkTimeout, MissionTransferError, PlanDirError, SelectionError,
+                      UavMissionError, VerificationError)
 from ..mavenums import MAV_MISSION_TYPE_FENCE
 from ..missions.formats import read_mission_file
 from ..plandir import load_plan_doc
@@ -174,13 +175,31 @@ def verify_mission(vehicle: Vehicle, m: UavMission, *, timing: ProtocolTiming,
     return got, stored_difference(m.items, got, firmware, skip_seq0=skip0)
 
 
+#: MAV_MISSION_RESULT MAV_MISSION_UNSUPPORTED (and MAV_MISSION_UNSUPPORTED_FRAME, 3): the type is not served.
+_UNSUPPORTED = (2, 3)
+
+
 def upload_fence(vehicle: Vehicle, m: UavMission, *, timing: ProtocolTiming) -> int:
-    """Upload the UAV's geofence (MAV_MISSION_TYPE_FENCE) and verify it by download; the items sent."""
+    """Upload the UAV's geofence (MAV_MISSION_TYPE_FENCE) and verify it by download; the items sent.
+    A failure says that it was the geofence, that the mission itself is on the vehicle and verified,
+    and how to go on without the fence."""
     try:
-        upload_mission(vehicle, m.fence, timing=timing, mission_type=MAV_MISSION_TYPE_FENCE)
-    except AckLost as exc:
-        log.warning("%s: %s; downloading the geofence to see whether it landed", m.name, exc)
-    got, _ = download_mission(vehicle, timing=timing, mission_type=MAV_MISSION_TYPE_FENCE)
+        try:
+            upload_mission(vehicle, m.fence, timing=timing, mission_type=MAV_MISSION_TYPE_FENCE)
+        except AckLost as exc:
+            log.warning("%s: %s; downloading the geofence to see whether it landed", m.name, exc)
+        got, _ = download_mission(vehicle, timing=timing, mission_type=MAV_MISSION_TYPE_FENCE)
+    except MissionTransferError as exc:
+        why = ("the vehicle does not take geofence missions (MAV_MISSION_TYPE_FENCE): "
+               if exc.result in _UNSUPPORTED else "")
+        raise type(exc)(f"vehicle {m.sysid} ({m.name}): the mission was uploaded and verified, its geofence "
+                        f"({len(m.fence)} items) was not: {why}{exc}; upload with --no-fence to go without it",
+                        sysid=exc.sysid, result=exc.result, result_name=exc.result_name) from None
+    except LinkTimeout as exc:
+        raise LinkTimeout(f"vehicle {m.sysid} ({m.name}): the mission was uploaded and verified, its geofence "
+                          f"({len(m.fence)} items, MAV_MISSION_TYPE_FENCE) was not: {exc}; a vehicle that does "
+                          f"not answer a fence upload may not serve geofences: upload with --no-fence to go "
+                          f"without it", sysid=exc.sysid, awaited=exc.awaited, timeout_s=exc.timeout_s) from None
     diff = fence_difference(m.fence, got)
     if diff is not None:
         raise VerificationError(f"vehicle {m.sysid} ({m.name}): the geofence downloaded back differs from "
