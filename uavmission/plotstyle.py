@@ -106,12 +106,21 @@ def terminal_zone(ax: "Axes", centre, radius_m: float, *, lw: float) -> Line2D:
     return Line2D([], [], color="k", lw=lw, ls=TERMINAL_DASHES, label=f"terminal zone (r = {radius_m:.0f} m)")
 
 
-def style_map_axes(ax: "Axes") -> None:
-    """Equal aspect, ENU axis labels in plain metres and a faint grid."""
+def style_map_axes(ax: "Axes", km: bool = False) -> None:
+    """Equal aspect, ENU axis labels (plain metres, or ``km``: kilometres) and a faint grid."""
     ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.ticklabel_format(style="plain", useOffset=False)
+    if km:
+        from matplotlib.ticker import FuncFormatter
+
+        fmt = FuncFormatter(lambda v, _pos: f"{v / 1000:g}")
+        ax.xaxis.set_major_formatter(fmt)
+        ax.yaxis.set_major_formatter(fmt)
+        ax.set_xlabel("east of the origin (km)")
+        ax.set_ylabel("north of the origin (km)")
+    else:
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.ticklabel_format(style="plain", useOffset=False)
     ax.grid(True, color="k", alpha=0.12, lw=0.6)
 
 

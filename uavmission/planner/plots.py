@@ -89,7 +89,7 @@ def _paths(ax, plan: "Plan", handles: list) -> None:
     wp = np.asarray(paths.waypoints_m, dtype=float)
     names = [u.name for u in plan.scenario.doc.uav]
     approach = np.asarray(plan.approach_deg, dtype=float)
-    w, s, e, n = plan.terrain.extent_m
+    w, s, e, n = _view(plan)
     span = max(e - w, n - s)
     for j in range(wp.shape[0]):
         c = uav_color(j)
@@ -100,15 +100,72 @@ def _paths(ax, plan: "Plan", handles: list) -> None:
                                     f"approach azimuth {approach[j]:.0f}°"))
 
 
-def _map_limits(ax, plan: "Plan") -> None:
-    """Limits: the terrain, widened if a path leaves it."""
-    wp = np.asarray(plan.paths.waypoints_m, dtype=float)
+def _view(plan: "Plan") -> tuple[float, float, float, float]:
+    """``(west, south, east, north)`` the map shows: the flight (starts, paths, target, the terminal
+    zone) with a margin of a sixth of its size (at least a kilometre), within the terrain unless a
+    path leaves it; the whole terrain when the flight spans most of it anyway."""
+    wp = np.asarray(plan.paths.waypoints_m, dtype=float).reshape(-1, 2)
+    tgt = np.asarray(plan.scenario.target_m, dtype=float)
+    r = float(plan.scenario.terminal_radius_m)
+    lo = np.minimum(wp.min(axis=0), tgt - r)
+    hi = np.maximum(wp.max(axis=0), tgt + r)
+    pad = max(float(max(hi - lo)) / 6.0, 1000.0)
+    lo, hi = lo - pad, hi + pad
+    # About square, so the map fills its square figure.
+    side = float(max(hi - lo))
+    mid = 0.5 * (lo + hi)
+    lo, hi = mid - 0.5 * side, mid + 0.5 * side
     w, s, e, n = plan.terrain.extent_m
-    lo = np.minimum([w, s], wp.reshape(-1, 2).min(axis=0))
-    hi = np.maximum([e, n], wp.reshape(-1, 2).max(axis=0))
-    pad = 0.02 * float(max(hi - lo))
-    ax.set_xlim(lo[0] - pad * (lo[0] < w), hi[0] + pad * (hi[0] > e))
-    ax.set_ylim(lo[1] - pad * (lo[1] < s), hi[1] + pad * (hi[1] > n))
+    # Within the terrain, except where a path itself leaves it.
+    lo = np.maximum(lo, np.minimum([w, s], wp.min(axis=0) - 0.02 * pad))
+    hi = np.minimum(hi, np.maximum([e, n], wp.max(axis=0) + 0.02 * pad))
+    if (hi - lo).prod() > 0.6 * (e - w) * (n - s):
+        lo = np.minimum([w, s], lo)
+        hi = np.maximum([e, n], hi)
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def _map_limits(ax, plan: "Plan") -> None:
+    w, s, e, n = _view(plan)
+    ax.set_xlim(w, e)
+    ax.set_ylim(s, n)
+
+
+def _terminal_inset(fig: Figure, ax, plan: "Plan") -> None:
+    """An inset of the terminal zone and the final approaches, where the zone is small on the map."""
+    sc = plan.scenario
+    r = float(sc.terminal_radius_m)
+    w, s, e, n = _view(plan)
+    if r <= 0.0 or 2.0 * r > 0.06 * max(e - w, n - s):
+        return
+    tgt = np.asarray(sc.target_m, dtype=float)
+    wp = np.asarray(plan.paths.waypoints_m, dtype=float)
+    # The zone and the gates (the last free waypoints), which the final approaches start from.
+    half = 1.15 * max(r, float(np.max(np.hypot(*(wp[:, -2] - tgt).T), initial=0.0)))
+    # In the corner of the map the paths cross least.
+    pts = np.concatenate([np.linspace(a, b, 20) for j in range(wp.shape[0]) for a, b in zip(wp[j, :-1], wp[j, 1:])])
+    u = (pts - [w, s]) / [max(e - w, 1e-9), max(n - s, 1e-9)]
+    corners = [(x0, y0) for y0 in (0.64, 0.01) for x0 in (0.64, 0.01)]
+    x0, y0 = min(corners, key=lambda c: int(np.count_nonzero((u[:, 0] >= c[0] - 0.02) & (u[:, 0] <= c[0] + 0.37)
+                                                                & (u[:, 1] >= c[1] - 0.02) & (u[:, 1] <= c[1] + 0.37))))
+    ins = ax.inset_axes([x0, y0, 0.35, 0.35])
+    draw_terrain(ins, plan.terrain)
+    terminal_zone(ins, tgt, r, lw=1.2)
+    for j in range(wp.shape[0]):
+        c = uav_color(j)
+        ins.plot(wp[j, :, 0], wp[j, :, 1], "-", color="white", lw=3.0, zorder=4)
+        ins.plot(wp[j, :, 0], wp[j, :, 1], "-", color=c, lw=1.6, zorder=5)
+        ins.plot(wp[j, 1:-1, 0], wp[j, 1:-1, 1], "o", ms=4, mfc="white", mec=c, mew=1.4, zorder=6)
+    ins.plot(*tgt, marker="*", ms=13, mfc="gold", mec="k", mew=1.0, ls="none", zorder=9)
+    ins.set_xlim(tgt[0] - half, tgt[0] + half)
+    ins.set_ylim(tgt[1] - half, tgt[1] + half)
+    ins.set_aspect("equal")
+    ins.set_xticks([])
+    ins.set_yticks([])
+    ins.set_title(f"terminal zone, {2 * half / 1000:.1f} km across", fontsize=9, pad=3)
+    for sp in ins.spines.values():
+        sp.set_edgecolor("k")
+        sp.set_linewidth(1.2)
 
 
 def _attempts(plan) -> str:
@@ -125,7 +182,7 @@ def _map_title(fig: Figure, plan: "Plan") -> None:
     refined = ", arrival times refined" if ref is not None and getattr(ref, "applied", False) else ""
     fig.suptitle(f"{plan.scenario.name}: {status}, arrival spread {plan.arrival_spread_pct:.2f} %, "
                  f"cost {plan.cost:.4g}\n"
-                 f"seed {plan.seed}, {_attempts(plan)}{refined}; "
+                 f"seed {plan.seed}, {_attempts(plan)}{refined}\n"
                  f"approach azimuth = target \u2192 last free waypoint, deg CCW from east", fontsize=12)
 
 
@@ -152,12 +209,13 @@ def plot_map(plan: "Plan", path) -> None:
     handles.insert(1, Line2D([], [], marker="s", ms=9, mfc="0.4", mec="white", ls="none", label="start"))
     handles.append(sea_patch())
     _map_limits(ax, plan)
-    style_map_axes(ax)
+    style_map_axes(ax, km=True)
+    _terminal_inset(fig, ax, plan)
     # Below the map, so it never hides a start or a path.  A fixed layout
     # (no constrained layout: it costs more than the drawing); the figure
     # grows by the legend's rows.
     rows = -(-len(handles) // 2)
-    legend_in, title_in, map_in = 0.25 + 0.2 * rows, 0.8, 7.7
+    legend_in, title_in, map_in = 0.25 + 0.2 * rows, 1.05, 7.7
     height_in = map_in + legend_in + title_in + 0.5
     fig.set_size_inches(10.0, height_in)
     fig.subplots_adjust(left=0.09, right=0.97, bottom=(legend_in + 0.45) / height_in,
