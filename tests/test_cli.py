@@ -29,7 +29,7 @@ from uavmission.cli.main import cli
 from uavmission.terrain import build_terrain
 from uavmission.scenario import load_scenario, resolve
 
-PLAN_FILES = {"plan.json", "timeline.csv", "map.png", "convergence.png", "mission.geojson",
+PLAN_FILES = {"plan.json", "timeline.csv", "map.png", "convergence.png", "profile.png", "mission.geojson",
               *(f"uav{i}.{ext}" for i in (1, 2, 3) for ext in ("plan", "waypoints"))}
 TIMELINE_HEADER = "t_s,uav,east_m,north_m,lat_deg,lon_deg,alt_m,speed_m_s"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -316,7 +316,7 @@ def test_timeline_csv(case1_run):
             assert 37.1 < float(row["lat_deg"]) < 37.3 and 25.5 < float(row["lon_deg"]) < 25.7
 
 
-@pytest.mark.parametrize("name", ["map.png", "convergence.png"])
+@pytest.mark.parametrize("name", ["map.png", "convergence.png", "profile.png"])
 def test_images_are_valid_pngs(case1_run, name):
     from PIL import Image
 
@@ -474,11 +474,11 @@ def test_no_images_writes_the_plan_and_missions_without_pngs(tmp_path, write_sce
     src = write_scenario("case1.toml")
     out = tmp_path / "out"
     r1 = invoke("plan", src, "-o", out, "--generations", "5", "-q")
-    assert {"map.png", "convergence.png"} <= {p.name for p in out.iterdir()}, r1.output
+    assert {"map.png", "convergence.png", "profile.png"} <= {p.name for p in out.iterdir()}, r1.output
     r2 = invoke("plan", src, "-o", out, "--generations", "5", "-q", "--no-images")
     assert r2.exit_code in (0, 1), r2.output
     # No images, and none left over from the first run (they would show another plan).
-    assert {p.name for p in out.iterdir()} == PLAN_FILES - {"map.png", "convergence.png"}
+    assert {p.name for p in out.iterdir()} == PLAN_FILES - {"map.png", "convergence.png", "profile.png"}
 
 
 def test_a_point_in_degrees_is_echoed_in_degrees_and_a_swap_is_suggested(tmp_path, write_scenario, case1_text):

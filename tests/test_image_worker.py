@@ -26,7 +26,8 @@ def quick_plan():
 def _drawn_here(p) -> dict[str, bytes]:
     out = {}
     for name, draw in (("map.png", lambda b: plots.plot_map(p, b)),
-                       ("convergence.png", lambda b: plots.plot_convergence(p.result, b, title=convergence_title(p)))):
+                       ("convergence.png", lambda b: plots.plot_convergence(p.result, b, title=convergence_title(p))),
+                       ("profile.png", lambda b: plots.plot_profile(p, b))):
         buf = io.BytesIO()
         draw(buf)
         out[name] = buf.getvalue()
@@ -39,7 +40,7 @@ def test_the_worker_draws_the_same_bytes_as_this_process(quick_plan, tmp_path, m
     try:
         assert worker._proc is not None
         worker.submit(quick_plan)
-        for name in ("map.png", "convergence.png"):
+        for name in ("map.png", "convergence.png", "profile.png"):
             worker.png(name, tmp_path / name)
         assert worker._pngs  # from the child, not drawn here
     finally:

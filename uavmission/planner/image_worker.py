@@ -45,9 +45,11 @@ def plot_view(plan: "Plan") -> SimpleNamespace:
     ref = plan.refinement
     return ns(
         scenario=ns(name=sc.name, target_m=sc.target_m, terminal_radius_m=float(sc.terminal_radius_m), alt_m=sc.alt_m,
-                    doc=ns(uav=[ns(name=u.name) for u in sc.doc.uav], flight=ns(margin_m=sc.doc.flight.margin_m))),
+                    doc=ns(uav=[ns(name=u.name) for u in sc.doc.uav],
+                           flight=ns(margin_m=sc.doc.flight.margin_m,
+                                     vertical_clearance_m=sc.doc.flight.vertical_clearance_m))),
         terrain=ns(extent_m=t.extent_m, elevation_m=t.elevation_m, cell_m=t.cell_m, shape=t.shape,
-                   east0_m=t.east0_m, north0_m=t.north0_m),
+                   east0_m=t.east0_m, north0_m=t.north0_m, peak_m=t.peak_m),
         problem=ns(masks=plan.problem.masks),
         paths=ns(waypoints_m=p.waypoints_m, arrival_s=p.arrival_s, length_m=p.length_m),
         approach_deg=plan.approach_deg, feasible=plan.feasible, arrival_spread_pct=plan.arrival_spread_pct,
@@ -64,12 +66,13 @@ def convergence_title(plan: "Plan") -> str:
 
 
 def render(view: SimpleNamespace, title: str) -> dict[str, bytes]:
-    """``{"map.png": ..., "convergence.png": ...}`` of a :func:`plot_view`."""
+    """``{"map.png": ..., "convergence.png": ..., "profile.png": ...}`` of a :func:`plot_view`."""
     from . import plots
 
     out = {}
     for name, draw in (("map.png", lambda buf: plots.plot_map(view, buf)),
-                       ("convergence.png", lambda buf: plots.plot_convergence(view.result, buf, title=title))):
+                       ("convergence.png", lambda buf: plots.plot_convergence(view.result, buf, title=title)),
+                       ("profile.png", lambda buf: plots.plot_profile(view, buf))):
         buf = io.BytesIO()
         draw(buf)
         out[name] = buf.getvalue()

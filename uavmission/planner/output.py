@@ -181,13 +181,13 @@ def timeline_csv(plan: Plan) -> str:
 
 
 #: The images ``plan_files`` draws (``images=True``).
-IMAGE_FILES = ("map.png", "convergence.png")
+IMAGE_FILES = ("map.png", "convergence.png", "profile.png")
 
 
 def plan_files(plan: Plan, *, images: bool = True,
                image_worker: "ImageWorker | None" = None) -> tuple[PlanDocument, dict[str, Callable[[Path], None]]]:
     """``plan.json``'s document and the writers of the planner's other files:
-    ``timeline.csv`` and (``images``) ``map.png`` and ``convergence.png``, drawn
+    ``timeline.csv`` and (``images``) ``map.png``, ``convergence.png`` and ``profile.png``, drawn
     by ``image_worker`` if one is given (it gets the plan now), else here
     (nothing is written yet; :func:`uavmission.pipeline.write_plan_dir` writes them
     with the missions, atomically)."""
@@ -202,4 +202,5 @@ def plan_files(plan: Plan, *, images: bool = True,
 
         writers["map.png"] = lambda p: plots.plot_map(plan, p)
         writers["convergence.png"] = lambda p: plots.plot_convergence(plan.result, p, title=convergence_title(plan))
+        writers["profile.png"] = lambda p: plots.plot_profile(plan, p)
     return plan_document(plan), writers

@@ -25,7 +25,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .de import DEResult
     from .run import Plan
 
-__all__ = ["plot_map", "plot_convergence"]
+__all__ = ["plot_map", "plot_convergence", "plot_profile"]
 
 
 def _terrain_layer(fig: Figure, ax, terrain: "Terrain") -> None:
@@ -277,3 +277,68 @@ def _minor_grid(ax) -> None:
     ax.hlines(minor[(minor >= lo) & (minor <= hi)], 0.0, 1.0, transform=ax.get_yaxis_transform(),
               colors=mcolors.to_rgba("#b0b0b0", 0.12), lw=0.8, zorder=1.5)
     ax.set_ylim(lo, hi)  # the lines are not data: the limits stay
+
+
+#: Most UAV panels of profile.png (a larger team shows those with the least vertical clearance).
+MAX_PROFILE_PANELS = 12
+
+
+def _along(terrain, grid: np.ndarray, e: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``grid (ny, nx)`` of ``terrain`` at the cells holding the points (NaN off the terrain)."""
+    ny, nx = grid.shape
+    c = np.floor((e - terrain.east0_m) / terrain.cell_m).astype(np.int64)
+    r = np.floor((n - terrain.north0_m) / terrain.cell_m).astype(np.int64)
+    inside = (c >= 0) & (r >= 0) & (c < nx) & (r < ny)
+    return np.where(inside, grid[np.clip(r, 0, ny - 1), np.clip(c, 0, nx - 1)], np.nan)
+
+
+def plot_profile(plan: "Plan", path) -> None:
+    """Write ``profile.png``: per UAV, along the distance flown, the terrain under its track (each
+    cell's centre and its highest point), the altitude flown, the clearance floor (alt_m -
+    vertical_clearance_m, where terrain becomes an obstacle) and the waypoints."""
+    sc, t = plan.scenario, plan.terrain
+    wp = np.asarray(plan.paths.waypoints_m, dtype=float)
+    names = [u.name for u in sc.doc.uav]
+    vclear = float(sc.doc.flight.vertical_clearance_m)
+    peak_grid = getattr(t, "peak_m", None)
+    rows = []
+    for j in range(wp.shape[0]):
+        seg = np.hypot(*np.diff(wp[j], axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        d = np.linspace(0.0, cum[-1], max(2, int(cum[-1] / (0.25 * t.cell_m)) + 1))
+        e, n = np.interp(d, cum, wp[j, :, 0]), np.interp(d, cum, wp[j, :, 1])
+        ground = _along(t, np.asarray(t.elevation_m), e, n)
+        top = _along(t, np.asarray(peak_grid), e, n) if peak_grid is not None else ground
+        alt = float(sc.alt_m[j])
+        rows.append((j, d, cum, ground, top, alt, alt - vclear - float(np.nanmax(top, initial=0.0))))
+    if len(rows) > MAX_PROFILE_PANELS:
+        rows = sorted(rows, key=lambda r: r[6])[:MAX_PROFILE_PANELS]
+    ncol = 1 if len(rows) <= 3 else 2
+    nrow = -(-len(rows) // ncol)
+    fig = Figure(figsize=(10.0 if ncol == 2 else 9.0, 1.2 + 2.1 * nrow), dpi=100)
+    height = 1.2 + 2.1 * nrow
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.85 / height, top=1.0 - 0.7 / height, hspace=0.6, wspace=0.18)
+    for k, (j, d, cum, ground, top, alt, slack) in enumerate(rows):
+        ax = fig.add_subplot(nrow, ncol, k + 1)
+        c = uav_color(j)
+        km = d / 1000.0
+        ax.fill_between(km, 0.0, np.nan_to_num(ground), color="#c8b48a", lw=0, label="terrain under the track")
+        ax.plot(km, top, color="#7a6340", lw=0.9, label="highest terrain in the cell")
+        ax.axhline(alt - vclear, color="#d62728", ls="--", lw=1.1, label=f"obstacle floor (alt - {vclear:g} m)")
+        ax.plot([0.0, km[-1]], [alt, alt], color=c, lw=2.0, label="altitude flown")
+        ax.plot(cum / 1000.0, np.full(cum.size, alt), "o", ms=5, mfc="white", mec=c, mew=1.6, label="waypoints")
+        ax.set_xlim(0.0, km[-1])
+        ax.set_ylim(0.0, max(alt * 1.15, float(np.nanmax(top, initial=0.0)) * 1.1, 1.0))
+        peak = float(np.nanmax(top, initial=0.0))
+        ax.set_title(f"{names[j]}: highest terrain under it {peak:.0f} m, {abs(slack):.0f} m "
+                     f"{'below' if slack >= 0 else 'ABOVE'} the obstacle floor", fontsize=9.5)
+        ax.grid(True, alpha=0.2)
+        if k >= len(rows) - ncol:
+            ax.set_xlabel("distance flown (km)")
+        if k % ncol == 0:
+            ax.set_ylabel("m above sea level")
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncols=5, fontsize=8.5, frameon=False)
+    more = "" if len(rows) == wp.shape[0] else f" ({len(rows)} of {wp.shape[0]} UAVs: the least vertical clearance)"
+    fig.suptitle(f"{sc.name}: terrain profile along each UAV's path{more}", fontsize=12)
+    save_png(fig, path, dpi=100)
