@@ -57,7 +57,7 @@ def _obstacle_outlines(ax, plan: "Plan", handles: list) -> None:
                                         lw=1.4, label=f"{label} (margin {sc.doc.flight.margin_m:.0f} m)"))
 
 
-def _uav_path(ax, wp: np.ndarray, name: str, c: str, span: float) -> None:
+def _uav_path(ax, wp: np.ndarray, name: str, c: str, span: float, crowd: int = 0) -> None:
     """One UAV's path ``wp`` (shape ``(n, 2)``): line, waypoints, start,
     name label and the arrow of the final approach."""
     ax.plot(wp[:, 0], wp[:, 1], "-", color="white", lw=4.2, zorder=4, solid_capstyle="round")
@@ -67,7 +67,8 @@ def _uav_path(ax, wp: np.ndarray, name: str, c: str, span: float) -> None:
     # Name label beside the start, pushed away from the path's first leg.
     d0 = wp[1] - wp[0]
     nd = float(np.hypot(*d0))
-    off = (-d0 / nd) * 14.0 if nd > 0 else np.array([10.0, 10.0])
+    # ``crowd`` starts already labelled close by: this label goes that many lines farther out.
+    off = (-d0 / nd) * (14.0 + 17.0 * crowd) if nd > 0 else np.array([10.0, 10.0 + 17.0 * crowd])
     ax.annotate(name, xy=tuple(wp[0]), xytext=(off[0], off[1]), textcoords="offset points",
                 ha="center", va="center", fontsize=12, fontweight="bold", color=c, zorder=8,
                 bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=c, lw=1.0, alpha=0.9))
@@ -91,9 +92,11 @@ def _paths(ax, plan: "Plan", handles: list) -> None:
     approach = np.asarray(plan.approach_deg, dtype=float)
     w, s, e, n = _view(plan)
     span = max(e - w, n - s)
+    starts = wp[:, 0]
     for j in range(wp.shape[0]):
         c = uav_color(j)
-        _uav_path(ax, wp[j], names[j], c, span)
+        crowd = int(np.count_nonzero(np.hypot(*(starts[:j] - starts[j]).T) < 0.06 * span)) if j else 0
+        _uav_path(ax, wp[j], names[j], c, span, crowd)
         t_arr = float(paths.arrival_s[j])
         handles.append(Line2D([], [], color=c, lw=2.2, marker="o", mfc="white", mec=c, mew=2.0,
                               label=f"{names[j]}: {paths.length_m[j] / 1000:.2f} km, arrives {t_arr:.0f} s, "

@@ -146,16 +146,16 @@ def _separation(ax, report: "ValidationReport") -> None:
         if s.t_s.size:
             ax.plot(s.t_s, s.distance_m, "-", color=c, lw=1.0, alpha=0.3)
             outside = np.where(s.exempt, np.nan, s.distance_m)
-            ax.plot(s.t_s, outside, "-", color=c, lw=2.0, label=name)
             top = max(top, float(np.nanmax(s.distance_m)))
             m = s.min_outside()
+            # The minimum goes in the legend, not beside its marker: close pairs' labels would pile up.
+            label = name if m is None else f"{name}: min {m[0]:.0f} m at {float(s.t_s[m[1]]):.0f} s"
+            ax.plot(s.t_s, outside, "-", color=c, lw=2.0, label=label)
             if m is not None:
                 dmin, i = m
                 ok = d_safe is None or dmin >= d_safe
                 ax.plot(s.t_s[i], dmin, marker="o" if ok else "X", ms=7 if ok else 11, color=c,
                         mec="k" if ok else "#ff1a1a", zorder=5)
-                ax.annotate(f"{dmin:.0f} m", xy=(s.t_s[i], dmin), xytext=(4, -12), textcoords="offset points",
-                            fontsize=8.5, color=c)
         else:
             ax.plot([], [], "-", color=c, lw=2.0, label=f"{name} (no common flight)")
     if d_safe is not None:
