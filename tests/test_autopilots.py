@@ -646,3 +646,23 @@ def test_a_vehicle_without_geofences_is_named_and_the_mission_kept(kind_dirs, an
             assert "does not take geofence missions" in r.stderr
         assert v.item_count(0) > 0  # the mission itself is there
         assert_exit(invoke("upload", d, *connect, "--only", "uav1", "--no-fence", "-q"), 0)
+
+
+def test_start_takes_an_armed_copter_on_the_ground_without_extended_sys_state_for_landed(kind_dirs):
+    """An ArduCopter armed on the ground that never streams EXTENDED_SYS_STATE (nor answers the
+    MAV_CMD_REQUEST_MESSAGE for it): its HEARTBEAT says MAV_STATE_STANDBY while landed
+    (``GCS_MAVLINK_Copter::vehicle_system_status``), so start takes it off first instead of
+    sending MISSION_START at the coordinated item (which ArduCopter refuses: "Auto: Missing
+    Takeoff Cmd")."""
+    kind = "ardupilot-copter"
+    d = kind_dirs[kind]
+    with fleet(kind, armed=True, landed=True, extended_sys_state=False) as (vs, connect):
+        assert_exit(invoke("upload", d, *connect, "-q"), 0)
+        r = _start(d, connect)
+        assert_exit(r, 0)
+        missions = load_plan_missions(d)
+        for row, v, m in zip(as_json(r)["vehicles"], vs, missions):
+            assert row["case"] == "ground", row
+            assert row["result"] == "ACCEPTED" and row["mode_after"] == AUTO[kind], row
+            assert v.is_auto() and not v.landed and v.current_seq == m.start_seq
+            assert not [d for _, d in v.events_of("statustext") if "Missing Takeoff" in d["text"]]

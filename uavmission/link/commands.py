@@ -153,6 +153,10 @@ def takeoff(vehicle: Vehicle, alt_m: float, *, timing: ProtocolTiming) -> Comman
     return require_accepted(vehicle, out, "MAV_CMD_NAV_TAKEOFF")
 
 
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_EXTENDED_SYS_STATE = 245
+
+
 def _heartbeat_match(vehicle: Vehicle) -> Match:
     return Match(("HEARTBEAT",), where=lambda m: m.get_srcComponent() == vehicle.compid,
                  what="HEARTBEAT (mode and armed state)")
@@ -160,16 +164,23 @@ def _heartbeat_match(vehicle: Vehicle) -> Match:
 
 def read_state(vehicle: Vehicle, *, timeout_s: float, landed_wait_s: float = 1.5) -> VehicleState:
     """The vehicle's mode and armed state from its next HEARTBEAT, and whether
-    it is landed from EXTENDED_SYS_STATE (None if it sends none within
-    ``landed_wait_s``).  Sends nothing."""
+    it is landed from EXTENDED_SYS_STATE: streamed, or else asked for once with
+    MAV_CMD_REQUEST_MESSAGE (None if none comes within ``landed_wait_s`` each
+    time; :attr:`VehicleState.on_ground` then falls back on the HEARTBEAT)."""
     t, hb = vehicle.recv_timed(_heartbeat_match(vehicle), timeout_s)
     landed = None
-    try:
-        ess = vehicle.recv(Match(("EXTENDED_SYS_STATE",), what="EXTENDED_SYS_STATE"), landed_wait_s)
+    ess_match = Match(("EXTENDED_SYS_STATE",), what="EXTENDED_SYS_STATE")
+    for ask in (False, True):
+        if ask:  # not streamed: ask for it (MAV_CMD_REQUEST_MESSAGE, param1 = its message id 245)
+            vehicle.send(vehicle.mav.command_long_encode(vehicle.sysid, vehicle.compid, MAV_CMD_REQUEST_MESSAGE, 0,
+                                                         MSG_ID_EXTENDED_SYS_STATE, 0, 0, 0, 0, 0, 0))
+        try:
+            ess = vehicle.recv(ess_match, landed_wait_s)
+        except LinkTimeout:
+            continue
         if ess.landed_state in (MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_IN_AIR):
             landed = ess.landed_state == MAV_LANDED_STATE_ON_GROUND
-    except LinkTimeout:
-        pass
+        break
     return VehicleState(vehicle.sysid, firmware_of(hb.autopilot, hb.type), hb.base_mode, hb.custom_mode,
                         hb.system_status, landed, t)
 

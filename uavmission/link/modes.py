@@ -49,6 +49,10 @@ def set_mode_params(firmware: str, name: str) -> list[float]:
     return [float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(_table(firmware)[name]), 0.0]
 
 
+#: HEARTBEAT.system_status values (MAV_STATE).
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
+
+
 @dataclass(frozen=True)
 class VehicleState:
     """What a vehicle's HEARTBEAT (and EXTENDED_SYS_STATE) say about it."""
@@ -80,8 +84,15 @@ class VehicleState:
 
     @property
     def on_ground(self) -> bool:
-        """Landed by EXTENDED_SYS_STATE, else disarmed (an armed vehicle without it counts as flying)."""
-        return self.landed if self.landed is not None else not self.armed
+        """Landed by EXTENDED_SYS_STATE; without it, an ArduPilot vehicle by its HEARTBEAT's
+        system_status (MAV_STATE_STANDBY while landed: ``GCS_MAVLINK_Copter::vehicle_system_status``
+        says so while ``ap.land_complete``, ArduPlane's only ACTIVE while flying); else disarmed
+        (an armed vehicle of another firmware without it counts as flying)."""
+        if self.landed is not None:
+            return self.landed
+        if self.firmware.startswith("ardupilot") and self.system_status in (MAV_STATE_STANDBY, MAV_STATE_ACTIVE):
+            return self.system_status == MAV_STATE_STANDBY
+        return not self.armed
 
     def describe(self) -> str:
         where = "on the ground" if self.on_ground else "in the air"

@@ -166,7 +166,7 @@ def _read(group: LinkGroup, m: UavMission, timing: ProtocolTiming, discover_time
           verify: bool, hold_seq: int | None = None) -> _Prepared:
     v = group.vehicle(m.sysid, discover_timeout_s)
     try:
-        state = read_state(v, timeout_s=max(discover_timeout_s, 2.5))  # before anything is sent
+        state = read_state(v, timeout_s=max(discover_timeout_s, 2.5))  # before any command (a REQUEST_MESSAGE at most)
         p = _Prepared(m, v, state)
         log.info("%s: vehicle %d is %s", m.name, m.sysid, state.describe())
         _check_autopilot(v, m)

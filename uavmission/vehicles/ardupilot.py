@@ -64,7 +64,7 @@ from dataclasses import dataclass
 
 from .. import mavenums as mav
 from .base import (CMD_ARM_DISARM, CMD_DO_SET_MISSION_CURRENT, CMD_DO_SET_MODE, CMD_MISSION_START, CMD_NAV_TAKEOFF,
-                   FENCE, INVALID_SEQUENCE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MISSION, RESULT_ACCEPTED,
+                   FENCE, MAV_STATE_ACTIVE, MAV_STATE_STANDBY, INVALID_SEQUENCE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MISSION, RESULT_ACCEPTED,
                    RESULT_DENIED, RESULT_FAILED, RESULT_UNSUPPORTED, CANCELLED, MissionReject, ProtocolTimes,
                    SimVehicle)
 
@@ -213,6 +213,13 @@ class _ArduPilot(SimVehicle):
         self.version = version  # MAV_CMD_DO_SET_MISSION_CURRENT is handled from 4.4 on
         self.nav_index: int | None = None  # AP_Mission::_nav_cmd.index (None: AP_MISSION_CMD_INDEX_NONE)
         self.current_seq = 1 if self.missions[MISSION] else 0
+
+    def system_status(self) -> int:
+        """ArduPilot's ``vehicle_system_status``: ArduCopter (``ArduCopter/GCS_Mavlink.cpp``,
+        ``GCS_MAVLINK_Copter::vehicle_system_status``) says MAV_STATE_STANDBY while
+        ``ap.land_complete``, ArduPlane (``ArduPlane/GCS_Mavlink.cpp``) MAV_STATE_ACTIVE only while
+        ``plane.is_flying()``: on the ground, armed or not, STANDBY."""
+        return MAV_STATE_STANDBY if self.landed else MAV_STATE_ACTIVE
 
     def heartbeat_modes(self) -> tuple[int, int]:
         return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.MODES[self.mode]

@@ -132,8 +132,10 @@ class SimVehicle:
     def __init__(self, sysid: int, port: int, *, params: dict[str, float] | None = None,
                  home: tuple[float, float, float] = (37.2, 25.6, 0.0), armed: bool = False, landed: bool = True,
                  mode: str | None = None, dynamics: Dynamics | None = None, heartbeat_period_s: float = 0.25,
-                 radio_latency_s: float = 0.0):
+                 radio_latency_s: float = 0.0, extended_sys_state: bool = True):
         self.sysid, self.port = int(sysid), int(port)
+        # False: a vehicle that never streams EXTENDED_SYS_STATE (its HEARTBEAT's system_status tells).
+        self.extended_sys_state = bool(extended_sys_state)
         self.params = {**self.default_params, **(params or {})}
         self.home = home
         self.armed, self.landed = armed, landed
@@ -174,6 +176,10 @@ class SimVehicle:
 
     def initial_mode(self) -> str:
         raise NotImplementedError
+
+    def system_status(self) -> int:
+        """HEARTBEAT.system_status: ACTIVE while armed, else STANDBY (firmwares refine it)."""
+        return MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY
 
     def heartbeat_modes(self) -> tuple[int, int]:
         """(base_mode, custom_mode) of the HEARTBEAT."""
@@ -340,9 +346,9 @@ class SimVehicle:
         base, custom = self.heartbeat_modes()
         if self.armed:
             base |= MAV_MODE_FLAG_SAFETY_ARMED
-        status = MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY
-        self.send(self.conn.mav.heartbeat_encode(self.mav_type, self.autopilot, base, custom, status))
-        self.send(self.conn.mav.extended_sys_state_encode(0, LANDED_ON_GROUND if self.landed else LANDED_IN_AIR))
+        self.send(self.conn.mav.heartbeat_encode(self.mav_type, self.autopilot, base, custom, self.system_status()))
+        if self.extended_sys_state:
+            self.send(self.conn.mav.extended_sys_state_encode(0, LANDED_ON_GROUND if self.landed else LANDED_IN_AIR))
         self._send_mission_current()
 
     def _send_mission_current(self) -> None:
