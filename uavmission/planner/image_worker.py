@@ -37,6 +37,13 @@ _PKG_ROOT = Path(__file__).resolve().parent.parent.parent
 _TIMEOUT_S = 300.0
 
 
+def plots_geo(plan: "Plan") -> tuple:
+    """The map's lat/lon axes (:func:`.plots.geo_ticks`), computed here: the child has no frame."""
+    from .mapview import geo_ticks, view
+
+    return geo_ticks(plan, view(plan))
+
+
 def plot_view(plan: "Plan") -> SimpleNamespace:
     """What :func:`.plots.plot_map` and :func:`.plots.plot_convergence` read of
     ``plan``, as picklable plain data with the same attribute names."""
@@ -53,7 +60,8 @@ def plot_view(plan: "Plan") -> SimpleNamespace:
         problem=ns(masks=plan.problem.masks),
         paths=ns(waypoints_m=p.waypoints_m, arrival_s=p.arrival_s, length_m=p.length_m),
         approach_deg=plan.approach_deg, feasible=plan.feasible, arrival_spread_pct=plan.arrival_spread_pct,
-        cost=plan.cost, seed=plan.seed, attempts=plan.attempts, generations_total=plan.generations_total,
+        geo=plots_geo(plan), cost=plan.cost, seed=plan.seed, attempts=plan.attempts,
+        generations_total=plan.generations_total,
         evaluations_total=plan.evaluations_total,
         refinement=None if ref is None else ns(applied=bool(getattr(ref, "applied", False))),
         result=ns(nit=r.nit, nfev=r.nfev, best_history=r.best_history, worst_history=r.worst_history,

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter, NullLocator
 
+from .mapview import geo_ticks, view as _view
 from ..plotstyle import (LAND_CMAP, OUTLINE_STYLES, cell_centres, draw_terrain, obstacle_outline, save_png,
                          sea_patch, style_map_axes, terminal_zone, uav_color)
 
@@ -33,7 +34,7 @@ def _terrain_layer(fig: Figure, ax, terrain: "Terrain") -> None:
     top = draw_terrain(ax, terrain)
     if top > 0.0:
         sm = ScalarMappable(norm=mcolors.Normalize(0.0, top), cmap=LAND_CMAP)
-        cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.01, aspect=30)
+        cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, aspect=30)  # room for the latitude axis
         cb.set_label("land elevation (m above sea level)")
 
 
@@ -103,35 +104,23 @@ def _paths(ax, plan: "Plan", handles: list) -> None:
                                     f"approach azimuth {approach[j]:.0f}°"))
 
 
-def _view(plan: "Plan") -> tuple[float, float, float, float]:
-    """``(west, south, east, north)`` the map shows: the flight (starts, paths, target, the terminal
-    zone) with a margin of a sixth of its size (at least a kilometre), within the terrain unless a
-    path leaves it; the whole terrain when the flight spans most of it anyway."""
-    wp = np.asarray(plan.paths.waypoints_m, dtype=float).reshape(-1, 2)
-    tgt = np.asarray(plan.scenario.target_m, dtype=float)
-    r = float(plan.scenario.terminal_radius_m)
-    lo = np.minimum(wp.min(axis=0), tgt - r)
-    hi = np.maximum(wp.max(axis=0), tgt + r)
-    pad = max(float(max(hi - lo)) / 6.0, 1000.0)
-    lo, hi = lo - pad, hi + pad
-    # About square, so the map fills its square figure.
-    side = float(max(hi - lo))
-    mid = 0.5 * (lo + hi)
-    lo, hi = mid - 0.5 * side, mid + 0.5 * side
-    w, s, e, n = plan.terrain.extent_m
-    # Within the terrain, except where a path itself leaves it.
-    lo = np.maximum(lo, np.minimum([w, s], wp.min(axis=0) - 0.02 * pad))
-    hi = np.minimum(hi, np.maximum([e, n], wp.max(axis=0) + 0.02 * pad))
-    if (hi - lo).prod() > 0.6 * (e - w) * (n - s):
-        lo = np.minimum([w, s], lo)
-        hi = np.maximum([e, n], hi)
-    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
-
-
 def _map_limits(ax, plan: "Plan") -> None:
     w, s, e, n = _view(plan)
     ax.set_xlim(w, e)
     ax.set_ylim(s, n)
+
+
+def _geo_axes(ax, plan) -> None:
+    """Longitude along the top and latitude along the right, at the map's centre lines."""
+    g = getattr(plan, "geo", None) or geo_ticks(plan, _view(plan))
+    ce, cn, lat0, lon0, dlat, dlon = g
+    if dlat == 0.0 or dlon == 0.0:
+        return
+    top = ax.secondary_xaxis("top", functions=(lambda x: lon0 + (x - ce) * dlon, lambda v: ce + (v - lon0) / dlon))
+    right = ax.secondary_yaxis("right", functions=(lambda y: lat0 + (y - cn) * dlat, lambda v: cn + (v - lat0) / dlat))
+    for a, what in ((top, "longitude (°, along the map's centre line)"), (right, "latitude (°)")):
+        a.set_xlabel(what, fontsize=9) if a is top else a.set_ylabel(what, fontsize=9)
+        a.tick_params(labelsize=8)
 
 
 def _terminal_inset(fig: Figure, ax, plan: "Plan") -> None:
@@ -213,6 +202,7 @@ def plot_map(plan: "Plan", path) -> None:
     handles.append(sea_patch())
     _map_limits(ax, plan)
     style_map_axes(ax, km=True)
+    _geo_axes(ax, plan)
     _terminal_inset(fig, ax, plan)
     # Below the map, so it never hides a start or a path.  A fixed layout
     # (no constrained layout: it costs more than the drawing); the figure
