@@ -323,7 +323,7 @@ def _terminal_cause(problem: CoordinationProblem, free: np.ndarray, R: float, fa
     explicit = problem.scenario.doc.coordination.terminal_radius_m is not None
     team, d_max = terminal_limits(problem, factor, 2.0 * problem.terrain.cell_m, explicit)
     need = math.degrees(min_gap_rad(problem.d_safe_m, problem.approach_radius_m))
-    fix = [f"at most {team} UAVs fit at d_safe = {problem.d_safe_m:g} m"]
+    fix = [f"at most {team} UAV{' fits' if team == 1 else 's fit'} at d_safe = {problem.d_safe_m:g} m"]
     if d_max is not None and d_max >= 1.0:
         fix.append(f"{n} UAVs fit with d_safe <= {math.floor(d_max):.0f} m")
     msg = (f"terminal geometry: the open water around the target holds no {n} final approaches "
