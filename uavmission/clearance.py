@@ -15,10 +15,18 @@ import numpy as np
 
 from .terrain import Terrain
 
-__all__ = ["TerrainClearance"]
+__all__ = ["TerrainClearance", "square_distance_m"]
 
 #: Most sub-cells a side the exact distance looks across; beyond, a lower bound from the centres.
 MAX_WINDOW = 40
+
+
+def square_distance_m(px, py, x0, y0, side_m: float):
+    """Distance from points ``(px, py)`` to the squares ``[x0, x0 + side] x [y0, y0 + side]``
+    (broadcast; 0 inside one)."""
+    dx = np.maximum(np.maximum(x0 - px, px - (x0 + side_m)), 0.0)
+    dy = np.maximum(np.maximum(y0 - py, py - (y0 + side_m)), 0.0)
+    return np.hypot(dx, dy)
 
 
 class TerrainClearance:
@@ -114,9 +122,7 @@ class TerrainClearance:
                 continue
             x0 = t.east0_m + cc * f
             y0 = t.north0_m + rr * f
-            ddx = np.maximum(np.maximum(x0 - px, px - (x0 + f)), 0.0)
-            ddy = np.maximum(np.maximum(y0 - py, py - (y0 + f)), 0.0)
-            best = np.where(hit, np.minimum(best, np.hypot(ddx, ddy)), best)
+            best = np.where(hit, np.minimum(best, square_distance_m(px, py, x0, y0, f)), best)
         out[idx] = np.minimum(out[idx], np.where(best < self.required_m, best, np.inf))
         return out
 
@@ -136,9 +142,7 @@ class TerrainClearance:
         if rr.size:
             x0 = t.east0_m + (cc + ca) * f
             y0 = t.north0_m + (rr + ra) * f
-            ddx = np.maximum(np.maximum(x0 - px, px - (x0 + f)), 0.0)
-            ddy = np.maximum(np.maximum(y0 - py, py - (y0 + f)), 0.0)
-            best = min(best, float(np.hypot(ddx, ddy).min()))
+            best = min(best, float(square_distance_m(px, py, x0, y0, f).min()))
         return best if best <= reach_m else math.inf
 
     def leg_samples(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:

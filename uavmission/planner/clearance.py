@@ -1,16 +1,13 @@
-"""The exact terrain check of a plan's legs, beside the planner's grid.
+"""The planner's side of the exact terrain check (:mod:`uavmission.clearance`).
 
-The terrain is judged on a fine grid of sub-cells (:meth:`.Terrain.fine_solid`), each
-solid when the highest terrain within it reaches the UAV's floor.  The planner
-searches on the coarse grid of cells (:meth:`TerrainClearance.search_mask`): a cell
-is closed when its centre is within ``margin_m`` plus half a cell's diagonal and an
-eighth of a cell of a solid sub-cell, so a leg whose samples (a quarter cell apart)
-lie in open cells keeps ``margin_m``.  That grid is what the DE's f2 and the route
-search see.  This module also checks legs exactly: the distance from their points
-to the nearest solid sub-cell taken as the square it is, and to the map's edge,
-against ``margin_m``.  A leg passes when every point of
-it keeps ``margin_m`` (samples a quarter cell apart, refined where the
-distance between two of them could dip below it).
+The terrain is judged on sub-cells (:meth:`.Terrain.fine_solid`).  The planner's two
+grids come from them (:meth:`.TerrainClearance.search_mask`): the constructive
+routes' grid closes a cell whose centre is within ``margin_m`` plus half a cell's
+diagonal and an eighth of a cell of a solid sub-cell, so a route free on it keeps
+``margin_m``; the cost's f2 grid closes only those within ``margin_m`` plus an eighth
+of a cell.  Every plan's legs are then checked exactly (:func:`path_violations`),
+and starts and targets that keep ``margin_m`` are opened on both grids
+(:func:`carve_points`).
 """
 
 from __future__ import annotations
@@ -21,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..clearance import TerrainClearance
+from ..clearance import TerrainClearance, square_distance_m
 from ..terrain import Terrain
 
 __all__ = ["LegClearance", "TerrainClearance", "carve_points", "path_violations", "problem_clearances"]
@@ -94,22 +91,16 @@ def carve_points(problem, masks: np.ndarray) -> None:
             rr, cc = np.mgrid[ra:rb, ca:cb]
             x0 = t.east0_m + cc * c
             y0 = t.north0_m + rr * c
-            ddx = np.maximum(np.maximum(x0 - p[0], p[0] - (x0 + c)), 0.0)
-            ddy = np.maximum(np.maximum(y0 - p[1], p[1] - (y0 + c)), 0.0)
-            meets = np.hypot(ddx, ddy) < rho
+            meets = square_distance_m(p[0], p[1], x0, y0, c) < rho
             masks[j, ra:rb, ca:cb][meets] = 0
 
 
-def path_violations(problem, waypoints_m: np.ndarray, only: int | None = None) -> list[LegClearance]:
-    """Every leg of ``waypoints_m (n_uav, n_wp, 2)`` (or of UAV ``only``'s ``(n_wp, 2)``)
-    closer to the terrain than ``margin_m`` allows, its closest sample each."""
+def path_violations(problem, waypoints_m: np.ndarray) -> list[LegClearance]:
+    """Every leg of ``waypoints_m (n_uav, n_wp, 2)`` closer to the terrain than ``margin_m``
+    allows, its closest point each."""
     cl = problem_clearances(problem)
     out = []
-    if only is not None:
-        items = [(only, np.asarray(waypoints_m))]
-    else:
-        items = list(enumerate(np.asarray(waypoints_m)))
-    for j, wp in items:
+    for j, wp in enumerate(np.asarray(waypoints_m)):
         for k in range(len(wp) - 1):
             w = cl[j].worst_on_leg(wp[k], wp[k + 1])
             if w is not None:
