@@ -267,16 +267,16 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
                 break
             # Re-ranked after each failed build, without the gates a route could not be fitted to.
             fresh = [(total, s, cols) for total, s, cols in _assign(problem, rp, sets, free, mats, tuple(banned))
-                     if (tuple(np.round(np.degrees(s.az_rad[cols]))), ) not in tried]
+                     if tuple(np.round(np.degrees(s.az_rad[cols]))) not in tried]
             if not fresh:
                 break
             total, s, cols = fresh[0]
-            if total >= 1e12:
-                causes.append(_enclosed_cause(problem, rp) if not banned else
-                              next((c for c in reversed(causes) if c.kind == "free waypoints"), _enclosed_cause(problem, rp)))
+            if total >= 1e12:  # no route to any gate left: enclosed, unless the bans closed them (causes say)
+                if not banned:
+                    causes.append(_enclosed_cause(problem, rp))
                 break
             az = s.az_rad[cols]
-            tried.add((tuple(np.round(np.degrees(az))), ))
+            tried.add(tuple(np.round(np.degrees(az))))
             result = _build(problem, rp, az, margin_m)
             if isinstance(result, Construction):
                 if not result.short_of_margin:
