@@ -136,13 +136,23 @@ class Team:
                 v.__exit__(None, None, None)
 
     def arrivals_s(self) -> dict[str, float | None]:
-        """When each vehicle itself reported its target reached, from the common release."""
+        """When each vehicle was over the target point, from the common release: the closest
+        approach of its own track (densified to 1 cm/s steps), not the moment it reported the
+        target reached (up to its acceptance radius early)."""
         out = {}
+        lat0, lon0 = self.doc.target.lat_deg, self.doc.target.lon_deg
         for v, m in zip(self.vehicles, self.doc.missions.uavs):
-            target = m.start_seq + 2 * len(m.leg_speeds_m_s) - 1
             release = [t for t, d in v.events_of("leave")]
-            reached = [t for t, d in v.events_of("current") if d["seq"] == target + 1]
-            out[m.name] = reached[0] - release[0] if release and reached else None
+            tr = np.array(v.dynamics.track)
+            if not release or tr.shape[0] < 2:
+                out[m.name] = None
+                continue
+            e = (tr[:, 2] - lon0) * 111_320.0 * math.cos(math.radians(lat0))
+            n = (tr[:, 1] - lat0) * 111_132.0
+            grid = np.arange(tr[0, 0], tr[-1, 0], 0.01)
+            d = np.hypot(np.interp(grid, tr[:, 0], e), np.interp(grid, tr[:, 0], n))
+            i = int(np.argmin(d))
+            out[m.name] = float(grid[i] - release[0]) if d[i] < 30.0 else None
         return out
 
     def min_separation_m(self, terminal_radius_m: float) -> float:

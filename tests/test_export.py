@@ -155,7 +155,9 @@ def test_point_mass_on_the_speed_schedule_keeps_the_simulated_times(paper_plans,
     for j, u in enumerate(p.scenario.doc.uav):
         t = point_mass_times(d / f"{u.name}.waypoints", p.scenario.frame)
         sim = p.paths.t_s[j]
-        assert t.shape == sim.shape
+        # One NAV_WAYPOINT more: the run-out beyond the target, flown on at the last leg's speed.
+        assert t.shape == (sim.size + 1,)
+        t = t[:-1]
         assert np.max(np.abs(t - sim)) < 0.5
         arrivals.append(t[-1])
     arrivals = np.array(arrivals)
@@ -280,12 +282,46 @@ def test_manifest_lists_files_sysids_profile_and_times(paper_plans):
     assert man["geojson"] == "mission.geojson"
 
 
+@pytest.mark.parametrize("vehicle", ["arduplane", "arducopter", "px4-fixedwing", "px4-multicopter"])
+def test_run_out_waypoint_continues_the_final_approach_beyond_the_acceptance_radius(paper_plans, tmp_path, vehicle):
+    """The mission flies on over the target: one NAV_WAYPOINT after it, on the final leg's line,
+    beyond twice the acceptance radius for fixed wing, with no speed item of its own (so the
+    last leg's speed holds through the target), read back by pymavlink's mavwp."""
+    p, d = paper_plans[1]
+    out = tmp_path / vehicle
+    r = invoke("export", d, "--vehicle", vehicle, "-o", out, "-q", "--speed-min", 5, "--speed-max", 25)
+    assert r.exit_code == 0, r.output
+    prof = PROFILES[vehicle]
+    man = json.loads((out / "plan.json").read_text())["missions"]
+    for j, u in enumerate(p.scenario.doc.uav):
+        loader = mavwp.MAVWPLoader()
+        loader.load(str(out / f"{u.name}.waypoints"))
+        items = [loader.wp(i) for i in range(loader.count())]
+        nav = [i for i, it in enumerate(items) if it.command == NAV_WAYPOINT]
+        t_i, r_i = nav[-2], nav[-1]  # the target, then the run-out
+        assert r_i == t_i + 1 and items[r_i + 1].command != DO_CHANGE_SPEED
+        pts = np.array([p.scenario.frame.horizontal_to_enu(items[i].x, items[i].y) for i in (nav[-3], t_i, r_i)])
+        a, b = pts[1] - pts[0], pts[2] - pts[1]
+        off_line_m = (a[0] * b[1] - a[1] * b[0]) / np.hypot(*a)
+        assert abs(off_line_m) < 0.05 and a @ b > 0  # straight on (1e-7° is about a centimetre)
+        length = float(np.hypot(*b))
+        assert length == pytest.approx(man["uavs"][j]["run_out_m"], abs=0.05)
+        assert length >= (2 * max(prof.acceptance_radius_m, 50.0) if prof.fixed_wing else 20.0)
+    # --no-run-out: the mission ends at the target as before.
+    r = invoke("export", d, "--vehicle", vehicle, "-o", tmp_path / "none", "--no-run-out", "-q", "--speed-min", 5, "--speed-max", 25)
+    assert r.exit_code == 0, r.output
+    man = json.loads((tmp_path / "none" / "plan.json").read_text())["missions"]
+    assert not man["run_out"] and all(u["run_out_m"] == 0 for u in man["uavs"])
+
+
 def test_geojson_is_rfc7946_lon_lat(paper_plans):
     p, d = paper_plans[1]
     doc = json.loads((d / "mission.geojson").read_text())
     assert doc["type"] == "FeatureCollection" and "crs" not in doc
-    lines = [f for f in doc["features"] if f["geometry"]["type"] == "LineString"]
+    lines = [f for f in doc["features"] if f["geometry"]["type"] == "LineString" and f["properties"]["kind"] == "path"]
     assert [f["properties"]["uav"] for f in lines] == [u.name for u in p.scenario.doc.uav]
+    run_outs = [f for f in doc["features"] if f["properties"].get("kind") == "run_out"]
+    assert [f["properties"]["uav"] for f in run_outs] == [u.name for u in p.scenario.doc.uav]
     for j, f in enumerate(lines):
         lat, lon = p.scenario.frame.horizontal_to_geodetic(p.paths.waypoints_m[j, :, 0], p.paths.waypoints_m[j, :, 1])
         np.testing.assert_allclose(np.array(f["geometry"]["coordinates"]), np.c_[lon, lat], atol=1e-7)

@@ -68,7 +68,10 @@ def edit_plan_file(path: Path, edit) -> None:
 
 
 def nav_items(items: list[dict]) -> list[dict]:
-    return [it for it in items if it["command"] == 16]
+    """The coordinated NAV_WAYPOINTs: the start and each one a DO_CHANGE_SPEED leads to (not the
+    run-out beyond the target, which flies on at the last leg's speed)."""
+    nav = [it for it in items if it["command"] == 16]
+    return nav[:1] + [it for i, it in enumerate(items) if it["command"] == 16 and i > 0 and items[i - 1]["command"] == 178]
 
 
 def speed_items(items: list[dict]) -> list[dict]:

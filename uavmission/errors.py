@@ -206,6 +206,11 @@ class TerrainWarning(UavMissionWarning):
     """The terrain was usable but something about it looks wrong."""
 
 
+class RunOutWarning(UavMissionWarning):
+    """A mission's run-out beyond the target is cut short or left out (terrain or the map's edge,
+    or a plan that records no room for it): that vehicle may turn away before the target."""
+
+
 class ValidationWarning(UavMissionWarning):
     """Root of the warnings of ``validate``."""
 
@@ -231,3 +236,10 @@ class MissionFilesDifferWarning(ValidationWarning):
 class LogClockWarning(ValidationWarning):
     """The vehicle clock and the log clock run at different rates (SITL
     speed-up): time errors on the log clock are scaled."""
+
+
+# ---------------------------------------------------------------- sweep
+
+class SweepInputError(InputError, ValueError):
+    """A sweep's configuration (``--config`` file, its ``[sweep]`` keys, or an
+    option) holds a bad value; the message names the key and what is allowed."""

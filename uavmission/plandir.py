@@ -128,6 +128,10 @@ class UavRecord(_Model):
     length_m: Annotated[float, Field(ge=0, le=1e8, allow_inf_nan=False, strict=True)]
     approach_deg: Finite
     waypoints: Annotated[list[Waypoint], Field(min_length=2)]
+    # How far beyond the target the final approach line stays clear of terrain (with the plan's
+    # margin) and inside the map, up to 1 km (planner.clearance.RUN_OUT_CLEAR_MAX_M): room for the run-out
+    # waypoint (missions.build).  None: not recorded (a plan made before it was).
+    run_out_clear_m: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False, strict=True)] | None = None
 
     @field_validator("name")
     @classmethod
@@ -215,6 +219,9 @@ class ManifestUav(_Model):
     planned_arrival_s: Time
     home: Home
     leg_speeds_m_s: list[Speed]
+    # The run-out waypoint this far beyond the target on the final approach line (0: none): the
+    # vehicle flies on over the target instead of turning away inside its acceptance radius.
+    run_out_m: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False, strict=True)] = 0.0
 
     @field_validator("files")
     @classmethod
@@ -233,6 +240,7 @@ class Manifest(_Model):
     alt_frame: Literal["rel", "amsl"]
     end_action: Literal["loiter", "rtl", "none"]
     takeoff: Annotated[bool, Field(strict=True)]
+    run_out: Annotated[bool, Field(strict=True)] = True  # MissionOptions.run_out
     target_layer_m: Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)] = 20.0
     formats: list[Literal["plan", "waypoints", "geojson"]]
     geojson: str | None = None

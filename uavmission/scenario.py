@@ -281,6 +281,9 @@ class MissionSpec(_Strict):
     alt_frame: Literal["rel", "amsl"] = "amsl"
     end_action: Literal["loiter", "rtl", "none"] = "loiter"
     takeoff: Bool = False
+    # A waypoint beyond the target on the final approach line: the vehicle crosses the target at
+    # the planned time instead of turning away at its acceptance radius (missions.build).
+    run_out: Bool = True
     target_layer_m: Real = Field(default=20.0, ge=0, le=500,
                                   description="altitude step between UAVs at the target")
     formats: list[Literal["plan", "waypoints", "geojson"]] = Field(

@@ -139,8 +139,8 @@ class _LiveTable:
             cmd = "-" if s.last_sent_m_s is None else f"{s.last_sent_m_s:.2f}"
             w = s.wind.wind()
             wind = "-" if w is None else w.text()
-            state = "lost" if s.lost else "arrived" if s.arrived_s is not None else (
-                "at limit" if c is not None and c.saturated else "flying")
+            state = "lost" if s.lost else "arrived" if s.arrived_s is not None else "target reached" \
+                if s.reached_s is not None else ("at limit" if c is not None and c.saturated else "flying")
             rows.append(f"{s.schedule.name:<{nw}}{leg:>5}{eta:>11}{cmd:>9}{wind:>20}  {state}")
         if self.tty and self.lines:
             self.stream.write(f"\x1b[{self.lines}F\x1b[J")
@@ -149,7 +149,10 @@ class _LiveTable:
         self.lines = len(rows)
 
     def show_final(self, result, tolerance_s: float) -> None:
+        nw = max([10] + [len(n) + 1 for n in result.arrivals_s])
         for name, t in result.arrivals_s.items():
-            self.stream.write(f"{name:<10} arrived {'-' if t is None else f'{t:.2f} s'}\n")
-        self.stream.write(f"arrival spread {result.spread_s} s (tolerance {tolerance_s:g} s), "
+            r = result.reached_s.get(name)
+            self.stream.write(f"{name:<{nw}} over the target {'-' if t is None else f'{t:.2f} s'} "
+                              f"(reported reached {'-' if r is None else f'{r:.2f} s'})\n")
+        self.stream.write(f"arrival spread over the target {result.spread_s} s (tolerance {tolerance_s:g} s), "
                           f"{result.speed_commands} speed commands\n")

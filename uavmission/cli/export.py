@@ -23,6 +23,9 @@ PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
                    "(MAV_FRAME_GLOBAL).")
 @click.option("--end-action", type=click.Choice(["loiter", "rtl", "none"]), help="What each UAV does at the target.")
 @click.option("--takeoff/--no-takeoff", default=None, help="Start each mission with a NAV_TAKEOFF.")
+@click.option("--run-out/--no-run-out", default=None,
+              help="A waypoint beyond the target on the final approach line, so the vehicle flies over the "
+                   "target at the planned time instead of turning away at its acceptance radius [default: on].")
 @click.option("--target-layer", "target_layer_m", type=FiniteFloat(0, 500),
               help="Altitude step (m) between UAVs at the target.")
 @click.option("--speed-min", "speed_min_m_s", type=FiniteFloat(0, MAX_SPEED_M_S, min_open=True),
@@ -36,7 +39,7 @@ PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
               help="Output directory [default: PLAN_DIR].")
 @output_options(json_help="Print the manifest as JSON.", quiet_help="Only errors.", verbose_help="More log output.")
 @handle_errors
-def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, target_layer_m, speed_min_m_s,
+def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, run_out, target_layer_m, speed_min_m_s,
                speed_max_m_s, acceptance_radius_m, loiter_radius_m, output, as_json, verbose, quiet):
     """Write the per-UAV missions of PLAN_DIR (made by `uavmission plan`):
     <uav>.plan, <uav>.waypoints, mission.geojson, and the manifest in
@@ -47,7 +50,7 @@ def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, targe
     fmts = None if formats is None else [f for f in formats.split(",") if f.strip()]
     missions, written = export_plan_dir(
         plan_dir, output, formats=fmts, vehicle=vehicle, alt_frame=alt_frame, end_action=end_action,
-        takeoff=takeoff, target_layer_m=target_layer_m, speed_min_m_s=speed_min_m_s, speed_max_m_s=speed_max_m_s,
+        takeoff=takeoff, run_out=run_out, target_layer_m=target_layer_m, speed_min_m_s=speed_min_m_s, speed_max_m_s=speed_max_m_s,
         acceptance_radius_m=acceptance_radius_m, loiter_radius_m=loiter_radius_m)
     out_dir = plan_dir if output is None else output
     if as_json:

@@ -21,8 +21,11 @@ loop, a few times a second:
 Each UAV's speed limits are the plan's, narrowed to those the vehicle itself
 reports (its firmware's parameters, read once at the start).  A UAV that
 reports nothing for ``lost_after_s`` is named and left; the others
-go on.  The loop ends when every UAV still heard has reached its target
-(MISSION_ITEM_REACHED of the target item, or a current item past it), on
+go on.  A UAV's arrival is its closest approach to the target point, from
+its GLOBAL_POSITION_INT (interpolated between reports); the moment it
+reports the target reached (MISSION_ITEM_REACHED of the target item, or a
+current item past it), up to its acceptance radius earlier, is kept beside
+it.  The loop ends when every UAV still heard has arrived, on
 ``deadline_s``, or on Ctrl-C.  Everything seen and sent is logged to a
 ``.tlog`` (:mod:`.tlog`).
 """
@@ -81,7 +84,10 @@ class UavState:
     north_m: float | None = None
     current_seq: int | None = None
     airspeed_m_s: float = math.nan
-    arrived_s: float | None = None      # plan time of the arrival at the target
+    arrived_s: float | None = None      # plan time of the closest approach to the target point
+    reached_s: float | None = None      # plan time the vehicle reported the target reached
+    closest: tuple[float, float] | None = None      # (distance m, plan time) of the best approach so far
+    last_fix: tuple[float, float, float] | None = None  # (plan time, east m, north m) of the last position
     lost: bool = False
     leg_commanded: int | None = None
     last_command: SpeedCommand | None = None
@@ -100,7 +106,12 @@ class UavState:
 
 @dataclass(frozen=True)
 class CoordinationResult:
+    """``arrivals_s``: plan time of each UAV's closest approach to the target point (from its
+    GLOBAL_POSITION_INT), what ``spread_s`` is taken over; ``reached_s``: when each reported the
+    target reached (MISSION_ITEM_REACHED, up to its acceptance radius early)."""
+
     arrivals_s: dict[str, float | None]
+    reached_s: dict[str, float | None]
     spread_s: float | None
     speed_commands: int
     lost: tuple[str, ...]
@@ -108,7 +119,8 @@ class CoordinationResult:
     waypoint_times_s: dict[str, dict[int, float]]
 
     def as_dict(self) -> dict:
-        return {"arrivals_s": self.arrivals_s, "spread_s": self.spread_s, "speed_commands": self.speed_commands,
+        return {"arrivals_s": self.arrivals_s, "reached_s": self.reached_s, "spread_s": self.spread_s,
+                "speed_commands": self.speed_commands,
                 "lost": list(self.lost), "saturated": list(self.saturated)}
 
 
@@ -151,12 +163,13 @@ def _absorb(state: UavState, msg, t: float, frame: EnuFrame, clock: _Clock) -> N
         state.east_m, state.north_m = float(e), float(n)
         if math.isfinite(state.airspeed_m_s) and msg.hdg != 65535:
             state.wind.update(t, msg.vy / 100.0, msg.vx / 100.0, state.airspeed_m_s, msg.hdg / 100.0)
+        _track_approach(state, clock.now(t))
     elif kind == "VFR_HUD":
         state.airspeed_m_s = float(msg.airspeed)
     elif kind == "MISSION_CURRENT":
         state.current_seq = int(msg.seq)
-        if state.arrived_s is None and state.current_seq > state.schedule.target_seq():
-            state.arrived_s = clock.now(t)
+        if state.reached_s is None and state.current_seq > state.schedule.target_seq():
+            state.reached_s = clock.now(t)
     elif kind == "MISSION_ITEM_REACHED":
         # The next leg begins now; MISSION_CURRENT, streamed at about 1 Hz, may say so only later.
         state.current_seq = max(state.current_seq or 0, int(msg.seq) + 1)
@@ -164,8 +177,42 @@ def _absorb(state: UavState, msg, t: float, frame: EnuFrame, clock: _Clock) -> N
         now = clock.now(t)
         if k is not None and now is not None:
             state.waypoint_times_s.setdefault(k, now)
-        if int(msg.seq) == state.schedule.target_seq() and state.arrived_s is None:
-            state.arrived_s = now
+        if int(msg.seq) == state.schedule.target_seq() and state.reached_s is None:
+            state.reached_s = now
+
+
+#: The closest approach is taken once the vehicle is this much farther from the target again.
+_RECEDE_M = 10.0
+
+
+def _track_approach(state: UavState, now: float | None) -> None:
+    """Follow the distance to the target point on the final leg and past it; the arrival is the
+    closest approach, interpolated on the straight line between two position reports (the
+    vehicle is taken to fly straight between them)."""
+    if now is None or state.arrived_s is not None or state.east_m is None:
+        return
+    fix, prev = (now, state.east_m, state.north_m), state.last_fix
+    state.last_fix = fix
+    leg = state.leg
+    if prev is None or leg is None or leg < state.schedule.n_leg - 1:
+        return
+    tx, ty = (float(v) for v in state.schedule.points_m[-1])
+    ax, ay, bx, by = prev[1], prev[2], fix[1], fix[2]
+    dx, dy = bx - ax, by - ay
+    ll = dx * dx + dy * dy
+    f = 0.0 if ll <= 0 else min(max(((tx - ax) * dx + (ty - ay) * dy) / ll, 0.0), 1.0)
+    d = math.hypot(ax + f * dx - tx, ay + f * dy - ty)
+    if state.closest is None or d < state.closest[0]:
+        state.closest = (d, prev[0] + f * (fix[0] - prev[0]))
+    d_now = math.hypot(bx - tx, by - ty)
+    sch = state.schedule
+    # Receding after the target was reached (or after passing within its acceptance radius) ...
+    near = state.reached_s is not None or state.closest[0] <= max(sch.acceptance_radius_m, 30.0)
+    # ... or, reached, still circling it (a loiter inside the acceptance radius never recedes).
+    settled = (state.reached_s is not None and
+               now > state.reached_s + 2.0 * (sch.acceptance_radius_m + _RECEDE_M) / float(sch.leg_ground_speeds_m_s[-1]) + 5.0)
+    if (near and d_now > state.closest[0] + _RECEDE_M) or settled:
+        state.arrived_s = state.closest[1]
 
 
 def _window(s: UavState, t_now: float) -> tuple[float, float]:
@@ -236,7 +283,10 @@ def _decide(s: UavState, t_now: float, mono: float, T: float, settings: Coordina
     if s.in_flight or s.arrived_s is not None or s.lost or s.east_m is None or s.leg is None:
         return None
     if s.leg >= s.schedule.n_leg:
-        return None
+        # Past the target item.  With a run-out the vehicle, which took the target as reached up to
+        # its acceptance radius early, is still on its way over it: kept on time until it is there.
+        if s.schedule.run_out_m <= 0 or s.schedule.progress(s.east_m, s.north_m, s.schedule.n_leg - 1)[0] >= 1.0:
+            return None
     cmd = s.schedule.command(t_now, s.east_m, s.north_m, s.leg, s.wind.wind(), arrival_s=T)
     s.last_command = cmd
     new_leg = s.leg_commanded != s.leg
@@ -375,10 +425,11 @@ def _loop(states, lock, clock, settings, commanders, deadline, on_tick, stop) ->
 
 def _result(states: list[UavState]) -> CoordinationResult:
     arrivals = {s.schedule.name: (None if s.arrived_s is None else round(s.arrived_s, 3)) for s in states}
+    reached = {s.schedule.name: (None if s.reached_s is None else round(s.reached_s, 3)) for s in states}
     got = [v for v in arrivals.values() if v is not None]
     spread = round(max(got) - min(got), 3) if len(got) >= 1 else None
     return CoordinationResult(
-        arrivals_s=arrivals, spread_s=spread, speed_commands=sum(s.commands for s in states),
+        arrivals_s=arrivals, reached_s=reached, spread_s=spread, speed_commands=sum(s.commands for s in states),
         lost=tuple(s.schedule.name for s in states if s.lost),
         saturated=tuple(s.schedule.name for s in states if s.warned_saturated),
         waypoint_times_s={s.schedule.name: dict(s.waypoint_times_s) for s in states})

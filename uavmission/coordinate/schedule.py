@@ -16,8 +16,10 @@ positive means late.
 
 **Command.** What is left is flown straight to the end of the current leg
 (the autopilot switches legs at its acceptance radius and cuts the corner),
-then along the planned legs to the target's acceptance circle, where the
-vehicle reports its arrival.  Each leg left starts from the speed that flies
+then along the planned legs to the vehicle's closest approach to the target
+point, its arrival: over the target when the mission has a run-out beyond
+it (the vehicle flies on through), else at the acceptance circle, where it
+turns away (:attr:`UavSchedule.arrival_offset_m`).  Each leg left starts from the speed that flies
 its planned ground speed in the wind the vehicle meets (an airspeed for
 fixed wing, :func:`uavmission.flight.leg_airspeeds_m_s`); all are moved one
 common fraction of the way towards the top or bottom limit, found by
@@ -71,9 +73,13 @@ class UavSchedule:
     speed_max_m_s: float
     airspeed: bool           # DO_CHANGE_SPEED holds airspeed (fixed wing) or ground speed
     speed_type: int          # DO_CHANGE_SPEED param1: 0 airspeed, 1 ground speed
-    # The vehicle reports the target reached at this distance (the waypoint's
-    # acceptance radius): the coordinated arrival is there.
+    # The vehicle takes a waypoint as reached up to this far before it (the item's acceptance
+    # radius) and switches to the next leg there.
     acceptance_radius_m: float = 0.0
+    # The mission's run-out beyond the target (0: none, missions.build): with one the vehicle flies
+    # on over the target, so its arrival, the closest approach to the target point, is at the
+    # target; without one it turns away at the acceptance circle, and its arrival is there.
+    run_out_m: float = 0.0
 
     @property
     def n_leg(self) -> int:
@@ -120,19 +126,26 @@ class UavSchedule:
         f = 0.0 if ll <= 0 else float(np.clip(((east_m - a[0]) * d[0] + (north_m - a[1]) * d[1]) / ll, 0.0, 1.0))
         return f, float(self.t_s[k] + f * (self.t_s[k + 1] - self.t_s[k]))
 
+    @property
+    def arrival_offset_m(self) -> float:
+        """How far before the target point the vehicle's closest approach to it is: 0 with a
+        run-out, else its acceptance radius (where it turns away)."""
+        return 0.0 if self.run_out_m > 0 else self.acceptance_radius_m
+
     def reported_arrival_s(self) -> float:
-        """When the plan has this UAV report the target reached (at its acceptance radius)."""
-        return self.arrival_s - self.acceptance_radius_m / float(self.leg_ground_speeds_m_s[-1])
+        """The planned time of this UAV's closest approach to the target point (its arrival: over
+        the target with a run-out, at the acceptance circle without one)."""
+        return self.arrival_s - self.arrival_offset_m / float(self.leg_ground_speeds_m_s[-1])
 
     def _remaining_legs(self, east_m: float, north_m: float, k: int, wind: UniformWind | None):
         """Legs ``k..`` from here: lengths still to fly (straight to the end of
-        leg ``k``, then the planned legs, the last one to the acceptance
-        circle), the wind along and across each, and the speed (airspeed in
+        leg ``k``, then the planned legs, the last one to the closest approach
+        to the target, :attr:`arrival_offset_m`), the wind along and across each, and the speed (airspeed in
         ``wind`` for fixed wing) that flies each at its planned ground speed;
         each ``(n_leg - k,)``."""
         pts = np.vstack([[east_m, north_m], self.points_m[k + 1:]])
         lengths = np.hypot(*np.diff(pts, axis=0).T)
-        lengths[-1] = max(lengths[-1] - self.acceptance_radius_m, 0.0)
+        lengths[-1] = max(lengths[-1] - self.arrival_offset_m, 0.0)
         planned_gs = self.leg_ground_speeds_m_s[k:]
         if self.airspeed and wind is not None and not wind.calm:
             along, cross = wind.leg_components(self.points_m[k:])
@@ -161,7 +174,7 @@ class UavSchedule:
 
     def window(self, t_now_s: float, east_m: float, north_m: float, leg: int,
                wind: UniformWind | None) -> tuple[float, float]:
-        """The earliest and latest arrival (at the acceptance circle) this UAV
+        """The earliest and latest arrival (closest approach to the target) this UAV
         can still make, at its top and bottom speed on every leg left."""
         legs = self._remaining_legs(east_m, north_m, int(min(max(leg, 0), self.n_leg - 1)), wind)
         return self._arrival(t_now_s, legs, 1.0), self._arrival(t_now_s, legs, -1.0)
@@ -191,8 +204,8 @@ class UavSchedule:
 
     def command(self, t_now_s: float, east_m: float, north_m: float, leg: int, wind: UniformWind | None,
                 arrival_s: float | None = None) -> SpeedCommand:
-        """The speed that brings this UAV to its target's acceptance circle
-        at ``arrival_s`` (default: when its plan reaches that circle) from
+        """The speed that brings this UAV to its closest approach to the target
+        at ``arrival_s`` (default: when its plan has it there) from
         where it is now: every leg left is moved one common fraction of the
         way from its planned speed towards its top or bottom limit (as the
         planner's re-timing does), the fraction found by bisection; the
@@ -237,7 +250,8 @@ def _schedule(u: UavRecord, m: ManifestUav, doc: PlanDocument) -> UavSchedule:
         name=u.name, sysid=u.sysid, points_m=np.asarray(u.points_m, dtype=float),
         t_s=np.asarray(u.t_s, dtype=float) - float(u.t_s[0]), start_seq=m.start_seq,
         speed_min_m_s=float(prof.speed_min_m_s), speed_max_m_s=float(prof.speed_max_m_s),
-        airspeed=fixed_wing, speed_type=int(prof.speed_type), acceptance_radius_m=float(prof.acceptance_radius_m))
+        airspeed=fixed_wing, speed_type=int(prof.speed_type), acceptance_radius_m=float(prof.acceptance_radius_m),
+        run_out_m=float(m.run_out_m))
 
 
 class WindEstimator:

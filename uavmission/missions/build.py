@@ -13,18 +13,20 @@ limits are checked on those values.  The layout is described in :mod:`.items`.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
 from ..errors import MissionError
-from ..errors import WindError
+from ..errors import RunOutWarning, WindError
 from ..flight import UniformWind, as_wind, leg_airspeeds_m_s, mean_leg_speeds
+from ..frame import EnuFrame
 from ..plandir import PlanDocument, UavRecord
 from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_DELAY, NAV_LOITER_UNLIM,
                     NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, as_float32, deg_to_e7, e7_to_deg)
 from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
 
-__all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s"]
+__all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s", "run_out_length_m"]
 
 
 # plan.json rounds times to 1e-6 s and positions to 1e-3 m: a leg planned at a speed
@@ -76,8 +78,46 @@ def _target_alt_m(u: UavRecord, rank: int, options: MissionOptions, layer_base_m
     return (u.alt_m if layer_base_m is None else max(u.alt_m, layer_base_m)) + rank * options.target_layer_m
 
 
+def _warn(text: str) -> None:
+    warnings.warn(text, RunOutWarning, stacklevel=3)
+
+
+def run_out_length_m(u: UavRecord, prof: VehicleProfile, final_speed_m_s: float) -> float:
+    """The run-out of ``u``'s mission beyond its target: what the profile needs
+    (:meth:`.VehicleProfile.run_out_m`), cut to the room the plan recorded clear of terrain
+    (``run_out_clear_m``); 0 with a warning when that room cannot hold one that outlasts the
+    acceptance radius (the vehicle then turns away before the target, as without one)."""
+    need = prof.run_out_m(final_speed_m_s)
+    room = u.run_out_clear_m
+    if room is None:
+        _warn(f"{u.name}: plan.json records no clear run-out beyond the target (a plan made before it did); "
+              f"no run-out waypoint: the vehicle takes the target as reached up to {prof.acceptance_radius_m:g} m "
+              f"early and turns away (re-plan for one)")
+        return 0.0
+    if room >= need:
+        return need
+    least = 1.5 * prof.acceptance_radius_m + 10.0
+    if room < least:
+        _warn(f"{u.name}: beyond the target its approach line comes within the margin of terrain or the map's "
+              f"edge after {room:.0f} m (a run-out needs {need:.0f} m, at least {least:.0f} m); no run-out waypoint: "
+              f"the vehicle takes the target as reached up to {prof.acceptance_radius_m:g} m early and turns away")
+        return 0.0
+    _warn(f"{u.name}: the run-out beyond the target is cut to {room:.0f} m by terrain or the map's edge "
+          f"({need:.0f} m wanted); the vehicle may turn before it is fully past the target")
+    return float(room)
+
+
+def _run_out_point(u: UavRecord, frame: EnuFrame, length_m: float) -> tuple[float, float]:
+    """Lat/lon ``length_m`` beyond the target on the line of the final leg."""
+    p = u.points_m
+    d = p[-1] - p[-2]
+    e, n = p[-1] + d / float(np.hypot(*d)) * length_m
+    lat, lon = frame.horizontal_to_geodetic(float(e), float(n))
+    return e7_to_deg(deg_to_e7(float(lat))), e7_to_deg(deg_to_e7(float(lon)))
+
+
 def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_base_m: float | None = None,
-                  wind: UniformWind | None = None) -> Mission:
+                  wind: UniformWind | None = None, frame: EnuFrame | None = None) -> Mission:
     """The mission of UAV ``u``, the ``rank``-th of its plan.
 
     ``layer_base_m``: altitude (AMSL) of the lowest layer at the target (the
@@ -85,7 +125,8 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     fly at different altitudes); UAV ``rank`` reaches the target at
     ``layer_base_m + rank * target_layer_m``.  Default: its own altitude.
     ``wind``: the plan's (fixed-wing legs then command airspeeds,
-    :func:`leg_speeds_m_s`).
+    :func:`leg_speeds_m_s`).  ``frame``: the plan's ENU frame, which places the run-out
+    waypoint (none without it).
     """
     prof = options.profile
     speeds = check_leg_speeds(u.name, leg_speeds_m_s(u, prof, wind), prof)
@@ -94,7 +135,7 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     lon = [e7_to_deg(deg_to_e7(p.lon_deg)) for p in u.waypoints]
     t = [p.t_s for p in u.waypoints]
     alt_amsl, home_alt = u.alt_m, u.home_alt_m
-    frame = ALT_FRAMES[options.alt_frame]
+    frame_id = ALT_FRAMES[options.alt_frame]
 
     def z(a_amsl: float) -> float:
         return a_amsl - home_alt if options.alt_frame == "rel" else a_amsl
@@ -106,9 +147,9 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
         items.append(dict(command=NAV_WAYPOINT, frame=FRAME_GLOBAL, lat_deg=lat[0], lon_deg=lon[0],
                           alt_m=home_alt, kind="home", current=1))
     if options.takeoff:
-        items.append(dict(command=NAV_TAKEOFF, frame=frame, param1=prof.takeoff_pitch_deg, param4=yaw,
+        items.append(dict(command=NAV_TAKEOFF, frame=frame_id, param1=prof.takeoff_pitch_deg, param4=yaw,
                           lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="takeoff"))
-    items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
+    items.append(dict(command=NAV_WAYPOINT, frame=frame_id, param2=prof.acceptance_radius_m, param4=yaw,
                       lat_deg=lat[0], lon_deg=lon[0], alt_m=z(alt_amsl), kind="start", leg=None, t_s=t[0]))
     if options.start_delay_utc is not None:
         # ArduPilot AP_Mission::mavlink_int_to_mission_cmd (MAV_CMD_NAV_DELAY): param1 the delay in seconds
@@ -124,17 +165,24 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
         items.append(dict(command=DO_CHANGE_SPEED, frame=FRAME_MISSION, param1=float(prof.speed_type),
                           param2=float(speeds[k]), param3=-1.0, param4=0.0, kind="speed", leg=k, t_s=t[k]))
         last = k == n_leg - 1
-        items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
+        items.append(dict(command=NAV_WAYPOINT, frame=frame_id, param2=prof.acceptance_radius_m, param4=yaw,
                           lat_deg=lat[k + 1], lon_deg=lon[k + 1], alt_m=z(target_alt if last else alt_amsl),
                           kind="target" if last else "waypoint", leg=k, t_s=t[k + 1]))
+    run_out = 0.0
+    if options.run_out and frame is not None:
+        # The final leg's ground speed, flown on over the target (no speed item of its own).
+        run_out = run_out_length_m(u, prof, float(mean_leg_speeds(u.points_m, u.t_s)[2][-1]))
+        if run_out > 0:
+            items.append(dict(items[-1], **dict(zip(("lat_deg", "lon_deg"), _run_out_point(u, frame, run_out))),
+                              kind="run_out", leg=None, t_s=None))
     if options.end_action == "loiter":
         # Layered altitudes: UAVs arriving together stay apart vertically.
-        items.append(dict(command=NAV_LOITER_UNLIM, frame=frame, param3=prof.loiter_radius_m, param4=yaw,
+        items.append(dict(command=NAV_LOITER_UNLIM, frame=frame_id, param3=prof.loiter_radius_m, param4=yaw,
                           lat_deg=lat[-1], lon_deg=lon[-1], alt_m=z(target_alt), kind="loiter"))
     elif options.end_action == "rtl":
         # Home first at the UAV's own layer, then RTL over it: the team does not come home on one
         # altitude (ArduPilot's RTL_ALTITUDE / RTL_ALT and PX4's RTL_RETURN_ALT are one per vehicle type).
-        items.append(dict(command=NAV_WAYPOINT, frame=frame, param2=prof.acceptance_radius_m, param4=yaw,
+        items.append(dict(command=NAV_WAYPOINT, frame=frame_id, param2=prof.acceptance_radius_m, param4=yaw,
                           lat_deg=lat[0], lon_deg=lon[0], alt_m=z(target_alt), kind="return"))
         items.append(dict(command=NAV_RETURN_TO_LAUNCH, frame=FRAME_MISSION, kind="rtl"))
     # Floats as MAVLink carries them (float32), so every file and the upload
@@ -147,7 +195,7 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     return Mission(uav=u.name, sysid=u.sysid, profile=prof, alt_frame=options.alt_frame, home_lat_deg=lat[0],
                    home_lon_deg=lon[0], home_alt_m=home_alt, items=mitems, start_seq=start_index,
                    arrival_s=t[-1], start_s=t[0], leg_speeds_m_s=tuple(float(v) for v in speeds),
-                   start_delay_utc=options.start_delay_utc)
+                   start_delay_utc=options.start_delay_utc, run_out_m=run_out)
 
 
 def build_missions(doc: PlanDocument, options: MissionOptions) -> list[Mission]:
@@ -155,4 +203,5 @@ def build_missions(doc: PlanDocument, options: MissionOptions) -> list[Mission]:
     file-safe: :class:`~uavmission.plandir.PlanDocument` checks them)."""
     base = max(u.alt_m for u in doc.uavs)
     wind = doc.planned_wind
-    return [build_mission(u, j, options, layer_base_m=base, wind=wind) for j, u in enumerate(doc.uavs)]
+    frame = doc.enu_frame()
+    return [build_mission(u, j, options, layer_base_m=base, wind=wind, frame=frame) for j, u in enumerate(doc.uavs)]

@@ -44,7 +44,7 @@ def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: st
                  end_action: str | None = None, takeoff: bool | None = None, target_layer_m: float | None = None,
                  speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
                  acceptance_radius_m: float | None = None, loiter_radius_m: float | None = None,
-                 geofence: bool | None = None) -> MissionOptions:
+                 geofence: bool | None = None, run_out: bool | None = None) -> MissionOptions:
     """Mission options: the scenario's ``[mission]`` section (as resolved in
     ``plan.json``), with each given keyword replacing its value."""
     m: MissionSpec = doc.scenario.resolved.mission
@@ -69,7 +69,8 @@ def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: st
     return MissionOptions(profile=prof, alt_frame=pick(alt_frame, "alt_frame"),
                           end_action=pick(end_action, "end_action"), takeoff=bool(pick(takeoff, "takeoff")),
                           target_layer_m=float(pick(target_layer_m, "target_layer_m")),
-                          geofence=True if geofence is None else bool(geofence))
+                          geofence=True if geofence is None else bool(geofence),
+                          run_out=bool(pick(run_out, "run_out")))
 
 
 def formats_from(doc: PlanDocument, formats: Iterable[str] | None = None) -> list[str]:
@@ -98,14 +99,14 @@ def manifest(missions: list[Mission], options: MissionOptions, formats: list[str
             files=files, items=len(m.items), start_seq=m.start_seq, planned_start_s=m.start_s,
             planned_arrival_s=round(m.arrival_s, 6),
             home={"lat_deg": m.home_lat_deg, "lon_deg": m.home_lon_deg, "alt_m": m.home_alt_m},
-            leg_speeds_m_s=[round(v, 6) for v in m.leg_speeds_m_s]))
+            leg_speeds_m_s=[round(v, 6) for v in m.leg_speeds_m_s], run_out_m=round(m.run_out_m, 3)))
     p = options.profile
     return Manifest(
         profile={"name": p.name, "autopilot": p.autopilot, "speed_type": p.speed_type,
                  "speed_min_m_s": p.speed_min_m_s, "speed_max_m_s": p.speed_max_m_s,
                  "acceptance_radius_m": p.acceptance_radius_m, "loiter_radius_m": p.loiter_radius_m},
         alt_frame=options.alt_frame, end_action=options.end_action, takeoff=options.takeoff,
-        target_layer_m=options.target_layer_m, formats=formats,
+        run_out=options.run_out, target_layer_m=options.target_layer_m, formats=formats,
         geojson="mission.geojson" if "geojson" in formats else None, uavs=uavs,
         start_delay_utc=_instant_text(options.start_delay_at_s))
 
@@ -122,7 +123,7 @@ def options_from_manifest(doc: PlanDocument, man: Manifest) -> MissionOptions:
     decided by the caller), without any on-board start delay."""
     p = man.profile
     return options_from(doc, vehicle=p.name, alt_frame=man.alt_frame, end_action=man.end_action, takeoff=man.takeoff,
-                        target_layer_m=man.target_layer_m, speed_min_m_s=p.speed_min_m_s,
+                        run_out=man.run_out, target_layer_m=man.target_layer_m, speed_min_m_s=p.speed_min_m_s,
                         speed_max_m_s=p.speed_max_m_s, acceptance_radius_m=p.acceptance_radius_m,
                         loiter_radius_m=p.loiter_radius_m)
 

@@ -305,8 +305,9 @@ def read_mission_file(path: str | Path, *, autopilot: str | None = None) -> Miss
 # ------------------------------------------------------------------ GeoJSON
 
 def geojson_document(missions: list[Mission], target: tuple[float, float] | None = None) -> dict[str, Any]:
-    """A FeatureCollection: per UAV its path (LineString) and its waypoints
-    (Points with uav, sysid, seq, kind, planned time, speed), and the target."""
+    """A FeatureCollection: per UAV its path (LineString), its waypoints (Points with uav,
+    sysid, seq, kind, planned time, speed) and its run-out beyond the target (LineString,
+    kind ``run_out``), and the target."""
     feats: list[dict[str, Any]] = []
     for m in missions:
         nav = [it for it in m.items if it.kind in ("start", "waypoint", "target")]
@@ -328,6 +329,16 @@ def geojson_document(missions: list[Mission], target: tuple[float, float] | None
                                "t_s": None if it.t_s is None else round(it.t_s, 3),
                                "speed_m_s": None if speed is None else round(speed, 4),
                                "alt_m": round(it.alt_m, 2), "alt_frame": m.alt_frame},
+            })
+        run_out = [it for it in m.items if it.kind == "run_out"]
+        if run_out and nav:
+            # Flown on over the target at the last leg's speed (missions.items).
+            feats.append({
+                "type": "Feature",
+                "geometry": {"type": "LineString", "coordinates": [[nav[-1].lon_deg, nav[-1].lat_deg],
+                                                                   [run_out[0].lon_deg, run_out[0].lat_deg]]},
+                "properties": {"uav": m.uav, "sysid": m.sysid, "kind": "run_out", "seq": run_out[0].seq,
+                               "length_m": round(m.run_out_m, 1)},
             })
     if target is not None:
         feats.append({"type": "Feature", "geometry": {"type": "Point", "coordinates": [target[1], target[0]]},

@@ -13,6 +13,10 @@ the MAVLink upload are renderings of it (:mod:`uavmission.formats`,
                      --on-board-at``): the vehicle waits on it and leaves at that instant by its own clock
     for each leg k:  MAV_CMD_DO_CHANGE_SPEED (leg length / simulated leg duration)
                      MAV_CMD_NAV_WAYPOINT that ends leg k (the last one is the target)
+    [run-out]        MAV_CMD_NAV_WAYPOINT beyond the target on the final approach line, with no
+                     speed item of its own (``MissionOptions.run_out``): the vehicle, which takes
+                     the target as reached up to its acceptance radius early, flies on over it
+                     at the last leg's speed (:meth:`.VehicleProfile.run_out_m`)
     [end action]     MAV_CMD_NAV_LOITER_UNLIM at the target (on the UAV's altitude layer), or
                      MAV_CMD_NAV_WAYPOINT over home on that layer, then MAV_CMD_NAV_RETURN_TO_LAUNCH
 
@@ -191,6 +195,7 @@ class Mission:
     leg_speeds_m_s: tuple[float, ...] = field(default=())
     fence: tuple[MissionItem, ...] = field(default=())  # MAV_MISSION_TYPE_FENCE items (missions.fence)
     start_delay_utc: tuple[int, int, int] | None = None  # the on-board start's NAV_DELAY (hour, min, sec UTC)
+    run_out_m: float = 0.0  # the run-out NAV_WAYPOINT this far beyond the target (0: none)
 
     @property
     def nav_items(self) -> list[MissionItem]:

@@ -77,6 +77,23 @@ class VehicleProfile:
                     f"delay while armed\"), so a flying plane would leave at once")
         return None
 
+    def run_out_m(self, speed_m_s: float) -> float:
+        """How far beyond the target the run-out waypoint goes, for a final leg flown at
+        ``speed_m_s``, so that the vehicle crosses the target on its approach line at that speed.
+
+        * Fixed wing (ArduPlane ``Plane::verify_nav_wp``, PX4 ``MissionBlock::is_mission_item_reached``):
+          the next item becomes current up to the acceptance radius (WP_RADIUS, NAV_ACC_RAD; PX4
+          also its L1/NPFG turn distance, taken as at least 50 m here) *before* a waypoint.  The
+          run-out must not be reached before the target is crossed: twice that radius, then two
+          seconds of straight flight before the turn to the end action.
+        * Multicopter (ArduCopter ``AC_WPNav``, which brakes only for the last waypoint, at
+          WPNAV_ACCEL 2.5 m/s²; PX4 at MPC_ACC_HOR 3 m/s²): the braking distance v² / (2 · 2.5 m/s²)
+          plus the acceptance radius, and the same two seconds."""
+        v = max(float(speed_m_s), 0.0)
+        if self.fixed_wing:
+            return 2.0 * max(self.acceptance_radius_m, 50.0) + 2.0 * v
+        return v * v / (2.0 * 2.5) + self.acceptance_radius_m + 2.0 * v
+
     def with_overrides(self, *, speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
                        acceptance_radius_m: float | None = None,
                        loiter_radius_m: float | None = None) -> "VehicleProfile":
@@ -146,6 +163,9 @@ class MissionOptions:
     takeoff: bool = False
     target_layer_m: float = 20.0
     geofence: bool = True  # the grown obstacles as exclusion polygons (missions.fence)
+    # A NAV_WAYPOINT beyond the target on the final approach line (VehicleProfile.run_out_m), so the
+    # vehicle crosses the target at the planned time instead of turning away at its acceptance radius.
+    run_out: bool = True
     # On-board timed start: a MAV_CMD_NAV_DELAY until this UTC time of day (hour, minute, second)
     # right after the start waypoint (missions.items); None: no delay item.
     start_delay_utc: tuple[int, int, int] | None = None

@@ -21,7 +21,12 @@ import numpy as np
 from ..clearance import TerrainClearance, square_distance_m
 from ..terrain import Terrain
 
-__all__ = ["LegClearance", "TerrainClearance", "carve_points", "path_violations", "problem_clearances"]
+__all__ = ["LegClearance", "RUN_OUT_CLEAR_MAX_M", "TerrainClearance", "carve_points", "path_violations",
+           "problem_clearances", "run_out_clear_m"]
+
+#: The longest run-out recorded (plandir.UavRecord.run_out_clear_m): more than any vehicle
+#: profile's run-out needs (missions.profiles.VehicleProfile.run_out_m).
+RUN_OUT_CLEAR_MAX_M = 1000.0
 
 
 @dataclass(frozen=True)
@@ -105,4 +110,26 @@ def path_violations(problem, waypoints_m: np.ndarray) -> list[LegClearance]:
             w = cl[j].worst_on_leg(wp[k], wp[k + 1])
             if w is not None:
                 out.append(LegClearance(j, k, float(w[1][0]), float(w[1][1]), w[0], cl[j].margin_m))
+    return out
+
+
+def run_out_clear_m(problem, waypoints_m: np.ndarray) -> np.ndarray:
+    """How far beyond the target each UAV's final approach line, continued, keeps ``margin_m``
+    from the terrain and the map's edge: ``(n_uav,)``, at most :data:`RUN_OUT_CLEAR_MAX_M`.
+
+    The samples are a quarter cell apart; the distance field is 1-Lipschitz, so an interval
+    whose two samples both keep ``margin_m + h / 2`` keeps ``margin_m`` throughout."""
+    cl = problem_clearances(problem)
+    out = np.zeros(len(cl))
+    for j, wp in enumerate(np.asarray(waypoints_m)):
+        a, b = wp[-2], wp[-1]
+        d = b - a
+        n = float(np.hypot(*d))
+        if n <= 0:
+            continue
+        pts = cl[j].leg_samples(b, b + d / n * RUN_OUT_CLEAR_MAX_M)
+        h = RUN_OUT_CLEAR_MAX_M / max(len(pts) - 1, 1)
+        bad = np.flatnonzero(cl[j].distance_m(pts) < cl[j].margin_m + 0.5 * h)
+        # Clear up to the sample before the first one that might not keep the margin.
+        out[j] = RUN_OUT_CLEAR_MAX_M if bad.size == 0 else max(float(bad[0] - 1) * h, 0.0)
     return out

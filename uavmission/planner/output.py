@@ -14,6 +14,7 @@ from pydantic import ValidationError
 from .. import __version__
 from ..errors import PlannerError
 from ..plandir import PLAN_SCHEMA, PlanDocument, describe_error
+from .clearance import run_out_clear_m
 from .diagnose import plan_problems
 from .image_worker import convergence_title
 from .run import Plan, mission_separation_m
@@ -111,6 +112,7 @@ def plan_document(plan: Plan) -> PlanDocument:
     wp = plan.paths.waypoints_m
     lat, lon = frame.horizontal_to_geodetic(wp[..., 0], wp[..., 1])
     uavs = []
+    run_out = run_out_clear_m(plan.problem, wp)
     for j, u in enumerate(sc.doc.uav):
         points = []
         for k in range(wp.shape[1]):
@@ -138,6 +140,7 @@ def plan_document(plan: Plan) -> PlanDocument:
             "length_m": _f(plan.paths.length_m[j], 3),
             "approach_deg": _f(plan.approach_deg[j], 3),
             "waypoints": points,
+            "run_out_clear_m": _f(run_out[j], 3),
         })
     record = {
         "schema": PLAN_SCHEMA,

@@ -362,16 +362,22 @@ class Alignment:
     "MISSION_ITEM_REACHED" (each followed by ", start pass" when the event
     was moved to the closest pass of the start point, see
     :func:`log_timeline`) or "start point".  ``t0_s``: the log-clock time of
-    the coordinated start (None with the boot clock).
+    the coordinated start (None with the boot clock).  ``reached``: per UAV
+    whose log has it ``(name, time since the start)`` of the vehicle's
+    MISSION_ITEM_REACHED of its target, which it sends up to its acceptance
+    radius before it is over the target (the arrival validate judges is the
+    closest approach to the target point).
     """
 
     clock: str
     t0_s: float | None
     events: tuple[tuple[str, str, float], ...]
+    reached: tuple[tuple[str, float], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"clock": self.clock, "t0_s": self.t0_s, "t0_utc": None if self.t0_s is None else _utc(self.t0_s),
-                "events": [{"uav": n, "rule": r, "t_s": t} for n, r, t in self.events]}
+                "events": [{"uav": n, "rule": r, "t_s": t} for n, r, t in self.events],
+                "target_reached": [{"uav": n, "t_s": round(t, 3)} for n, t in self.reached]}
 
 
 _REPORT_LAG_S = 2.5  # MISSION_CURRENT comes at ~1 Hz: up to this long after the switch it reports
@@ -511,6 +517,20 @@ def _aligned_tracks(plan: ValidationPlan, flog: FlightLog, matched: dict, events
     return tracks
 
 
+def _target_reached(plan: ValidationPlan, matched: dict, events: dict, clock: str,
+                    t0: float | None) -> tuple[tuple[str, float], ...]:
+    """Per matched UAV with one: its first MISSION_ITEM_REACHED of the target item, in time since
+    the coordinated start (on the clock the tracks are on)."""
+    out = []
+    for j, (ls, _, _) in sorted(matched.items()):
+        u = plan.uavs[j]
+        t = ls.reached_t_log_s[ls.reached_seq == u.start_seq + 2 * u.n_leg - 1]
+        if t.size == 0 or (clock == "boot" and j not in events):
+            continue
+        out.append((u.name, float(t[0] - t0) if clock == "log" else float(ls.boot_time(float(t[0])) - events[j][1])))
+    return tuple(out)
+
+
 def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                  match_radius_m: float = 1000.0, reach_radius_m: float = 100.0) -> tuple[Timeline, Alignment]:
     """Match a log's systems to the plan's UAVs and align them in time.
@@ -559,5 +579,6 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                              f"{reach_radius_m:g} m of the start point before waypoint 1")
     t0 = min(t for _, t in events.values()) if clock == "log" else None
     tracks = _aligned_tracks(plan, flog, matched, events, clock, t0)
-    align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())))
+    align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())),
+                      _target_reached(plan, matched, events, clock, t0))
     return Timeline.from_tracks(plan.names, tracks, plan.frame), align

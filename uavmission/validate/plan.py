@@ -172,6 +172,7 @@ class PlannedUav:
     home_alt_m: float
     waypoints_m: np.ndarray
     t_s: np.ndarray
+    run_out_m: float = 0.0  # the manifest's: its missions' run-out beyond the target (0: none)
 
     @property
     def n_leg(self) -> int:
@@ -293,7 +294,7 @@ def load_plan(plan_dir: str | Path, *, mission_format: str | None = None,
         pu = doc.uav(mu.name)
         home_alt = mu.home.alt_m if mu.home.alt_m is not None else pu.home_alt_m
         uavs.append(PlannedUav(rank, mu.name, mu.sysid, _profile(mu, man, where), plan_dir / fname, mu.start_seq,
-                               pu.alt_m, home_alt, pu.points_m, pu.t_s))
+                               pu.alt_m, home_alt, pu.points_m, pu.t_s, float(mu.run_out_m)))
     flight = doc.scenario.resolved.flight
     return ValidationPlan(
         plan_dir=plan_dir, doc=doc, name=doc.scenario.name or plan_dir.name, frame=doc.enu_frame(),

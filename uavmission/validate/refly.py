@@ -75,7 +75,9 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
     last horizontal speed a DO_CHANGE_SPEED set before it (see
     :func:`_speed_change`).  The first other navigation command (loiter,
     RTL, land …) ends the coordinated legs, and so does a NAV_WAYPOINT after
-    the plan's last leg without a DO_CHANGE_SPEED of its own (the way home)."""
+    the plan's last leg without a DO_CHANGE_SPEED of its own (the run-out
+    beyond the target, or the way home; with a run-out in the manifest, any
+    such waypoint)."""
     where = f"{mf.path}"
     items = mf.items
     i0 = start_waypoint_seq(items, uav.start_seq)  # start_seq - 1, or - 2 behind an on-board start's NAV_DELAY
@@ -111,9 +113,12 @@ def mission_legs(mf: MissionFile, uav: PlannedUav, frame: EnuFrame) -> MissionLe
             continue  # other DO_ commands do not move the vehicle
         if it.command != NAV_WAYPOINT:
             break  # loiter, RTL, land: the coordinated legs are over
-        if len(nav) - 1 == uav.n_leg and (not speed_seq or sseq == speed_seq[-1]):
-            # A waypoint after the target with no speed item of its own: the way home of the
-            # end action (each UAV on its own layer before RTL), not a coordinated leg.
+        if (len(nav) - 1 == uav.n_leg or (uav.run_out_m > 0 and len(nav) > 1)) and \
+                (not speed_seq or sseq == speed_seq[-1]):
+            # A waypoint after the target with no speed item of its own: the run-out beyond it, or
+            # the way home of the end action (each UAV on its own layer before RTL), not a
+            # coordinated leg.  Missions made with a run-out have one: where a leg is missing,
+            # the run-out still ends the coordinated legs.
             break
         if speed is None:
             raise MissionFileError(f"{where}: item {it.seq} (NAV_WAYPOINT): no DO_CHANGE_SPEED setting a horizontal "

@@ -81,11 +81,16 @@ def _wind_dict(w: UniformWind | None) -> dict:
 def _schedule_lines(report: ValidationReport) -> list[str]:
     """Per UAV: the arrival error and every waypoint's time error (flown − planned)."""
     lines = []
+    reached = {} if report.alignment is None else dict(report.alignment.reached)
     for u in report.uavs:
         err = u.t_flown_s - u.t_planned_s
         arr = "not reached" if not np.isfinite(err[-1]) else f"{err[-1]:+.2f} s"
         wps = " ".join("-" if not np.isfinite(e) else f"{e:+.2f}" for e in err)
-        lines.append(f"  {u.name:<12} arrival {arr:<12} waypoint time errors [s]: {wps}")
+        # The arrival is over the target (closest approach); the vehicle says "reached" earlier.
+        said = ""
+        if u.name in reached and np.isfinite(u.t_flown_s[-1]):
+            said = f" (reported reached {u.t_flown_s[-1] - reached[u.name]:.2f} s before)"
+        lines.append(f"  {u.name:<12} arrival {arr:<12} waypoint time errors [s]: {wps}{said}")
     return lines
 
 
