@@ -29,6 +29,7 @@ COMMANDS = {
     "validate": ("validate", "validate_cmd"),
     "preflight": ("preflight", "preflight_cmd"),
     "coordinate": ("coordinate", "coordinate_cmd"),
+    "sweep": ("sweep", "sweep_cmd"),
 }
 
 
