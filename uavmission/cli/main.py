@@ -30,6 +30,7 @@ COMMANDS = {
     "preflight": ("preflight", "preflight_cmd"),
     "coordinate": ("coordinate", "coordinate_cmd"),
     "sweep": ("sweep", "sweep_cmd"),
+    "sim": ("sim", "sim_cmd"),
 }
 
 

@@ -20,17 +20,25 @@ AUTO/Mission, armed and in the air, it flies the current mission item:
 * NAV_DELAY: circles the last waypoint until the firmware's vehicle ends the
   delay (:meth:`~.base.SimVehicle.mission_tick`) and makes the next item current.
 
-Out of AUTO, in the air, it keeps its course and speed (the tests' teams, released within
-seconds), or with ``circle_hold`` circles (a copter hovers) where it was when it began holding,
-as ArduPlane LOITER, ArduCopter LOITER/GUIDED and PX4 Hold do (``uavmission sim``, which holds
-for as long as its user takes).
+Out of AUTO, in the air, ``hold`` says what it does: ``"straight"`` keeps its course and
+speed (the tests' teams, released within seconds); ``"circle"`` circles (a copter hovers) where
+it was when it began holding, as ArduPlane LOITER, ArduCopter LOITER/GUIDED and PX4 Hold do;
+``"freeze"`` stops the flight model's clock — the aircraft stays where it is, heading
+``start_heading_deg`` at its speed, as the plan's own start assumes (over the start point,
+along the first leg), until a mission releases it (``uavmission sim``'s default: a loiter's
+turn back onto the first leg would cost seconds the plan does not have).
 
 **Altitudes.** Every NAV item's altitude is flown in the item's frame:
 MAV_FRAME_GLOBAL(_INT) (0, 5) above mean sea level, MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
 (3, 6) above the vehicle's home; the terrain frames (10, 11) would need a terrain
 model the vehicle does not have and are flown above home (uavmission's missions do
-not write them: ``missions.profiles.ALT_FRAMES``).  NAV_RTL keeps the altitude it has
-(ArduPlane ``RTL_ALTITUDE = -1``).  The climb and sink rates are bounded by the model.
+not write them: ``missions.profiles.ALT_FRAMES``).  Along a leg the altitude demand slopes from
+the last waypoint's altitude to the next one's in proportion to the distance flown (ArduPlane
+``Plane::setup_glide_slope`` / ``set_offset_altitude_location`` above 20 m; ArduCopter's
+waypoint legs are straight lines in 3-D), so a waypoint reached at its acceptance radius is
+passed near its own altitude; NAV_LOITER_UNLIM and NAV_TAKEOFF take theirs at once, NAV_RTL keeps
+the altitude it has (ArduPlane ``RTL_ALTITUDE = -1``).  The climb and sink rates are bounded by
+the model.
 
 **Time.** ``speedup`` runs the flight model that many times faster than the
 vehicle's loop (the MAVLink side keeps real time: its protocol timeouts, the
@@ -125,7 +133,8 @@ class MissionFollower:
     telemetry_hz: float = 5.0
     speedup: float = 1.0
     hold_radius_m: float = 60.0                 # circling out of AUTO and on NAV_LOITER/RTL/DELAY
-    circle_hold: bool = False                   # out of AUTO: circle (hover) where it is, not fly on
+    hold: str = "straight"                      # out of AUTO: "straight", "circle" or "freeze" (above)
+    start_heading_deg: float = 0.0              # clockwise from north, at first
     track: list = field(default_factory=list)
     samples: list = field(default_factory=list)
     _init: bool = False
@@ -159,13 +168,14 @@ class MissionFollower:
         lat, lon = self.start if self.start is not None else (self.lat0, self.lon0)
         self.e, self.n = self._enu(lat, lon)
         self.va = self.airspeed_m_s
-        self.heading = 0.0  # rad, clockwise from north
+        self.heading = math.radians(self.start_heading_deg)  # rad, clockwise from north
         self.ground = (0.0, 0.0)
         self.climb_m_s = 0.0
         self.alt_m = float(v.home[2] if self.start_alt_m is None else self.start_alt_m)
         self.alt_cmd_m = self.alt_m
         self.next_telemetry = 0.0
         self.prev_wp: tuple[float, float] | None = (self.e, self.n)
+        self.prev_alt_m = self.alt_m  # the altitude of the leg's start (its waypoint's)
         self.hold_at: tuple[float, float] | None = None
         self.sim_time_s = 0.0
         self.t0 = time.monotonic()
@@ -200,6 +210,8 @@ class MissionFollower:
             v.takeoff_complete()
         flying = v.armed and not v.landed
         dt = min(max(dt_s, 0.0), 0.2) * self.speedup
+        if flying and self.hold == "freeze" and not v.is_auto():
+            dt = 0.0  # held as it is: the model's clock stands still
         while flying and dt > 1e-9:
             h = min(dt, self.substep_s)
             if v.is_auto():
@@ -220,7 +232,7 @@ class MissionFollower:
 
     # ------------------------------------------------------------ the mission
     def _hold(self, dt: float) -> None:
-        if not self.circle_hold:
+        if self.hold != "circle":
             self._fly(dt, NavTarget(None, None, self.alt_cmd_m))
             return
         if self.hold_at is None:
@@ -240,16 +252,19 @@ class MissionFollower:
             self._advance(v, seq, reached=False)
             return
         alt = item_alt_amsl_m(f, v.home[2])
-        if cmd in (NAV_WAYPOINT, NAV_TAKEOFF, NAV_LOITER_UNLIM) and alt is not None:
+        if cmd in (NAV_TAKEOFF, NAV_LOITER_UNLIM) and alt is not None:
             self.alt_cmd_m = alt
         if cmd in (NAV_WAYPOINT, NAV_TAKEOFF):
             if seq == 0 and v.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:  # ArduPilot's item 0 is home: not flown
                 self._advance(v, seq, reached=False)
                 return
             wp = self._enu(_deg(f["x"]), _deg(f["y"]))
+            if cmd == NAV_WAYPOINT and alt is not None:
+                self.alt_cmd_m = self._slope_alt_m(wp, alt)
             radius = float(f.get("param2") or 0.0) or float(v.params.get("WP_RADIUS", v.params.get("NAV_ACC_RAD", 30.0)))
             if cmd == NAV_TAKEOFF or self._reached(wp, radius):
                 self.prev_wp = wp
+                self.prev_alt_m = self.alt_cmd_m if alt is None else alt
                 self._advance(v, seq, reached=True)
                 return
             self._fly(dt, NavTarget(wp, self.prev_wp, self.alt_cmd_m))
@@ -264,6 +279,18 @@ class MissionFollower:
             self._circle(dt, centre, self.alt_cmd_m)
             return
         self._advance(v, seq, reached=False)  # other DO_ items: nothing to fly
+
+    def _slope_alt_m(self, wp: tuple[float, float], alt_m: float) -> float:
+        """The altitude demand on the leg to ``wp`` (at ``alt_m``): the leg's start altitude moved
+        towards ``alt_m`` in proportion to the distance flown along the leg."""
+        if self.prev_wp is None:
+            return alt_m
+        le, ln = wp[0] - self.prev_wp[0], wp[1] - self.prev_wp[1]
+        length2 = le * le + ln * ln
+        if length2 < 1.0:
+            return alt_m
+        done = ((self.e - self.prev_wp[0]) * le + (self.n - self.prev_wp[1]) * ln) / length2
+        return self.prev_alt_m + (alt_m - self.prev_alt_m) * max(0.0, min(1.0, done))
 
     def _advance(self, v: SimVehicle, seq: int, *, reached: bool) -> None:
         if reached:

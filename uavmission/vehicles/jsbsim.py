@@ -102,7 +102,7 @@ class _Jsbsim(MissionFollower):
 
     model = ""
     substep_s = 1.0 / 60.0  # the controllers' rate
-    circle_hold: bool = True  # an aircraft flying on for minutes would leave the map
+    hold: str = "circle"  # an aircraft flying on for minutes would leave the map
 
     def __post_init__(self) -> None:
         self.fdm = _load(self.model)  # in the creating thread, before anything is printed
@@ -247,7 +247,7 @@ class JsbsimCopter(_Jsbsim):
         f["fcs/ScasEngage"] = 1.0  # the FCS's body-rate loops
         f["propulsion/set-running"] = -1
         self.va_cmd = self.airspeed_m_s
-        self._heave = Pid(kp=0.15, ki=0.1, i_max=0.3)
+        self._heave = Pid(kp=0.3, ki=0.3, i_max=0.3)
         # AC_PosControl's velocity PI (its integrator holds the drag and the wind)
         self._vel = (Pid(kp=1.5, ki=0.5, i_max=2.0), Pid(kp=1.5, ki=0.5, i_max=2.0))
         self.hover_throttle = 0.42
@@ -293,7 +293,7 @@ class JsbsimCopter(_Jsbsim):
         f["fcs/aileron-cmd-norm"] = max(-1.0, min(1.0, 4.0 * (roll_dem - phi) / 0.75))
         f["fcs/elevator-cmd-norm"] = max(-1.0, min(1.0, 4.0 * (pitch_dem - theta) / 0.75))
         f["fcs/rudder-cmd-norm"] = max(-1.0, min(1.0, 1.0 * (((-psi + math.pi) % (2 * math.pi)) - math.pi) / 0.75))
-        climb_dem = max(-self.sink_max_m_s, min(self.climb_max_m_s, 0.5 * (target.alt_m - self.alt_m)))
+        climb_dem = max(-self.sink_max_m_s, min(self.climb_max_m_s, 1.0 * (target.alt_m - self.alt_m)))
         tilt = max(math.cos(phi) * math.cos(theta), 0.5)
         thr = self.hover_throttle / tilt + self._heave.update(climb_dem - self.climb_m_s, dt)
         f["fcs/throttle-cmd-norm"] = max(0.0, min(1.0, thr))
