@@ -699,12 +699,9 @@ def test_cut_off_log_without_positions_keeps_the_cut_off_warning(case1, tmp_path
 def test_real_logs_are_read_without_crashing(case1, shared_data, name):
     path = shared_data("logs", name)
     r = invoke(case1, "--log", path, "--no-plot")
-    if name.endswith(".ulg"):
-        assert_input_error(r, str(path), "ULog", "not supported")
-    else:
-        # They are not of our missions: uav1 has their system id but flies on another continent.
-        err = assert_input_error(r, str(path), "no UAV of this plan in the log", "system id 1", "km")
-        assert "uav2 (sysid 2) not in the log" in err
+    # They are not of our missions: uav1 has their system id but flies on another continent.
+    err = assert_input_error(r, str(path), "no UAV of this plan in the log", "system id 1", "km")
+    assert "uav2 (sysid 2) not in the log" in err
 
 
 def test_real_tlog_positions_agree_with_pymavlink(shared_data):

@@ -3,7 +3,7 @@
 :func:`read_flight_log` reads a MAVLink telemetry log (``.tlog``, framed
 here so that damaged parts are skipped and a cut-off end is dropped, each
 with a :class:`LogDamagedWarning`) or an ArduPilot DataFlash log (``.bin``,
-with pymavlink's reader); a PX4 ULog is recognised and refused.  The
+with pymavlink's reader) or PX4 ULogs (``.ulg``: :mod:`.ulog`).  The
 result is a :class:`FlightLog` with one :class:`LogSystem` per system id
 (position arrays ``(n,)`` on the log and the vehicle clock,
 MISSION_CURRENT ``(m,)``, MISSION_ITEM_REACHED ``(r,)``).
@@ -59,6 +59,7 @@ class LogSystem:
     current_seq: np.ndarray
     reached_t_log_s: np.ndarray
     reached_seq: np.ndarray
+    airspeed_m_s: np.ndarray | None = None  # (n,) true airspeed at the positions, where the log has it (ULog)
 
     def boot_time(self, t_log_s) -> np.ndarray:
         """Vehicle clock at log times (interpolated between position messages)."""
@@ -72,7 +73,7 @@ class FlightLog:
     ``stopped``: where reading stopped early, or None."""
 
     path: Path
-    kind: str  # "tlog" or "dataflash"
+    kind: str  # "tlog", "dataflash" or "ulog"
     systems: dict[int, LogSystem]
     seen: dict[int, int]
     n_messages: int
@@ -86,19 +87,22 @@ _DF_MAGIC = b"\xa3\x95"
 
 
 def read_flight_log(path: str | Path) -> FlightLog:
-    """Read a MAVLink telemetry log (``.tlog``: 8-byte big-endian
-    microsecond timestamp before each MAVLink 1 or 2 packet) or an ArduPilot
-    DataFlash log (``.bin``).  Damaged parts are skipped and a cut-off end is
-    dropped, each with a :class:`LogDamagedWarning` naming the bytes and the
-    log time; a log without positions is a :class:`FlightLogError`."""
+    """Read a MAVLink telemetry log (``.tlog``: 8-byte big-endian microsecond timestamp before each
+    MAVLink 1 or 2 packet), an ArduPilot DataFlash log (``.bin``) or PX4 ULogs (a ``.ulg``, or a directory
+    of them, one per vehicle: :mod:`.ulog`).  Damaged parts are skipped and a cut-off end is dropped, each
+    with a :class:`LogDamagedWarning` naming the bytes and the log time; a log without positions is a
+    :class:`FlightLogError`."""
     path = Path(path)
+    if path.is_dir():  # PX4 ULogs, one per vehicle (validate/ulog.py)
+        from .ulog import read_ulog_dir
+        return read_ulog_dir(path, LogSystem, FlightLog)
     if not path.is_file():
         raise FlightLogError(f"{path}: no such log file" if not path.exists() else f"{path}: not a file")
     with open(path, "rb") as f:
         head = f.read(8)
     if head.startswith(ULOG_MAGIC) or path.suffix.lower() == ".ulg":
-        raise FlightLogError(f"{path}: a PX4 ULog (.ulg) is not supported; validate reads MAVLink telemetry logs "
-                             f"(.tlog, as QGroundControl or MAVProxy record them) and ArduPilot DataFlash logs (.bin)")
+        from .ulog import read_ulog  # pyulog, imported there only
+        return read_ulog(path, LogSystem, FlightLog)
     if path.suffix.lower() in (".bin", ".px4log") or head.startswith(_DF_MAGIC):
         flog = _read_dataflash(path)
     else:
