@@ -11,9 +11,9 @@ per UAV as each key says); on the command line ``LO:HI`` or a number.
 
 ```toml
 [sweep]
-runs = 1000              # team flights per mode
+runs = 2000              # team flights per mode
 seed = 0                 # one seed drives every random stream
-batch_runs = 500         # runs per task; part of the draws (see uavmission.sweep.run)
+batch_runs = 1000        # runs per task; with the seed it fixes the draws (uavmission.sweep.draws)
 step_s = 0.1             # fast-time integration step
 coordinator = "both"     # "on", "off" or "both" (the same draws flown twice)
 [sweep.wind]             # per run
@@ -84,9 +84,9 @@ class ProfileDraws:
 
 @dataclass(frozen=True)
 class SweepConfig:
-    runs: int = 1000
+    runs: int = 2000
     seed: int = 0
-    batch_runs: int = 500
+    batch_runs: int = 1000
     step_s: float = 0.1
     coordinator: str = "both"
     wind_speed_m_s: Range = Range(0.0, 8.0)

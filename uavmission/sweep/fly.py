@@ -103,10 +103,8 @@ def _airspeed_for(speed, speed_type, ge, gn, hx, hy, we, wn):
 
 def _want_heading(dx, dy, va, we, wn):
     """``PointMass._cruise``'s heading, ``course − asin(cross / va)``, as a unit vector (no trigonometry)."""
-    dist = np.hypot(dx, dy)
-    ok = dist > 0
-    safe = np.where(ok, dist, 1.0)
-    cx, cy = np.where(ok, dx / safe, 0.0), np.where(ok, dy / safe, 1.0)  # atan2(0, 0) = 0: north
+    inv = 1.0 / np.maximum(np.hypot(dx, dy), 1e-9)  # the waypoint is never under it: it is reached first
+    cx, cy = dx * inv, dy * inv
     s = np.minimum(np.maximum((we * cy - wn * cx) / np.maximum(va, 1e-3), -1.0), 1.0)
     cb = np.sqrt(1.0 - s * s)
     return cx * cb - cy * s, cy * cb + cx * s
@@ -165,10 +163,10 @@ def _move(team: Team, d: Draws, s: _State, st: _Step, we, wn) -> None:
 def _reach(team: Team, d: Draws, s: _State, we, wn) -> None:
     """``PointMass._reached`` and the next leg's DO_CHANGE_SPEED; past the target the run-out
     waypoint (no speed item of its own), then on along the ground track."""
-    ahead = s.k < team.last_wp[None, :]
+    # Past the last waypoint the one flown to is 1e7 m ahead: never reached, so no mask is needed.
     de, dn = s.wpx - s.e, s.wpy - s.n
     le, ln = s.wpx - s.prev_e, s.wpy - s.prev_n
-    hit = ahead & ((de * de + dn * dn <= d.accept_m * d.accept_m) | (le * -de + ln * -dn > 0))
+    hit = (de * de + dn * dn <= d.accept_m * d.accept_m) | (le * de + ln * dn < 0)  # in the circle | past the line
     r, c = np.nonzero(hit)
     if not r.size:
         return
@@ -418,7 +416,8 @@ class _Coordinator:
             return
         prep = law.prepare(self.jj[idx], s.e[idx], s.n[idx], s.k[idx], we[idx], wn[idx], windy[idx])
         tt = np.full(idx[0].size, t)
-        early[idx], late[idx] = law.window_of(prep, tt)
+        win = law.window_of(prep, tt)
+        early[idx], late[idx] = win
         T = common_arrival(law, t, active, early, late)
         new_leg = self.leg_commanded != s.k
         due = t - self.last_at >= st.period_s
@@ -427,7 +426,7 @@ class _Coordinator:
             return
         ask = (idx[0][want], idx[1][want])
         sub = tuple(x[want] for x in prep[:2]) + (tuple(x[want] for x in prep[2]), tuple(x[want] for x in prep[3]))
-        speed, _, sat = law.command_of(sub, tt[want], T[ask[0]])
+        speed, _, sat = law.command_of(sub, tt[want], T[ask[0]], (win[0][want], win[1][want]))
         last = self.last_sent[ask]
         changed = np.isnan(last) | (np.abs(speed - last) >= st.min_change_m_s)
         send = new_leg[ask] | (due[ask] & changed)

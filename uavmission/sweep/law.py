@@ -135,11 +135,21 @@ class Law:
         windy = windy & ((we != 0) | (wn != 0))  # UniformWind.calm: no wind at all
         return j, k, (we, wn, windy), self._legs(j, e, n, k, we, wn, windy)
 
+    def _at_limit(self, j, t, legs, top: bool):
+        """``_arrival`` at ``alpha = ±1`` (every leg at the top or bottom speed), fewer operations."""
+        lengths, along, cross, planned = legs[:4]
+        lim = (self.hi if top else self.lo)[j][:, None]
+        speed = planned + (lim - planned) if top else planned + -1.0 * (planned - lim)  # as _profile has it
+        with np.errstate(invalid="ignore"):
+            g = along + np.sqrt(speed * speed - cross * cross)
+        g = np.where((np.abs(cross) < speed) & (g > 0.1), g, 0.1)  # NaN compares False: floored too
+        gs = np.where(self.airspeed[j][:, None], g, speed)
+        return t + np.sum(lengths / gs, axis=1)
+
     def window_of(self, prep, t):
         """Earliest and latest arrival (closest approach to the target), each ``(M,)``."""
         j, _, _, legs = prep
-        one = np.ones_like(t)
-        return self._arrival(j, t, legs, one), self._arrival(j, t, legs, -one)
+        return self._at_limit(j, t, legs, True), self._at_limit(j, t, legs, False)
 
     def window(self, j, t, e, n, leg, we, wn, windy):
         """:meth:`UavSchedule.window` of every element."""
@@ -177,7 +187,8 @@ class Law:
         common arrival (``arrival_s``)."""
         return self.command_of(self.prepare(j, e, n, leg, we, wn, windy), t, T)
 
-    def command_of(self, prep, t, T):
+    def command_of(self, prep, t, T, window=None):
+        """:meth:`command` on prepared elements; ``window``: their :meth:`window_of`, if known."""
         j, k, wind, legs = prep
         ok, speed_keep, gs_keep = self._keep(j, t, k, wind, T - self.reported_s[j], legs)
         speed = speed_keep.copy()
@@ -185,16 +196,17 @@ class Law:
         saturated = np.zeros(t.shape, dtype=bool)
         b = np.flatnonzero(~ok)
         if b.size:
-            sp, g, sat = self._aim(j[b], t[b], k[b], tuple(x[b] for x in legs), T[b])
+            legs_b = tuple(x[b] for x in legs)
+            win = self.window_of((j[b], k[b], None, legs_b), t[b]) if window is None else (window[0][b], window[1][b])
+            sp, g, sat = self._aim(j[b], t[b], k[b], legs_b, T[b], win)
             speed[b], gs[b], saturated[b] = sp, g, sat
         return speed, gs, saturated
 
-    def _aim(self, j, t, k, legs, T):
+    def _aim(self, j, t, k, legs, T, window):
         """The common fraction of the way to the limits that arrives at ``T`` (``UavSchedule.command``'s
         bisection), and its speed on leg ``k``."""
         T = np.maximum(T, t + 0.5)
-        one = np.ones_like(t)
-        early, late = self._arrival(j, t, legs, one), self._arrival(j, t, legs, -one)
+        early, late = window
         alpha = np.zeros_like(t)
         sat = np.zeros(t.shape, dtype=bool)
         fast, slow = early >= T, late <= T
