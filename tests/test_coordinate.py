@@ -124,7 +124,13 @@ class Team:
         self.vehicles = []
         for u in self.doc.uavs:
             start = (u.waypoints[0].lat_deg, u.waypoints[0].lon_deg)
-            dyn = PointMass(wind_east_m_s=WIND.east_m_s, wind_north_m_s=WIND.north_m_s, start=start)
+            # In the air over its start point at the planned altitude, along its first leg, until
+            # released (as the plan's start assumes, and `uavmission sim` does).
+            first = u.waypoints[1]
+            heading = math.degrees(math.atan2(first.east_m - u.waypoints[0].east_m,
+                                              first.north_m - u.waypoints[0].north_m))
+            dyn = PointMass(wind_east_m_s=WIND.east_m_s, wind_north_m_s=WIND.north_m_s, start=start,
+                            start_alt_m=u.alt_m, hold="freeze", start_heading_deg=heading)
             v = FlyingArduPlane(u.sysid, free_udp_port(), home=(start[0], start[1], 0.0), armed=True, landed=False,
                                 mode="LOITER", dynamics=dyn)
             self.vehicles.append(v.__enter__())
@@ -264,6 +270,13 @@ def test_three_teams_in_an_unplanned_wind(short3_dirs):
         while (msg := log.recv_match()) is not None:
             kinds.add(msg.get_type())
         assert {"GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "COMMAND_LONG"} <= kinds
+        # ... and validates the flight it coordinated: time 0 at start.json's go time, the arrival over
+        # the target (the log runs on past it), every check passing.
+        v = gcs("validate", kept.plan_dir, "--log", kept.plan_dir / "coordinate.tlog", "--json", "--no-plot")
+        print(v.stdout[-3000:] if v.returncode else "", v.stderr[-2000:])
+        assert v.returncode == 0, v.stdout[-3000:] + v.stderr[-2000:]
+        vdoc = json.loads(v.stdout)
+        assert vdoc["alignment"]["t0_s"] == pytest.approx(json.loads((kept.plan_dir / "start.json").read_text())["go_wall_time"])
 
         # One vehicle lost: named, the others still kept together, exit 1.
         r = results["lost"]

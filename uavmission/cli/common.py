@@ -116,3 +116,25 @@ def output_options(*, json_help: str, quiet_help: str, verbose_help: str = "More
         return click.option("--json", "as_json", is_flag=True, help=json_help)(func)
 
     return decorate
+
+
+def parse_instant(text: str, option: str) -> float:
+    """An instant given as Unix seconds or ISO 8601 (without a zone: UTC, as everywhere in
+    MAVLink, not the machine's local time) → Unix seconds; an InputError naming ``option``."""
+    import math
+    from datetime import datetime, timezone
+
+    from ..errors import InputError
+
+    try:
+        value = float(text)
+    except ValueError:
+        try:
+            when = datetime.fromisoformat(text)
+        except ValueError:
+            raise InputError(f"{option} {text!r}: expected seconds since the Unix epoch or an ISO 8601 time, "
+                             "e.g. 2026-12-15T19:30:00+00:00") from None
+        value = (when if when.tzinfo is not None else when.replace(tzinfo=timezone.utc)).timestamp()
+    if not math.isfinite(value):
+        raise InputError(f"{option} {text!r}: expected a finite time")
+    return value

@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from .common import FiniteFloat, handle_errors, output_options, setup_logging
+from .common import parse_instant
 from .upload import link_options, parse_link_args
 
 EXIT_SPREAD = 3
@@ -36,17 +37,8 @@ def _parse_started_at(text: str | None, plan_dir: Path) -> float | None:
             raise InputError(f"{record}: the start it records ({when} UTC) is not within a day of now: a record "
                              "of an earlier flight? Run `uavmission start` for this one, or give --started-at")
         return float(value)
-    try:
-        value = float(text)
-    except ValueError:
-        try:
-            when = datetime.fromisoformat(text)
-        except ValueError:
-            raise InputError(f"--started-at {text!r}: expected seconds since the Unix epoch or an ISO 8601 time, "
-                             "e.g. 2026-12-15T19:30:00+00:00") from None
-        # A time without a zone is UTC, as everywhere in MAVLink (not the machine's local time).
-        value = (when if when.tzinfo is not None else when.replace(tzinfo=timezone.utc)).timestamp()
-    if not math.isfinite(value) or abs(value - time.time()) > 86400:
+    value = parse_instant(text, "--started-at")
+    if abs(value - time.time()) > 86400:
         raise InputError(f"--started-at {text!r}: not within a day of now")
     return value
 

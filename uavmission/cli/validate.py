@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
 import click
 
-from .common import FiniteFloat, handle_errors, output_options, setup_logging
+from .common import FiniteFloat, handle_errors, output_options, parse_instant, setup_logging
 
 EXIT_CHECK_FAILED = 3
 
@@ -35,6 +36,10 @@ def _plain_warnings() -> None:
               help="A flight log to check: MAVLink telemetry (.tlog) or ArduPilot DataFlash (.bin).")
 @click.option("--clock", type=click.Choice(["log", "boot"]), default="log", show_default=True,
               help="Log time base: the log's (one clock for all UAVs) or each vehicle's own (SITL speed-up).")
+@click.option("--started-at", "started_at", metavar="TIME",
+              help="With --log: the coordinated start (Unix seconds or ISO 8601) that time 0 is [default: "
+                   "PLAN_DIR/start.json's go_wall_time, written by `uavmission start`, when the log covers it; "
+                   "else the vehicles' start events].")
 @click.option("--format", "mission_format", type=click.Choice(["plan", "waypoints"]),
               help="Mission files to re-fly [default: .plan when the manifest lists it, else .waypoints].")
 @click.option("--accel", "accel_limit_m_s2", type=FiniteFloat(min=0, min_open=True), metavar="M/S2",
@@ -78,7 +83,7 @@ def _plain_warnings() -> None:
 @click.option("--no-plot", is_flag=True, help="Do not write PLAN_DIR/validation.png.")
 @output_options(json_help="Print the report as JSON on stdout instead of the table.", quiet_help="Only errors; no table.")
 @handle_errors
-def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limit_m_s2, wind_text, turn_radius_m,
+def validate_cmd(plan_dir, timeline, log_file, clock, started_at, mission_format, accel_limit_m_s2, wind_text, turn_radius_m,
                  max_time_error_s, max_cross_track_m, max_arrival_spread_s, min_separation_m, terminal_radius_m,
                  min_obstacle_distance_m, max_alt_error_m, speed_tolerance_m_s, max_gap_s, step_s, match_radius_m, scenario_file,
                  write_timeline, no_plot, as_json, verbose, quiet):
@@ -115,8 +120,10 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
         max_alt_error_m=max_alt_error_m, speed_tolerance_m_s=speed_tolerance_m_s, max_gap_s=max_gap_s, step_s=step_s, match_radius_m=match_radius_m)
     model = ReflyModel(accel_limit_m_s2=accel_limit_m_s2, turn_radius_m=turn_radius_m)
     wind = None if wind_text is None else parse_wind(wind_text)
+    start_utc, start_source = _recorded_start(started_at, plan_dir) if log_file is not None else (None, "")
     report = validate_plan_dir(plan_dir, timeline=timeline, log_file=log_file, thresholds=thresholds, model=model,
-                               clock=clock, mission_format=mission_format, scenario_file=scenario_file, wind=wind)
+                               clock=clock, mission_format=mission_format, scenario_file=scenario_file, wind=wind,
+                               started_at_utc=start_utc, started_at_source=start_source)
     written = []
     if write_timeline is not None:
         text = report.flown.csv_text()
@@ -136,3 +143,23 @@ def validate_cmd(plan_dir, timeline, log_file, clock, mission_format, accel_limi
             click.echo("written: " + ", ".join(str(p) for p in written))
     if not report.passed:
         sys.exit(EXIT_CHECK_FAILED)
+
+
+def _recorded_start(text: str | None, plan_dir: Path) -> tuple[float | None, str]:
+    """``(UTC seconds, where it came from)`` of the coordinated start: ``--started-at``, else
+    ``PLAN_DIR/start.json``'s ``go_wall_time`` (None: neither)."""
+    from ..errors import InputError
+
+    if text is not None:
+        return parse_instant(text, "--started-at"), "--started-at"
+    record = plan_dir / "start.json"
+    if not record.is_file():
+        return None, ""
+    try:
+        value = json.loads(record.read_text(encoding="utf-8")).get("go_wall_time")
+    except (OSError, ValueError, AttributeError):
+        value = None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{record}: no go_wall_time (seconds since the Unix epoch); run `uavmission start` "
+                         f"again, give --started-at, or remove the file")
+    return float(value), f"{record.name} go_wall_time"

@@ -355,7 +355,7 @@ def coordinate(group: LinkGroup, schedules: list[UavSchedule], frame: EnuFrame, 
     lock = threading.Lock()
     clock = _Clock(started_at_utc)
     states = [UavState(sch, WindEstimator(planned_wind)) for sch in schedules]
-    readers, commanders = [], {}
+    readers, commanders, watched = [], {}, []
     deadline = settings.deadline_s
     if deadline is None:
         arrival = max(s.arrival_s for s in schedules)
@@ -369,14 +369,17 @@ def coordinate(group: LinkGroup, schedules: list[UavSchedule], frame: EnuFrame, 
                 s.lost = True
                 continue
             v_cmd = v_read.link.vehicle(v_read.info)
-            _own_limits(s, v_cmd, settings)
             s.watched_since = time.monotonic()
             if tlog is not None:
                 v_read.link.add_send_listener(tlog.sent)  # what goes out, as sent (signed, retries too)
+            # Telemetry first: the log (and the arrival) should miss as little of the flight as it can.
             th = threading.Thread(target=_reader, args=(v_read, s, lock, frame, clock, tlog, stop), daemon=True,
                                   name=f"telemetry-{s.schedule.name}")
             th.start()
             readers.append((th, v_read, v_cmd))
+            watched.append((s, v_cmd))
+        for s, v_cmd in watched:
+            _own_limits(s, v_cmd, settings)
             commanders[s.schedule.name] = _Commander(v_cmd, s, lock, settings, tlog)
         _loop(states, lock, clock, settings, commanders, deadline, on_tick, stop)
     finally:

@@ -115,7 +115,8 @@ def check_flight(plan: ValidationPlan, flown: Timeline, thresholds: Thresholds =
     for j in range(len(plan.uavs)):
         track = flown.of(j)
         rep, arrival, passes = _uav_checks(plan, j, track if track["t_s"].size else None, th, tfield,
-                                           None if legs is None else legs[j], label)
+                                           None if legs is None else legs[j], label,
+                                           start_recorded=alignment is not None and alignment.recorded_start is not None)
         uav_reports.append(rep)
         arrivals.append(arrival)
         tracks.append(track)

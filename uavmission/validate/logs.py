@@ -377,11 +377,13 @@ class Alignment:
     t0_s: float | None
     events: tuple[tuple[str, str, float], ...]
     reached: tuple[tuple[str, float], ...] = ()
+    recorded_start: str | None = None  # where time 0 came from when it was recorded (start.json …)
 
     def to_dict(self) -> dict[str, Any]:
         return {"clock": self.clock, "t0_s": self.t0_s, "t0_utc": None if self.t0_s is None else _utc(self.t0_s),
                 "events": [{"uav": n, "rule": r, "t_s": t} for n, r, t in self.events],
-                "target_reached": [{"uav": n, "t_s": round(t, 3)} for n, t in self.reached]}
+                "target_reached": [{"uav": n, "t_s": round(t, 3)} for n, t in self.reached],
+                "recorded_start": self.recorded_start}
 
 
 _REPORT_LAG_S = 2.5  # MISSION_CURRENT comes at ~1 Hz: up to this long after the switch it reports
@@ -535,8 +537,25 @@ def _target_reached(plan: ValidationPlan, matched: dict, events: dict, clock: st
     return tuple(out)
 
 
+def _recorded_start(flog: FlightLog, matched: dict, start_utc_s: float | None,
+                    start_source: str) -> float | None:
+    """The recorded coordinated start (``start.json``'s go time, or ``--started-at``) when it lies
+    within the log's time (a telemetry log's clock is UTC), else None with a warning."""
+    if start_utc_s is None:
+        return None
+    lo = min(float(ls.t_log_s[0]) for ls, _, _ in matched.values())
+    hi = max(float(ls.t_log_s[-1]) for ls, _, _ in matched.values())
+    if flog.kind == "tlog" and lo - 60.0 <= start_utc_s <= hi:
+        return float(start_utc_s)
+    warnings.warn(f"{flog.path}: the start in {start_source} ({_utc(start_utc_s)}) is not within the log "
+                  f"({_utc(lo)} to {_utc(hi)}); aligned on the vehicles' start events instead", LogClockWarning,
+                  stacklevel=4)
+    return None
+
+
 def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
-                 match_radius_m: float = 1000.0, reach_radius_m: float = 100.0) -> tuple[Timeline, Alignment]:
+                 match_radius_m: float = 1000.0, reach_radius_m: float = 100.0, start_utc_s: float | None = None,
+                 start_source: str = "--started-at") -> tuple[Timeline, Alignment]:
     """Match a log's systems to the plan's UAVs and align them in time.
 
     A system is UAV ``j`` when it has ``j``'s system id and its track comes
@@ -561,6 +580,10 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
     ``clock="log"`` time 0 is the earliest of these events over the UAVs
     (one coordinated start for all); with ``clock="boot"`` every UAV's own
     event on its own vehicle clock.
+
+    ``start_utc_s``: the coordinated start as recorded (``uavmission start`` writes it to
+    ``start.json``, what ``coordinate`` kept the team to); on the log clock of a telemetry log
+    (UTC) that covers it, time 0 is that instant, not a start event.
     """
     if clock not in ("log", "boot"):
         raise ValidationInputError(f"clock {clock!r}: allowed are log, boot")
@@ -582,7 +605,12 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                              f"coordinated item (from the manifest's start_seq to the target) and no pass within "
                              f"{reach_radius_m:g} m of the start point before waypoint 1")
     t0 = min(t for _, t in events.values()) if clock == "log" else None
+    recorded = _recorded_start(flog, matched, start_utc_s, start_source) if clock == "log" else None
+    if recorded is not None:
+        t0 = recorded
+        events = {j: (f"{start_source} (vehicle's start event at {t - t0:+.2f} s)", t) for j, (r, t) in events.items()}
     tracks = _aligned_tracks(plan, flog, matched, events, clock, t0)
     align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())),
-                      _target_reached(plan, matched, events, clock, t0))
+                      _target_reached(plan, matched, events, clock, t0),
+                      start_source if recorded is not None else None)
     return Timeline.from_tracks(plan.names, tracks, plan.frame), align

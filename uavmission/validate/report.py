@@ -30,10 +30,12 @@ __all__ = ["validate_plan_dir", "format_table"]
 def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = None, log_file: str | Path | None = None,
                       thresholds: Thresholds = Thresholds(), model: ReflyModel = ReflyModel(), clock: str = "log",
                       mission_format: str | None = None, scenario_file: str | Path | None = None,
-                      wind: UniformWind | None = None) -> ValidationReport:
+                      wind: UniformWind | None = None, started_at_utc: float | None = None,
+                      started_at_source: str = "--started-at") -> ValidationReport:
     """Validate a plan directory: re-fly its mission files (default), or
     check a recorded ``timeline`` CSV or a flight log ``log_file`` against
-    the plan.  ``wind``: the wind the fixed wings re-fly in (default, None:
+    the plan.  ``started_at_utc``: the coordinated start a log is aligned on
+    (:func:`~.logs.log_timeline`).  ``wind``: the wind the fixed wings re-fly in (default, None:
     the plan's; ``UniformWind()``: calm air); with a recorded track it is the
     wind the airspeeds are estimated in.  Warnings are issued and also kept
     in the report."""
@@ -53,7 +55,8 @@ def validate_plan_dir(plan_dir: str | Path, *, timeline: str | Path | None = Non
                 flog = read_flight_log(log_file)
                 th = thresholds.resolved(plan)
                 flown, alignment = log_timeline(plan, flog, clock=clock, match_radius_m=th.match_radius_m,
-                                                reach_radius_m=max(th.max_cross_track_m, 100.0))
+                                                reach_radius_m=max(th.max_cross_track_m, 100.0),
+                                                start_utc_s=started_at_utc, start_source=started_at_source)
                 source = {"kind": flog.kind, "path": str(log_file), "label": f"log {Path(log_file).name}",
                           "messages": flog.n_messages, "damaged_bytes": flog.damaged_bytes, "stopped": flog.stopped}
             else:

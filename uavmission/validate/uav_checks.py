@@ -93,6 +93,18 @@ def _find_passes(t, e, n, points: np.ndarray, radius: float, max_gap_s: float) -
     return out
 
 
+def _recorded_start_pass(t, e, n, start: np.ndarray, radius: float, max_gap_s: float) -> _Pass | None:
+    """The start pass at the recorded start (t = 0) of a log that begins after it (a coordinator's
+    own log opens a second or two after the go instant): when its first position, within
+    ``max_gap_s`` of 0, is within ``radius`` of the start point.  The miss is that distance (what
+    the log shows of it)."""
+    i = int(np.searchsorted(t, 0.0))
+    if i >= t.size or t[i] > max_gap_s or (i > 0 and t[i - 1] > -max_gap_s):
+        return None  # the log shows the start (or a gap around it): the geometric pass decides
+    d = float(math.hypot(e[i] - start[0], n[i] - start[1]))
+    return _Pass(0.0, d, i) if d <= radius else None
+
+
 _ALT_STEP_M = 5.0
 
 
@@ -468,17 +480,22 @@ def _coverage_check(plan: ValidationPlan, u: PlannedUav, fl: _Flown, th: Thresho
 
 
 def _uav_checks(plan: ValidationPlan, j: int, tr: dict[str, np.ndarray] | None, th: Thresholds,
-                terrain_field: _TerrainField | None, legs: MissionLegs | None, source: str):
+                terrain_field: _TerrainField | None, legs: MissionLegs | None, source: str, *,
+                start_recorded: bool = False):
     """The six checks of UAV ``j``'s flown track ``tr`` (None or empty: no
     positions, all fail) in report order: ``(UavReport, arrival time or
     None, the waypoint passes)``.  ``legs``: its mission file's, of a
-    re-fly; ``source`` names the flown timeline in messages."""
+    re-fly; ``source`` names the flown timeline in messages.  ``start_recorded``:
+    time 0 is the recorded start (``start.json``), so a track that begins just after
+    it, near the start point, passed the start point at 0 (:func:`_recorded_start_pass`)."""
     u = plan.uavs[j]
     if tr is None or tr["t_s"].size == 0:
         return _no_track_report(plan, u, th, source), None, []
     t, e, n = tr["t_s"], tr["east_m"], tr["north_m"]
     radius = max(th.max_cross_track_m, u.profile.acceptance_radius_m)
     passes = _find_passes(t, e, n, u.waypoints_m, radius, th.max_gap_s)
+    if start_recorded and passes and passes[0] is None:
+        passes[0] = _recorded_start_pass(t, e, n, u.waypoints_m[0], radius, th.max_gap_s)
     t_flown = np.array([np.nan if p is None else p.t_s for p in passes])
     miss = np.array([np.nan if p is None else p.miss_m for p in passes])
     fl = _Flown(tr, passes, radius, _plan_part(t, passes))
