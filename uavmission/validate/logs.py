@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import pyproj
 
+from .align import recorded_start, target_reached
 from ._util import _polyline_distance, _utc, project_to_segments
 from ..errors import FlightLogError, LogClockWarning, LogDamagedWarning, LogMatchWarning, ValidationInputError
 from .plan import PlannedUav, ValidationPlan
@@ -523,36 +524,6 @@ def _aligned_tracks(plan: ValidationPlan, flog: FlightLog, matched: dict, events
     return tracks
 
 
-def _target_reached(plan: ValidationPlan, matched: dict, events: dict, clock: str,
-                    t0: float | None) -> tuple[tuple[str, float], ...]:
-    """Per matched UAV with one: its first MISSION_ITEM_REACHED of the target item, in time since
-    the coordinated start (on the clock the tracks are on)."""
-    out = []
-    for j, (ls, _, _) in sorted(matched.items()):
-        u = plan.uavs[j]
-        t = ls.reached_t_log_s[ls.reached_seq == u.start_seq + 2 * u.n_leg - 1]
-        if t.size == 0 or (clock == "boot" and j not in events):
-            continue
-        out.append((u.name, float(t[0] - t0) if clock == "log" else float(ls.boot_time(float(t[0])) - events[j][1])))
-    return tuple(out)
-
-
-def _recorded_start(flog: FlightLog, matched: dict, start_utc_s: float | None,
-                    start_source: str) -> float | None:
-    """The recorded coordinated start (``start.json``'s go time, or ``--started-at``) when it lies
-    within the log's time (a telemetry log's clock is UTC), else None with a warning."""
-    if start_utc_s is None:
-        return None
-    lo = min(float(ls.t_log_s[0]) for ls, _, _ in matched.values())
-    hi = max(float(ls.t_log_s[-1]) for ls, _, _ in matched.values())
-    if flog.kind == "tlog" and lo - 60.0 <= start_utc_s <= hi:
-        return float(start_utc_s)
-    warnings.warn(f"{flog.path}: the start in {start_source} ({_utc(start_utc_s)}) is not within the log "
-                  f"({_utc(lo)} to {_utc(hi)}); aligned on the vehicles' start events instead", LogClockWarning,
-                  stacklevel=4)
-    return None
-
-
 def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                  match_radius_m: float = 1000.0, reach_radius_m: float = 100.0, start_utc_s: float | None = None,
                  start_source: str = "--started-at") -> tuple[Timeline, Alignment]:
@@ -605,12 +576,12 @@ def log_timeline(plan: ValidationPlan, flog: FlightLog, *, clock: str = "log",
                              f"coordinated item (from the manifest's start_seq to the target) and no pass within "
                              f"{reach_radius_m:g} m of the start point before waypoint 1")
     t0 = min(t for _, t in events.values()) if clock == "log" else None
-    recorded = _recorded_start(flog, matched, start_utc_s, start_source) if clock == "log" else None
+    recorded = recorded_start(flog, matched, start_utc_s, start_source) if clock == "log" else None
     if recorded is not None:
         t0 = recorded
         events = {j: (f"{start_source} (vehicle's start event at {t - t0:+.2f} s)", t) for j, (r, t) in events.items()}
     tracks = _aligned_tracks(plan, flog, matched, events, clock, t0)
     align = Alignment(clock, t0, tuple((plan.uavs[j].name, r, t) for j, (r, t) in sorted(events.items())),
-                      _target_reached(plan, matched, events, clock, t0),
+                      target_reached(plan, matched, events, clock, t0),
                       start_source if recorded is not None else None)
     return Timeline.from_tracks(plan.names, tracks, plan.frame), align
