@@ -164,8 +164,10 @@ def test_fleet_of_ulogs_following_the_plan_validates(plan_dir, tmp_path):
 
 def test_single_ulog_validates_its_vehicle_and_misses_the_others(plan_dir, tmp_path):
     path = write_flight(plan_dir, tmp_path / "uav1.ulg", 0, legacy=True)  # vel_n / vel_e in the position topic
-    with pytest.warns(LogMatchWarning, match=r"uav2 \(system id 2\) is not in the log"):
+    with pytest.warns(LogMatchWarning) as caught:
         report = validate_plan_dir(plan_dir, log_file=path)
+    assert sorted(str(w.message).split(": ")[-1] for w in caught if w.category is LogMatchWarning) == [
+        "uav2 (system id 2) is not in the log", "uav3 (system id 3) is not in the log"]
     u1 = report.uav("uav1")
     assert all(c.passed for c in u1.checks), [c.message for c in u1.checks if not c.passed]
     assert report.uav("uav2").check("coverage").value is None and not report.passed
