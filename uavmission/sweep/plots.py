@@ -16,17 +16,22 @@ _COLORS = {False: "#d62728", True: "#1f4fd6"}
 _LABEL = {False: "without coordinator", True: "with coordinator"}
 
 
-def _measure(ax_h, ax_c, res: SweepResult, key: str, limit: float, xlabel: str, fail_below: bool) -> None:
+def _measure(ax_h, ax_c, res: SweepResult, key: str, limit: float, xlabel: str, fail_below: bool,
+             log: bool = False) -> None:
     finite = [c[key][np.isfinite(c[key])] for c in res.results.values()]
     allv = np.concatenate(finite) if finite else np.zeros(0)
+    if log:  # spreads from milliseconds to minutes: a log axis, zeros drawn at a millisecond
+        allv = np.maximum(allv, 1e-3)
     lo, hi = (float(allv.min()), float(allv.max())) if allv.size else (0.0, 1.0)
     lo, hi = min(lo, limit), max(hi, limit)
     if hi <= lo:
         hi = lo + 1.0
-    bins = np.linspace(lo, hi, 41)
+    bins = np.geomspace(lo, hi, 41) if log else np.linspace(lo, hi, 41)
     for mode, c in res.results.items():
         v = c[key]
         f = v[np.isfinite(v)]
+        if log:
+            f, v = np.maximum(f, 1e-3), np.maximum(v, 1e-3)
         missing = v.size - f.size
         label = _LABEL[mode] + (f" ({missing} not arrived)" if missing else "")
         ax_h.hist(f, bins=bins, color=_COLORS[mode], alpha=0.45, label=label)
@@ -41,6 +46,8 @@ def _measure(ax_h, ax_c, res: SweepResult, key: str, limit: float, xlabel: str, 
         else:
             ax.axvspan(limit, hi, color="k", alpha=0.06)
         ax.set_xlim(lo, hi)
+        if log:
+            ax.set_xscale("log")
         ax.set_xlabel(xlabel)
         ax.grid(True, alpha=0.2)
     ax_h.set_ylabel("runs")
@@ -56,7 +63,7 @@ def draw_sweep(res: SweepResult, path) -> None:
     fig = Figure(figsize=(11, 11))
     axes = fig.subplots(3, 2)
     _measure(axes[0, 0], axes[0, 1], res, "spread_s", team.arrival_tolerance_s,
-             f"arrival spread (s); limit {team.arrival_tolerance_s:g} s", fail_below=False)
+             f"arrival spread (s, log); limit {team.arrival_tolerance_s:g} s", fail_below=False, log=True)
     _measure(axes[1, 0], axes[1, 1], res, "min_separation_m", team.d_safe_m,
              f"minimum separation outside the final approach (m); d_safe {team.d_safe_m:g} m", fail_below=True)
     _measure(axes[2, 0], axes[2, 1], res, "min_clearance_m", team.vertical_clearance_m,
