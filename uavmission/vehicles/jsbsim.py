@@ -10,8 +10,9 @@ for the point mass.
 
 * :class:`JsbsimPlane` — the Piper ``J3Cub`` (a 65 hp piston single, 1220 lb;
   JSBSim trims it level from 35 to 80 kt).  Lateral: L1 (``AP_L1_Control::update_waypoint``)
-  → bank angle (``atan(a / g)``, at most 35°) → ailerons (a PI on the bank error with
-  roll-rate damping); a yaw damper on the rudder.  Longitudinal: TECS
+  → bank angle (``atan(a / g)``, at most 30°: its elevator, ±8°, cannot hold a steeper turn
+  level near its low speeds) → ailerons (a PID on the bank error with roll-rate damping);
+  the rudder nulls the sideslip and damps the yaw rate about a coordinated turn's.  Longitudinal: TECS
   (``AP_TECS``, simplified) → throttle and a pitch demand → elevator (a PI with
   pitch-rate damping).  It holds its **true airspeed** (the planner's airspeed;
   near sea level within a few per cent of the indicated one).  Its speed range,
@@ -118,10 +119,13 @@ class _Jsbsim(MissionFollower):
         # No terrain model: the ground far below, so no gear ever touches it.
         f["ic/terrain-elevation-ft"] = (min(alt_m, v.home[2]) - 1000.0) / FT
         f["ic/psi-true-deg"] = math.degrees(self.heading)
+        # The wind the plan does not know, in the initial conditions too: the trim is then the
+        # steady flight in it (run_ic and the trim set the atmosphere's wind from them).
+        f["ic/vw-north-fps"] = self.wind_north_m_s / FT
+        f["ic/vw-east-fps"] = self.wind_east_m_s / FT
         self._initial_conditions(f)
         _quietly(f.run_ic)
         self._after_ic(f)
-        # The wind the plan does not know (after run_ic and the trim, which reset the atmosphere's).
         f["atmosphere/wind-north-fps"] = self.wind_north_m_s / FT
         f["atmosphere/wind-east-fps"] = self.wind_east_m_s / FT
         self._read()
@@ -168,7 +172,10 @@ class JsbsimPlane(_Jsbsim):
     model = "J3Cub"
     airspeed_m_s: float = 25.0
     speed_limits_m_s: tuple[float, float] = J3CUB_SPEED_RANGE_M_S
-    roll_max_deg: float = 35.0
+    roll_max_deg: float = 30.0
+    k_load_elevator: float = 0.6
+    k_load_throttle: float = 0.3
+    k_sideslip: float = 3.0
     l1: L1Settings = L1Settings(period_s=15.0, damping=0.75)
     tecs: TecsSettings = TecsSettings(climb_max_m_s=2.0, sink_max_m_s=3.0, time_const_s=5.0, throttle_trim=0.52,
                                       k_ste_to_thr=1.0 / 250.0, integ_gain=0.2)
@@ -182,14 +189,32 @@ class JsbsimPlane(_Jsbsim):
         f["fcs/mixture-cmd-norm"] = 1.0
         f["propulsion/magneto_cmd"] = 3
         try:
-            f["simulation/do_simple_trim"] = 1  # level flight at the initial airspeed
+            f["simulation/do_simple_trim"] = 1  # level flight at the initial airspeed (in calm air)
         except Exception:  # a trim that does not converge: the controllers take it from there
             pass
+        self._into_the_wind(f)
         self.va_cmd = self.va
         self._tecs = Tecs(self.tecs)
-        self._roll = Pid(kp=1.2, ki=0.3, kd=0.15, i_max=0.2)
+        self._roll = Pid(kp=1.5, ki=0.1, kd=0.4, i_max=0.2)
         self._pitch = Pid(kp=6.0, ki=3.0, kd=0.6, i_max=0.4)
         self._elevator_trim = float(f["fcs/elevator-cmd-norm"])
+
+    def _into_the_wind(self, f) -> None:
+        """The trimmed flight moved into the wind: JSBSim's trim and run_ic take no wind, and a wind
+        set afterwards would hit the aircraft as a gust.  Same attitude and airspeed, the heading
+        crabbed so that the ground track keeps the initial course, the ground velocity the air's
+        plus the wind's."""
+        we, wn = self.wind_east_m_s, self.wind_north_m_s
+        if we == 0 and wn == 0:
+            return
+        va, course = f["velocities/vt-fps"] * FT, self.heading
+        cross = we * math.cos(course) - wn * math.sin(course)
+        psi = course - math.asin(max(-0.9, min(0.9, cross / max(va, 1.0))))
+        f["ic/theta-deg"], f["ic/phi-deg"], f["ic/psi-true-deg"] = f["attitude/theta-deg"], 0.0, math.degrees(psi)
+        f["ic/vn-fps"] = (va * math.cos(psi) + wn) / FT
+        f["ic/ve-fps"] = (va * math.sin(psi) + we) / FT
+        f["ic/vd-fps"] = 0.0
+        _quietly(f.run_ic)
 
     def _set_speed(self, speed_type: int, speed: float) -> None:
         if speed_type == 1:  # ground speed: the airspeed that flies it on the current course, in the wind it meets
@@ -214,14 +239,20 @@ class JsbsimPlane(_Jsbsim):
         lo, hi = self.speed_limits_m_s
         throttle, pitch_dem = self._tecs.update(dt, self.alt_m, self.climb_m_s, self.va, self.tas_rate,
                                                 target.alt_m, max(lo, min(hi, self.va_cmd)))
-        # A banked wing needs more lift: the pitch rate of a level turn, as AP_PitchController adds.
-        pitch_dem += abs(math.tan(phi)) * math.sin(abs(phi)) * 0.1
         f["fcs/aileron-cmd-norm"] = max(-1.0, min(1.0, self._roll.update(roll_dem - phi, dt, -p)))
-        elevator = -self._pitch.update(pitch_dem - theta, dt, -q) + self._elevator_trim
+        # A level turn pitches the body at g/V·sin φ·tan φ (AP_PitchController::_get_coordination_rate_offset):
+        # the rate damping leaves that rate alone, and it is fed forward.
+        q_turn = G / max(self.va, 5.0) * math.sin(phi) * math.tan(phi)
+        elevator = -self._pitch.update(pitch_dem - theta, dt, q_turn - q) - 0.5 * q_turn + self._elevator_trim
+        # The load factor 1/cos φ of a level turn: more drag, more throttle (TECS_RLL2THR).
+        throttle = min(1.0, throttle + self.k_load_throttle * (1.0 / max(math.cos(phi), 0.5) - 1.0))
         f["fcs/elevator-cmd-norm"] = max(-1.0, min(1.0, elevator))
-        # Yaw damper: the body yaw rate of a coordinated turn, g·tan(φ)/V·cos(φ); positive rudder yaws left.
+        # Turn coordination (AP_YawController): the sideslip nulled, and a yaw damper about the body yaw
+        # rate of a coordinated turn, g·tan φ/V·cos φ; positive rudder yaws left, positive β is nose left.
         turn_rate = G * math.tan(phi) / max(self.va, 5.0)
-        f["fcs/rudder-cmd-norm"] = max(-1.0, min(1.0, 1.0 * (r - turn_rate * math.cos(phi))))
+        beta = f["aero/beta-rad"]
+        rudder = -self.k_sideslip * beta + 1.0 * (r - turn_rate * math.cos(phi))
+        f["fcs/rudder-cmd-norm"] = max(-1.0, min(1.0, rudder))
         f["fcs/throttle-cmd-norm"] = throttle
         self._run(dt)
 
@@ -251,6 +282,7 @@ class JsbsimCopter(_Jsbsim):
         # AC_PosControl's velocity PI (its integrator holds the drag and the wind)
         self._vel = (Pid(kp=1.5, ki=0.5, i_max=2.0), Pid(kp=1.5, ki=0.5, i_max=2.0))
         self.hover_throttle = 0.42
+        self._last_alt_dem: float | None = None
 
     def _set_speed(self, speed_type: int, speed: float) -> None:
         self.va_cmd = speed  # ArduCopter: both types set WPNAV's horizontal speed
@@ -293,7 +325,11 @@ class JsbsimCopter(_Jsbsim):
         f["fcs/aileron-cmd-norm"] = max(-1.0, min(1.0, 4.0 * (roll_dem - phi) / 0.75))
         f["fcs/elevator-cmd-norm"] = max(-1.0, min(1.0, 4.0 * (pitch_dem - theta) / 0.75))
         f["fcs/rudder-cmd-norm"] = max(-1.0, min(1.0, 1.0 * (((-psi + math.pi) % (2 * math.pi)) - math.pi) / 0.75))
-        climb_dem = max(-self.sink_max_m_s, min(self.climb_max_m_s, 1.0 * (target.alt_m - self.alt_m)))
+        # The altitude demand's own rate (a leg's slope) fed forward, as AC_PosControl's z velocity.
+        slope = 0.0 if self._last_alt_dem is None or dt <= 0 else (target.alt_m - self._last_alt_dem) / dt
+        self._last_alt_dem = target.alt_m
+        climb_dem = max(-self.sink_max_m_s, min(self.climb_max_m_s, max(-3.0, min(3.0, slope))
+                                                  + 1.0 * (target.alt_m - self.alt_m)))
         tilt = max(math.cos(phi) * math.cos(theta), 0.5)
         thr = self.hover_throttle / tilt + self._heave.update(climb_dem - self.climb_m_s, dt)
         f["fcs/throttle-cmd-norm"] = max(0.0, min(1.0, thr))
