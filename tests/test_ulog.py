@@ -49,14 +49,25 @@ def plan_dir(px4_plan, tmp_path) -> Path:
     return dst
 
 
+_REFLOWN: dict = {}
+
+
+def reflown(plan_dir: Path, rate_hz: float):
+    """The plan and its re-flown missions (the copies of one plan directory fly alike: once)."""
+    key = ((plan_dir / "plan.json").read_bytes(), rate_hz)
+    if key not in _REFLOWN:
+        plan = load_plan(plan_dir)
+        _REFLOWN[key] = (plan, *refly_plan(plan, ReflyModel(dt_s=1.0 / rate_hz)))
+    return _REFLOWN[key]
+
+
 def flight_topics(plan_dir: Path, j: int, *, rate_hz: float = 5.0, lead_s: float = 20.0,
                   shift_east_m: float = 0.0, legacy: bool = False, gps_name: str = "vehicle_gps_position"):
     """UAV ``j``'s re-flown mission as PX4 logs it: (start time µs, [(topic, rows)]) on its boot
     clock (``BOOT_S[j]`` at the start of a ``lead_s`` lead-in towards its start point), GPS UTC
     time ``T_EPOCH_S`` at the coordinated start.  ``legacy``: the older vehicle_global_position
     with ``vel_n``/``vel_e`` (else the current one; the ground speed is then in the GPS topic)."""
-    plan = load_plan(plan_dir)
-    tl, legs = refly_plan(plan, ReflyModel(dt_s=1.0 / rate_hz))
+    plan, tl, legs = reflown(plan_dir, rate_hz)
     u, tr, lg = plan.uavs[j], tl.of(j), legs[j]
     d = (lg.points_m[1] - lg.points_m[0]) / np.hypot(*(lg.points_m[1] - lg.points_m[0]))
     v0 = lg.speeds_m_s[0]
@@ -101,7 +112,7 @@ def flight_topics(plan_dir: Path, j: int, *, rate_hz: float = 5.0, lead_s: float
 
 def write_flight(plan_dir: Path, path: Path, j: int, *, params: dict | None = None, **kw) -> Path:
     start_us, topics = flight_topics(plan_dir, j, **kw)
-    sysid = load_plan(plan_dir).uavs[j].sysid
+    sysid = reflown(plan_dir, kw.get("rate_hz", 5.0))[0].uavs[j].sysid
     return write_ulog(path, start_us=start_us, topics=topics,
                       info={"sys_name": "PX4", "ver_hw": "PX4_SITL", "sys_uuid": f"uav{j}"},
                       params={"MAV_SYS_ID": sysid, "FW_AIRSPD_TRIM": 15.0} if params is None else params)
@@ -109,7 +120,7 @@ def write_flight(plan_dir: Path, path: Path, j: int, *, params: dict | None = No
 
 def write_fleet(plan_dir: Path, d: Path, **kw) -> Path:
     d.mkdir(exist_ok=True)
-    for j in range(len(load_plan(plan_dir).uavs)):
+    for j in range(len(reflown(plan_dir, kw.get("rate_hz", 5.0))[0].uavs)):
         write_flight(plan_dir, d / f"log_{j}_2023-11-14-22-13-20.ulg", j, **kw)
     return d
 
