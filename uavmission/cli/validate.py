@@ -33,7 +33,8 @@ def _plain_warnings() -> None:
 @click.option("--timeline", "timeline", type=click.Path(path_type=Path),
               help="A recorded timeline CSV (the columns of timeline.csv) to check instead of re-flying the missions.")
 @click.option("--log", "log_file", type=click.Path(path_type=Path),
-              help="A flight log to check: MAVLink telemetry (.tlog) or ArduPilot DataFlash (.bin).")
+              help="A flight log to check: MAVLink telemetry (.tlog), ArduPilot DataFlash (.bin) or PX4 ULog "
+                   "(.ulg; a directory: its .ulg files, one per vehicle).")
 @click.option("--clock", type=click.Choice(["log", "boot"]), default="log", show_default=True,
               help="Log time base: the log's (one clock for all UAVs) or each vehicle's own (SITL speed-up).")
 @click.option("--started-at", "started_at", metavar="TIME",
