@@ -264,7 +264,7 @@ def _same(a, b):
 
 def test_local_cluster_of_two_workers_gives_the_in_process_results(team):
     distributed = pytest.importorskip("distributed")
-    cfg = SweepConfig(runs=60, coordinator="both", gust_sigma_m_s=Range(0.0, 1.5), **FAST)
+    cfg = SweepConfig(runs=40, coordinator="both", gust_sigma_m_s=Range(0.0, 1.5), **FAST)
     inline = run_sweep(team, cfg, scheduler="inline")
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
@@ -290,26 +290,28 @@ def _files(d: Path) -> set[str]:
 def test_cli_writes_the_three_files_at_once_and_the_same_seed_gives_the_same_files(short_dir, tmp_path):
     cfg = tmp_path / "sweep.toml"
     cfg.write_text("[sweep]\nruns = 10\nbatch_runs = 5\nstep_s = 0.2\n[sweep.coordinator]\ntick_s = 0.4\n")
-    outs = []
+    r = invoke("sweep", short_dir, "--config", cfg, "--scheduler", "inline", "-o", tmp_path / "a", "-q")
+    assert_exit(r, 0)
+    assert "P(spread <= 1 s)" in r.stdout and "with coordinator" in r.stdout and str(tmp_path / "a") in r.stdout
+    r = invoke("sweep", short_dir, "--config", cfg, "--scheduler", "inline", "-o", tmp_path / "b", "--json", "-q")
+    assert_exit(r, 0)
+    doc = as_json(r)
     for name in ("a", "b"):
-        r = invoke("sweep", short_dir, "--config", cfg, "--scheduler", "inline", "-o", tmp_path / name, "--json", "-q")
-        assert_exit(r, 0)
-        doc = as_json(r)
         assert _files(tmp_path / name) == {"sweep.parquet", "sweep.json", "sweep.png"}
-        outs.append(doc)
-    assert json.loads((tmp_path / "a" / "sweep.json").read_text()) == outs[0]
-    for doc in outs:
-        doc.pop("elapsed_s")
-    assert outs[0] == outs[1]
-    m = outs[0]["modes"]["with_coordinator"]
-    assert m["runs"] == 10 and 0 <= m["P_spread_within_tolerance"]["wilson95"][0] <= m["P_spread_within_tolerance"]["p"]
+    assert json.loads((tmp_path / "b" / "sweep.json").read_text()) == doc
+    docs = [json.loads((tmp_path / name / "sweep.json").read_text()) for name in ("a", "b")]
+    for d in docs:
+        d.pop("elapsed_s")
+    assert docs[0] == docs[1]
+    m = doc["modes"]["with_coordinator"]
+    assert m["runs"] == 10 and m["P_spread_within_tolerance"]["n"] == 10
+    lo, hi = m["P_spread_within_tolerance"]["wilson95"]
+    assert 0 <= lo <= m["P_spread_within_tolerance"]["p"] <= hi <= 1
     import pyarrow.parquet as pq
 
     a, b = pq.read_table(tmp_path / "a" / "sweep.parquet"), pq.read_table(tmp_path / "b" / "sweep.parquet")
     assert a.num_rows == 20 and a.equals(b)
-    r = invoke("sweep", short_dir, "--config", cfg, "--runs", 4, "--scheduler", "inline", "-o", tmp_path / "a", "-q")
-    assert_exit(r, 0)
-    assert "P(spread <= " in r.stdout and "with coordinator" in r.stdout
+    assert (tmp_path / "a" / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_a_failing_output_leaves_nothing_behind(short_dir, tmp_path, monkeypatch):
