@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._rasterio import import_rasterio
 from .errors import TerrainError, TerrainWarning
 from .frame import EnuFrame
 from .scenario import GeoTiffTerrainSpec, ResolvedScenario, SyntheticTerrainSpec
@@ -343,29 +344,10 @@ class _Dem:
     res: tuple[float, float]
 
 
-def _import_rasterio():
-    """rasterio, for local files: its ``rasterio.session`` imports boto3 at import time when it is
-    installed (a third of a second, for an AWS session that only ``s3://`` paths use; uavmission
-    reads local DEMs).  So boto3 is kept out of that one import, and stays importable after it."""
-    import sys
-
-    if "rasterio" in sys.modules or "boto3" in sys.modules:
-        import rasterio
-
-        return rasterio
-    sys.modules["boto3"] = None  # type: ignore[assignment]  # makes "import boto3" fail here alone
-    try:
-        import rasterio
-    finally:
-        if sys.modules.get("boto3", 0) is None:
-            del sys.modules["boto3"]
-    return rasterio
-
-
 def _read_dem(path: Path) -> _Dem:
     """Open ``path`` with rasterio and read what :func:`geotiff_terrain` needs;
     :class:`TerrainError` if it is unreadable, has no CRS or no band."""
-    rasterio = _import_rasterio()
+    rasterio = import_rasterio()
     from pyproj import CRS
     from rasterio.errors import RasterioIOError
 
@@ -375,10 +357,8 @@ def _read_dem(path: Path) -> _Dem:
         raise TerrainError(f"{path}: cannot read GeoTIFF: {exc}") from None
     with ds:
         if ds.crs is None:
-            raise TerrainError(
-                f"{path}: the GeoTIFF has no CRS; a DEM needs one (EPSG code or WKT) "
-                "to be placed in the ENU frame (set it with e.g. `rio edit-info --crs EPSG:4326`)"
-            )
+            raise TerrainError(f"{path}: the GeoTIFF has no CRS; a DEM needs one (EPSG code or WKT) to be placed in "
+                               "the ENU frame (set it with e.g. `rio edit-info --crs EPSG:4326`)")
         if ds.count < 1:
             raise TerrainError(f"{path}: the GeoTIFF has no band")
         band = ds.read(1, masked=True).astype(np.float64)

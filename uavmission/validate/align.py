@@ -35,7 +35,7 @@ def recorded_start(flog, matched: dict, start_utc_s: float | None, start_source:
         return None
     lo = min(float(ls.t_log_s[0]) for ls, _, _ in matched.values())
     hi = max(float(ls.t_log_s[-1]) for ls, _, _ in matched.values())
-    if flog.kind == "tlog" and lo - 60.0 <= start_utc_s <= hi:
+    if flog.kind in ("tlog", "ulog") and lo - 60.0 <= start_utc_s <= hi:
         return float(start_utc_s)
     warnings.warn(f"{flog.path}: the start in {start_source} ({_utc(start_utc_s)}) is not within the log "
                   f"({_utc(lo)} to {_utc(hi)}); aligned on the vehicles' start events instead", LogClockWarning,
