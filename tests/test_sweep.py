@@ -373,3 +373,17 @@ def test_not_a_plan_directory_exits_2(tmp_path):
     r = invoke("sweep", tmp_path / "empty", "--scheduler", "inline")
     assert_exit(r, 2)
     assert "plan.json" in r.stderr
+
+
+def test_without_pyarrow_the_table_is_csv(team, tmp_path, monkeypatch):
+    from uavmission.sweep import output
+
+    monkeypatch.setattr(output, "_have_pyarrow", lambda: False)
+    res = run_sweep(team, SweepConfig(runs=3, coordinator="off", **FAST), scheduler="inline")
+    doc = output.write_outputs(res, tmp_path / "out")
+    assert doc["table"] == "sweep.csv" and _files(tmp_path / "out") == {"sweep.csv", "sweep.json", "sweep.png"}
+    lines = (tmp_path / "out" / "sweep.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    assert len(lines) == 4 and head[:3] == ["coordinator", "run", "wind_speed_m_s"] and "spread_s" in head
+    row = dict(zip(head, lines[1].split(",")))
+    assert row["coordinator"] == "false" and float(row["spread_s"]) == res.results[False]["spread_s"][0]
