@@ -97,19 +97,17 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
     targets = np.vstack(targets)  # (nC, n_uav)
     nT = targets.shape[0]
     cand = np.repeat(X[None], nT, axis=0)  # (nC, n_uav, n_free, 3)
-    for j in range(n):
-        a_lo = np.full(nT, -1.0)
-        a_hi = np.full(nT, 1.0)
-        for _ in range(60):
-            a = 0.5 * (a_lo + a_hi)
-            v = np.concatenate([np.full((nT, 1), problem.v0[j]),
-                                _speeds(c[j][None], a, vmin[j], vmax[j]),
-                                np.full((nT, 1), problem.vf[j])], axis=1)
-            t = problem.arrival_s(paths.waypoints_m[j][None], v)
-            late = t > targets[:, j]
-            a_lo = np.where(late, a, a_lo)  # too late: speed up
-            a_hi = np.where(late, a_hi, a)
-        cand[:, j, :, 2] = _speeds(c[j][None], 0.5 * (a_lo + a_hi), vmin[j], vmax[j])
+    # Every UAV's bisection at once, (nC, n_uav): the same arithmetic per element as one UAV at a time.
+    a_lo = np.full((nT, n), -1.0)
+    a_hi = np.full((nT, n), 1.0)
+    ends = (np.broadcast_to(problem.v0[None, :, None], (nT, n, 1)), np.broadcast_to(problem.vf[None, :, None], (nT, n, 1)))
+    for _ in range(60):
+        a = 0.5 * (a_lo + a_hi)
+        v = np.concatenate([ends[0], _speeds(c[None], a, vmin[:, None], vmax[:, None]), ends[1]], axis=2)
+        late = problem.arrival_s(paths.waypoints_m, v) > targets
+        a_lo = np.where(late, a, a_lo)  # too late: speed up
+        a_hi = np.where(late, a_hi, a)
+    cand[:, :, :, 2] = _speeds(c[None], 0.5 * (a_lo + a_hi), vmin[:, None], vmax[:, None])
     flat = cand.reshape(nT, -1)
     terms = problem.terms(np.vstack([x[None], flat]))
     cost = problem.cost(terms)
