@@ -49,7 +49,7 @@ import numpy as np
 from ..coordinate.live import CoordinatorSettings
 from .config import SweepConfig
 from .draws import Draws
-from .law import Law, common_arrival
+from .law import Law, common_arrival, norm, row_any, row_min
 from .team import Team
 
 __all__ = ["fly_batch", "RUN_FIELDS"]
@@ -92,18 +92,18 @@ def _airspeed_for(speed, speed_type, ge, gn, hx, hy, we, wn):
     """``PointMass._set_speed``: a ground speed (type 1) as the airspeed that flies it on the current course."""
     if not np.any(speed_type == 1):
         return speed
-    g = np.hypot(ge, gn)
+    g = norm(ge, gn)
     moving = g > 0
     sx = np.where(moving, ge / np.where(moving, g, 1.0), hx)  # sin and cos of the course
     sy = np.where(moving, gn / np.where(moving, g, 1.0), hy)
     along = we * sx + wn * sy
     cross = we * sy - wn * sx
-    return np.where(speed_type == 1, np.hypot(np.maximum(speed - along, 0.1), cross), speed)
+    return np.where(speed_type == 1, norm(np.maximum(speed - along, 0.1), cross), speed)
 
 
 def _want_heading(dx, dy, va, we, wn):
     """``PointMass._cruise``'s heading, ``course − asin(cross / va)``, as a unit vector (no trigonometry)."""
-    inv = 1.0 / np.maximum(np.hypot(dx, dy), 1e-9)  # the waypoint is never under it: it is reached first
+    inv = 1.0 / np.maximum(norm(dx, dy), 1e-9)  # the waypoint is never under it: it is reached first
     cx, cy = dx * inv, dy * inv
     s = np.minimum(np.maximum((we * cy - wn * cx) / np.maximum(va, 1e-3), -1.0), 1.0)
     cb = np.sqrt(1.0 - s * s)
@@ -178,7 +178,7 @@ def _reach(team: Team, d: Draws, s: _State, we, wn) -> None:
     nxt = team.points_m[c, np.minimum(k + 1, nl)]
     nxt = np.where((k == nl)[:, None], team.run_out_point_m[c], nxt)
     on = k >= team.last_wp[c]  # nothing left to fly to: a point far ahead on the ground track
-    g = np.maximum(np.hypot(s.ge[r, c], s.gn[r, c]), 1e-9)
+    g = np.maximum(norm(s.ge[r, c], s.gn[r, c]), 1e-9)
     s.wpx[r, c] = np.where(on, s.e[r, c] + 1e7 * s.ge[r, c] / g, nxt[:, 0])
     s.wpy[r, c] = np.where(on, s.n[r, c] + 1e7 * s.gn[r, c] / g, nxt[:, 1])
     new_leg = k < nl
@@ -199,14 +199,14 @@ def _closest(team: Team, s: _State, e0, n0, t0_e, dt_e) -> None:
     se, sn = b_e - a_e, b_n - a_n
     ll = se * se + sn * sn
     u = np.minimum(np.maximum(((tx - a_e) * se + (ty - a_n) * sn) / np.where(ll > 0, ll, 1.0), 0.0), 1.0)
-    dist = np.hypot(a_e + u * se - tx, a_n + u * sn - ty)
+    dist = norm(a_e + u * se - tx, a_n + u * sn - ty)
     ca_d, ca_t, done = s.ca_d.ravel(), s.ca_t.ravel(), s.done.ravel()  # views: written in place
     better = dist < ca_d[f]
     fb = f[better]
     ca_d[fb] = dist[better]
     ca_t[fb] = t0_e.ravel()[fb] + u[better] * dt_e.ravel()[fb]
     # Receding (by a millimetre: a + 1 * (b - a) is not b to the last bit) once the target is behind.
-    past = np.hypot(b_e - tx, b_n - ty) > ca_d[f] + 1e-3
+    past = norm(b_e - tx, b_n - ty) > ca_d[f] + 1e-3
     done[f[past & (s.k.ravel()[f] >= team.n_leg[f % team.n_uav])]] = True
 
 
@@ -219,7 +219,7 @@ def _separation(team: Team, s: _State, flying: np.ndarray, pairs) -> None:
     r_t2 = (s.e - team.target_m[0]) ** 2 + (s.n - team.target_m[1]) ** 2
     zone = (r_t2 < team.terminal_radius_m ** 2) & (s.k >= team.n_leg[None, :] - 1)
     counted = flying[:, pa] & flying[:, pb] & ~zone[:, pa] & ~zone[:, pb]
-    s.sep_min = np.minimum(s.sep_min, np.sqrt(np.min(np.where(counted, dist2, np.inf), axis=1)))
+    s.sep_min = np.minimum(s.sep_min, np.sqrt(row_min(np.where(counted, dist2, np.inf))))
 
 
 def _clearance(team: Team, s: _State, flying: np.ndarray) -> None:
@@ -231,15 +231,15 @@ def _clearance(team: Team, s: _State, flying: np.ndarray) -> None:
     inside = (col >= 0) & (col < nx) & (row >= 0) & (row < ny)
     top = np.where(inside, team.terrain_top_m[np.clip(row, 0, ny - 1), np.clip(col, 0, nx - 1)], np.inf)
     clear = np.where(flying, team.alt_m[None, :] - top, np.inf)
-    s.clear_min = np.minimum(s.clear_min, np.min(clear, axis=1))
+    s.clear_min = np.minimum(s.clear_min, row_min(clear))
 
 
 def _speeds(team: Team, s: _State, in_air: np.ndarray) -> None:
     """The speed flown against the profile's limits (airspeed; ground speed for a type-1 vehicle)."""
-    flown = np.where(team.speed_type[None, :] == 1, np.hypot(s.ge, s.gn), s.va) if np.any(team.speed_type == 1) else s.va
+    flown = np.where(team.speed_type[None, :] == 1, norm(s.ge, s.gn), s.va) if np.any(team.speed_type == 1) else s.va
     tol = team.speed_tolerance_m_s
     bad = in_air & ((flown < team.speed_min_m_s - tol) | (flown > team.speed_max_m_s + tol))
-    s.speed_ok &= ~bad.any(axis=1)
+    s.speed_ok &= ~row_any(bad)
 
 
 def terrain_every(team: Team, cfg: SweepConfig) -> int:
@@ -362,7 +362,7 @@ class _Coordinator:
         self.est_e = np.zeros((R, J))
         self.est_n = np.zeros((R, J))
         self.samples = np.zeros((R, J), dtype=np.int64)
-        self.last_t = np.full((R, J), np.nan)
+        self.last_t: float | None = None  # the previous tick (every UAV reporting was sampled then)
         pw = team.planned_wind
         self.prior = (0.0, 0.0, False) if pw is None else (pw[0], pw[1], True)
         self.tau_s = 8.0       # WindEstimator's defaults
@@ -394,11 +394,12 @@ class _Coordinator:
         we, wn = ge - va * np.sin(h), gn - va * np.cos(h)
         first = live & (self.samples == 0)
         later = live & (self.samples > 0)
-        dt = np.where(np.isnan(self.last_t), 1.0, np.maximum(t - np.nan_to_num(self.last_t), 0.0))
-        a = 1.0 - np.exp(-dt / self.tau_s)
+        # A UAV reports from its release to its arrival without a gap: every earlier sample of one
+        # seen before was taken at the previous tick, so the smoothing's gain is one number.
+        a = 0.0 if self.last_t is None else 1.0 - math.exp(-max(t - self.last_t, 0.0) / self.tau_s)
         self.est_e = np.where(first, we, np.where(later, self.est_e + a * (we - self.est_e), self.est_e))
         self.est_n = np.where(first, wn, np.where(later, self.est_n + a * (wn - self.est_n), self.est_n))
-        self.last_t = np.where(live, t, self.last_t)
+        self.last_t = t
         self.samples = self.samples + live
 
     def tick(self, t: float, s: _State, released: np.ndarray, we_true, wn_true) -> None:
