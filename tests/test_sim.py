@@ -144,7 +144,7 @@ def _connect_of(lines: list[str]) -> list[str]:
 def test_sim_starts_a_team_that_upload_reaches(short3, tmp_path):
     d = _copy(short3, tmp_path / "plan")
     base = free_udp_port()
-    p, lines = _start_sim(d, "--duration", 12, "--base-port", base, "--wind", "5@270")
+    p, lines = _start_sim(d, "--duration", 6, "--base-port", base, "--wind", "5@270")
     try:
         assert len(lines) >= 6, (lines, p.stderr.read() if p.poll() is not None else "")
         assert "a wind of 5.0 m/s from 270° the plan does not know" in lines[0]
@@ -227,5 +227,5 @@ def test_jsbsim_team_warns_of_speeds_outside_the_j3cubs_range(short3):
     pytest.importorskip("jsbsim")
     r = invoke("sim", short3, "--vehicles", "jsbsim", "--duration", 0.5, "--base-port", free_udp_port())
     assert_exit(r, 0)
-    assert "outside the JSBSim aircraft's 20..36 m/s" in r.stderr
+    assert "outside the JSBSim aircraft's 22..36 m/s" in r.stderr
     assert "Connect with:" in r.stdout

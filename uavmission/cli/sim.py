@@ -114,16 +114,18 @@ def _print_team(team, flight: str | None, wind, speedup: float) -> None:
     click.echo("Ctrl-C stops the team.")
 
 
-def _report_pace(team, speedup: float, wall_s: float, sim0: dict) -> None:
+def _report_pace(team, speedup: float) -> bool:
+    """Warn of a flight model that falls behind ``speedup`` (after 10 s of flight); True once said."""
     for name, *_, v in team:
         d = v.dynamics
-        flown = getattr(d, "sim_time_s", None)
-        if flown is None or wall_s <= 0:
-            continue
-        pace = (flown - sim0.get(name, 0.0)) / wall_s
+        wall = getattr(d, "wall_flown_s", 0.0)
+        if wall < 10.0:
+            return False
+        pace = d.sim_time_s / wall
         if pace < 0.9 * speedup:
             log.warning("%s flies at %.1fx real time, not the %gx asked: the CPU is short for this team "
                         "(fewer vehicles, or a lower --speedup)", name, pace, speedup)
+    return True
 
 
 @click.command("sim")
@@ -180,13 +182,11 @@ def sim_cmd(plan_dir, vehicles, wind_text, speedup, hold, base_port, duration_s,
 
 
 def _run(team, speedup: float, duration_s: float | None) -> None:
-    """Until ``duration_s`` (None: for ever); after 10 s, a warning if a flight model falls behind."""
+    """Until ``duration_s`` (None: for ever), warning once if a flight model falls behind."""
     t0 = time.monotonic()
-    sim0 = {name: getattr(v.dynamics, "sim_time_s", 0.0) for name, *_, v in team}
-    warned = False
+    said = not any(hasattr(v.dynamics, "sim_time_s") or hasattr(v.dynamics, "samples") for *_, v in team)
     while duration_s is None or time.monotonic() - t0 < duration_s:
         left = 0.2 if duration_s is None else duration_s - (time.monotonic() - t0)
         time.sleep(min(0.2, max(0.0, left)))
-        if not warned and time.monotonic() - t0 > 10.0:
-            _report_pace(team, speedup, time.monotonic() - t0, sim0)
-            warned = True
+        if not said:
+            said = _report_pace(team, speedup)

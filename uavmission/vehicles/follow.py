@@ -178,6 +178,7 @@ class MissionFollower:
         self.prev_alt_m = self.alt_m  # the altitude of the leg's start (its waypoint's)
         self.hold_at: tuple[float, float] | None = None
         self.sim_time_s = 0.0
+        self.wall_flown_s = 0.0
         self.t0 = time.monotonic()
         self._start_model(v, self.alt_m)
         self._init = True
@@ -212,6 +213,8 @@ class MissionFollower:
         dt = min(max(dt_s, 0.0), 0.2) * self.speedup
         if flying and self.hold == "freeze" and not v.is_auto():
             dt = 0.0  # held as it is: the model's clock stands still
+        elif flying:
+            self.wall_flown_s += max(dt_s, 0.0)  # against sim_time_s: whether the model keeps up
         while flying and dt > 1e-9:
             h = min(dt, self.substep_s)
             if v.is_auto():

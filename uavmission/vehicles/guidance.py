@@ -11,8 +11,9 @@
   Vectors are (north, east) as in ``Vector2f`` there, and ``a % b = a.n · b.e − a.e · b.n``.
 * :class:`Tecs` — ArduPilot's total energy control, ``libraries/AP_TECS/AP_TECS.cpp``,
   reduced to its core (``_update_speed_demand``, ``_update_height_demand``, ``_update_energies``,
-  ``_update_throttle_with_airspeed``, ``_update_pitch``): the demanded height and speed move at
-  most at the climb/sink and acceleration limits; the throttle closes the total specific energy
+  ``_update_throttle_with_airspeed``, ``_update_pitch``): the demanded height moves at most at
+  the climb/sink limits, the demanded speed at most at half the energy rate they stand for
+  (``0.5 · g · climb_max / TAS``); the throttle closes the total specific energy
   error (``STE_error / timeconst`` and ``STEdot`` damping, plus an integrator, on top of the trim
   throttle and the STEdot demand's feed-forward); the pitch closes the specific energy balance
   (``SEB = SPE − SKE``, speed weight 1) divided by ``gs · g``, with its own integrator.  No
@@ -147,10 +148,16 @@ class Tecs:
         # the height demand a little ahead of the aircraft, as TECS's height-rate feed-forward does
         hgt_rate_dem += (self.hgt_dem_m - hgt_m) / s.time_const_s
         hgt_rate_dem = max(-s.sink_max_m_s, min(s.climb_max_m_s, hgt_rate_dem))
-        step_v = max(-s.accel_max_m_s2 * dt, min(s.accel_max_m_s2 * dt, spd_target_m_s - self.spd_dem_m_s))
+        # _update_speed_demand: the speed changes no faster than half the energy rate the climb and
+        # sink limits stand for allows (velRateMax = 0.5 STEdot_max / TAS), so the throttle can
+        # follow without the pitch loop trading height for it.
+        tas = max(tas_m_s, 3.0)
+        up = min(s.accel_max_m_s2, 0.5 * G * s.climb_max_m_s / tas)
+        down = min(s.accel_max_m_s2, 0.5 * G * s.sink_max_m_s / tas)
+        step_v = max(-down * dt, min(up * dt, spd_target_m_s - self.spd_dem_m_s))
         self.spd_dem_m_s += step_v
         spd_rate_dem = (self.spd_dem_m_s - tas_m_s) / s.time_const_s + (step_v / dt if dt > 0 else 0.0)
-        spd_rate_dem = max(-s.accel_max_m_s2, min(s.accel_max_m_s2, spd_rate_dem))
+        spd_rate_dem = max(-down, min(up, spd_rate_dem))
         # _update_energies: specific potential and kinetic energies and their rates.
         spe_err = G * (self.hgt_dem_m - hgt_m)
         ske_err = 0.5 * (self.spd_dem_m_s ** 2 - tas_m_s ** 2)

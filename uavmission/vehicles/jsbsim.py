@@ -51,8 +51,9 @@ __all__ = ["J3CUB_SPEED_RANGE_M_S", "F450_SPEED_RANGE_M_S", "JsbsimCopter", "Jsb
 
 FT = 0.3048
 KT = 0.514444
-#: The J3Cub's airspeeds here: from 1.15 × its 33 kt stall up to what it reaches level at full throttle.
-J3CUB_SPEED_RANGE_M_S = (20.0, 36.0)
+#: The J3Cub's airspeeds here: from 1.3 × its 33 kt (17 m/s) stall — it slows a little in the
+#: turns — up to what it holds level with throttle to spare (it trims level at 80 kt on 82 %).
+J3CUB_SPEED_RANGE_M_S = (22.0, 36.0)
 #: The F450's horizontal ground speeds here (its tilt limit keeps it to about this in calm air).
 F450_SPEED_RANGE_M_S = (0.5, 12.0)
 _LOAD_LOCK = threading.Lock()
@@ -215,6 +216,9 @@ class JsbsimPlane(_Jsbsim):
         f["ic/ve-fps"] = (va * math.sin(psi) + we) / FT
         f["ic/vd-fps"] = 0.0
         _quietly(f.run_ic)
+        f["atmosphere/wind-north-fps"] = wn / FT
+        f["atmosphere/wind-east-fps"] = we / FT
+        f.run()  # one step (1/120 s): JSBSim's derived values (airspeed, sideslip) are those in the wind
 
     def _set_speed(self, speed_type: int, speed: float) -> None:
         if speed_type == 1:  # ground speed: the airspeed that flies it on the current course, in the wind it meets
