@@ -6,7 +6,10 @@
   steps, wind 0-8 m/s, start skew 0-2 s), in this process (one core), without the coordinator
   (floor 500/s) and with it (floor 100/s);
 * a ``LocalCluster`` of 2 workers against one of 1 worker on ``--scaling-runs`` runs without
-  the coordinator (floor 1.8x), each timed from a started cluster (its start-up is not a sweep's).
+  the coordinator (floor 1.8x), each timed from a started cluster (its start-up is not a sweep's),
+  and the same batches on 2 and 1 plain worker processes: the ceiling the machine itself sets
+  (cores that are SMT siblings of one physical core, or busy with other work, stay below 2x for
+  numpy's vectorised loops whatever schedules them).
 
 Without ``--plan-dir`` paper case 1 is planned first (missions/paper-case1.toml).  Prints a
 table; exit 1 if a floor is missed.
@@ -64,6 +67,27 @@ def _cluster_time(team, cfg, workers: int) -> float:
         return time.perf_counter() - t0
 
 
+def _fly(args):
+    from uavmission.sweep.run import fly_batches
+
+    team, cfg, b = args
+    fly_batches(team, cfg, b)
+
+
+def _processes_time(team, cfg, workers: int) -> float:
+    """The same batches on plain worker processes (no Dask): what this machine's cores give at best."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from uavmission.sweep.draws import n_batches
+
+    with ProcessPoolExecutor(workers) as pool:
+        list(pool.map(_fly, [(team, replace(cfg, runs=cfg.batch_runs // 4, batch_runs=cfg.batch_runs // 4), 0)]
+                      * workers))  # warm
+        t0 = time.perf_counter()
+        list(pool.map(_fly, [(team, cfg, b) for b in range(n_batches(cfg))]))
+        return time.perf_counter() - t0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--plan-dir", type=Path)
@@ -82,12 +106,16 @@ def main(argv=None) -> int:
         scale = replace(cfg, runs=a.scaling_runs, batch_runs=a.scaling_batch, coordinator="off")
         t1 = _cluster_time(team, scale, 1)
         t2 = _cluster_time(team, scale, 2)
+        p1 = _processes_time(team, scale, 1)
+        p2 = _processes_time(team, scale, 2)
     rows = [
         ("flights/s/core, no coordinator", f"{off:.0f}", f">= {FLOORS['off']:.0f}", off >= FLOORS["off"]),
         ("flights/s/core, coordinator", f"{on:.0f}", f">= {FLOORS['on']:.0f}", on >= FLOORS["on"]),
         (f"LocalCluster 1 worker, {a.scaling_runs} runs (s)", f"{t1:.1f}", "", True),
         (f"LocalCluster 2 workers, {a.scaling_runs} runs (s)", f"{t2:.1f}", "", True),
         ("speed-up 2 workers / 1", f"{t1 / t2:.2f}x", f">= {FLOORS['scaling']}x", t1 / t2 >= FLOORS["scaling"]),
+        ("the same on plain processes, 2 / 1 (no Dask)", f"{p1 / p2:.2f}x", "ceiling", True),
+        ("Dask's share of that ceiling", f"{(t1 / t2) / (p1 / p2):.0%}", "", True),
     ]
     print(f"sweep benchmark: {team.name}, {team.n_uav} UAVs, planned arrival {team.planned_arrival_s:.0f} s, "
           f"step {cfg.step_s} s, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}")
