@@ -1,8 +1,8 @@
 """What a sweep draws from, and how it runs: :class:`SweepConfig`.
 
-Read from the ``[sweep]`` table of a TOML file (``--config sweep.toml``; a
-scenario file with a ``[sweep]`` table works too) and the command line (an
-option wins over the file).  Every value is checked here, where it enters
+Read from the ``[sweep]`` table of a TOML file of its own (``--config
+sweep.toml``; the scenario's schema refuses unknown tables) and the command
+line (an option wins over the file).  Every value is checked here, where it enters
 (:class:`~uavmission.errors.SweepInputError` naming the file, the key, the
 value and what is allowed).
 
