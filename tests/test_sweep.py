@@ -387,3 +387,9 @@ def test_without_pyarrow_the_table_is_csv(team, tmp_path, monkeypatch):
     assert len(lines) == 4 and head[:3] == ["coordinator", "run", "wind_speed_m_s"] and "spread_s" in head
     row = dict(zip(head, lines[1].split(",")))
     assert row["coordinator"] == "false" and float(row["spread_s"]) == res.results[False]["spread_s"][0]
+
+
+def test_the_documented_example_file_is_the_defaults():
+    from uavmission.sweep.config import load_config
+
+    assert load_config(ROOT / "docs" / "sweep.toml") == SweepConfig()
