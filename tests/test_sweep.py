@@ -289,7 +289,7 @@ def _files(d: Path) -> set[str]:
 
 def test_cli_writes_the_three_files_at_once_and_the_same_seed_gives_the_same_files(short_dir, tmp_path):
     cfg = tmp_path / "sweep.toml"
-    cfg.write_text("[sweep]\nruns = 10\nbatch_runs = 5\nstep_s = 0.2\n[sweep.coordinator]\ntick_s = 0.4\n")
+    cfg.write_text("[sweep]\nruns = 10\nbatch_runs = 5\nstep_s = 0.2\n[sweep.loop]\ntick_s = 0.4\n")
     r = invoke("sweep", short_dir, "--config", cfg, "--scheduler", "inline", "-o", tmp_path / "a", "-q")
     assert_exit(r, 0)
     assert "P(spread <= 1 s)" in r.stdout and "with coordinator" in r.stdout and str(tmp_path / "a") in r.stdout
@@ -393,3 +393,12 @@ def test_the_documented_example_file_is_the_defaults():
     from uavmission.sweep.config import load_config
 
     assert load_config(ROOT / "docs" / "sweep.toml") == SweepConfig()
+
+
+def test_the_mode_key_and_the_loop_table_together(tmp_path):
+    from uavmission.sweep.config import load_config
+
+    p = tmp_path / "s.toml"
+    p.write_text('[sweep]\ncoordinator = "on"\nstep_s = 0.05\n[sweep.loop]\ntick_s = 0.5\n')
+    cfg = load_config(p)
+    assert cfg.modes == (True,) and cfg.tick_s == 0.5 and cfg.step_s == 0.05

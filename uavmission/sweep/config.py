@@ -29,7 +29,7 @@ response_s = [1, 2]      # per UAV: the first-order lag of the airspeed (PointMa
 [sweep.profile.arduplane]   # per vehicle profile (the manifest's), per UAV
 acceptance_radius_m = 90    # default: the profile's (plan.json missions.profile)
 turn_rate_deg_s = [20, 30]  # default: 25 fixed wing, 90 multicopter
-[sweep.coordinator]      # the live coordinator's settings (coordinate.live.CoordinatorSettings)
+[sweep.loop]             # the live coordinator's loop (its other settings: coordinate.live.CoordinatorSettings)
 tick_s = 0.2             # its loop period; it also reads the telemetry at this rate
 ```
 """
@@ -118,7 +118,7 @@ class SweepConfig:
                          "response_s": self.airspeed_response_s.as_json()},
             "profile": {k: {kk: getattr(v, kk).as_json() for kk in ("acceptance_radius_m", "turn_rate_deg_s")
                             if getattr(v, kk) is not None} for k, v in self.profiles.items()},
-            "coordinator_settings": {"tick_s": self.tick_s},
+            "loop": {"tick_s": self.tick_s},
         }
 
 
@@ -129,15 +129,15 @@ _RANGES = {
     "acceptance_radius_m": (0.0, 5000.0), "turn_rate_deg_s": (0.5, 720.0),
 }
 _NUMBERS = {"step_s": (0.001, 5.0), "wind.gust_tau_s": (0.1, 3600.0), "airspeed.bias_sigma_m_s": (0.0, 20.0),
-            "coordinator.tick_s": (0.01, 60.0)}
+            "loop.tick_s": (0.01, 60.0)}
 _INTS = {"runs": (1, MAX_RUNS), "seed": (0, 2**63 - 1), "batch_runs": (1, 1_000_000)}
 _FIELD = {"runs": "runs", "seed": "seed", "batch_runs": "batch_runs", "step_s": "step_s",
           "wind.speed_m_s": "wind_speed_m_s", "wind.from_deg": "wind_from_deg",
           "wind.gust_sigma_m_s": "gust_sigma_m_s", "wind.gust_tau_s": "gust_tau_s", "start.skew_s": "start_skew_s",
           "airspeed.bias_sigma_m_s": "airspeed_bias_sigma_m_s", "airspeed.response_s": "airspeed_response_s",
-          "coordinator.tick_s": "tick_s"}
+          "loop.tick_s": "tick_s"}
 _TABLES = {"wind": ("speed_m_s", "from_deg", "gust_sigma_m_s", "gust_tau_s"), "start": ("skew_s",),
-           "airspeed": ("bias_sigma_m_s", "response_s"), "coordinator": ("tick_s",)}
+           "airspeed": ("bias_sigma_m_s", "response_s"), "loop": ("tick_s",)}
 
 
 def _number(where: str, key: str, v: Any, lo: float, hi: float) -> float:
@@ -228,7 +228,7 @@ def check(cfg: SweepConfig, where: str) -> SweepConfig:
     """What single values cannot say: the coordinator's loop is a whole number of steps."""
     ratio = cfg.tick_s / cfg.step_s
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise SweepInputError(f"{where}: coordinator.tick_s = {cfg.tick_s:g} s; allowed is a whole multiple of "
+        raise SweepInputError(f"{where}: loop.tick_s = {cfg.tick_s:g} s; allowed is a whole multiple of "
                               f"step_s = {cfg.step_s:g} s")
     return cfg
 
