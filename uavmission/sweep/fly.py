@@ -15,12 +15,15 @@ ArduPlane the coordinator's tests fly):
   airspeed that flies it on the current course, as ``PointMass._set_speed`` does.
 
 Unlike ``PointMass`` the switch costs no time (it spends two 0.05 s
-sub-steps on the mission items at each waypoint; ArduPlane does not).  After
-the target is reached the vehicle holds its heading until it is past its
-closest approach to the target point: that instant (interpolated within the
-step) is its **arrival**.  A UAV released late (its start skew) waits at its
-start, moves for the part of the step after its release, and counts in the
-separations from the start.
+sub-steps on the mission items at each waypoint; ArduPlane does not), and
+the heading is kept as a unit vector (the same turns, no trigonometry).
+After the target item the vehicle flies to the mission's run-out waypoint
+(``missions.build``: on the final leg's line beyond the target; the
+manifest's ``run_out_m``), then on along its ground track, until it is past
+its closest approach to the target point: that instant (interpolated within
+the step) is its **arrival**, as ``coordinate`` measures it.  A UAV
+released late (its start skew) waits at its start, moves for the part of the
+step after its release, and counts in the separations from the start.
 
 With the coordinator, every ``tick_s`` from the team's start (t = 0): the
 telemetry (quantised as GLOBAL_POSITION_INT and VFR_HUD carry it) feeds the
