@@ -26,6 +26,10 @@ def _measure(ax_h, ax_c, res: SweepResult, key: str, limit: float, xlabel: str, 
     lo, hi = min(lo, limit), max(hi, limit)
     if hi <= lo:
         hi = lo + 1.0
+    if log:  # room on both sides, so a value at an edge is seen
+        lo, hi = lo / 1.5, hi * 1.5
+    else:
+        lo, hi = lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo)
     bins = np.geomspace(lo, hi, 41) if log else np.linspace(lo, hi, 41)
     for mode, c in res.results.items():
         v = c[key]
