@@ -136,6 +136,14 @@ def _start_sim(plan: Path, *extra) -> tuple[subprocess.Popen, list[str]]:
     return p, lines
 
 
+def _close(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        p.kill()
+        p.wait(timeout=10)
+    p.stdout.close()
+    p.stderr.close()
+
+
 def _connect_of(lines: list[str]) -> list[str]:
     row = lines[lines.index("Connect with:") + 1]
     return row.split()
@@ -156,8 +164,7 @@ def test_sim_starts_a_team_that_upload_reaches(short3, tmp_path):
         assert p.wait(timeout=30) == 0
         assert "Traceback" not in p.stderr.read()
     finally:
-        if p.poll() is None:
-            p.kill()
+        _close(p)
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 0), (signal.SIGTERM, 143)])
@@ -170,8 +177,7 @@ def test_ctrl_c_ends_the_sim_quietly(short3, sig, code):
         err = p.stderr.read()
         assert "Traceback" not in err
     finally:
-        if p.poll() is None:
-            p.kill()
+        _close(p)
 
 
 @pytest.mark.parametrize("args, words", [

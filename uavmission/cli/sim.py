@@ -90,8 +90,13 @@ def _warn_speeds(name: str, speeds, limits, flight: str) -> None:
 def _start_all(stack: ExitStack, team, base_port: int) -> None:
     from ..errors import InputError
 
+    import socket
+
     for name, _, _, port, v in team:
         try:
+            # Probed first: pymavlink leaves its socket open when its own bind fails.
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.bind(("127.0.0.1", port))
             stack.enter_context(v)
         except OSError as exc:
             raise InputError(f"--base-port {base_port}: {name}'s port 127.0.0.1:{port} cannot be opened "
