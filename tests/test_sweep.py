@@ -393,6 +393,8 @@ def test_the_documented_example_file_is_the_defaults():
     from uavmission.sweep.config import load_config
 
     assert load_config(ROOT / "docs" / "sweep.toml") == SweepConfig()
+    live = CoordinatorSettings()
+    assert (SweepConfig().period_s, SweepConfig().min_change_m_s) == (live.period_s, live.min_change_m_s)
 
 
 def test_the_mode_key_and_the_loop_table_together(tmp_path):

@@ -29,8 +29,10 @@ response_s = [1, 2]      # per UAV: the first-order lag of the airspeed (PointMa
 [sweep.profile.arduplane]   # per vehicle profile (the manifest's), per UAV
 acceptance_radius_m = 90    # default: the profile's (plan.json missions.profile)
 turn_rate_deg_s = [20, 30]  # default: 25 fixed wing, 90 multicopter
-[sweep.loop]             # the live coordinator's loop (its other settings: coordinate.live.CoordinatorSettings)
+[sweep.loop]             # the live coordinator's loop (coordinate.live.CoordinatorSettings)
 tick_s = 0.2             # its loop period; it also reads the telemetry at this rate
+period_s = 1.0           # at most one speed command per UAV per period (a new leg: at once)
+min_change_m_s = 0.1     # smaller changes are not sent
 ```
 """
 
@@ -98,6 +100,8 @@ class SweepConfig:
     airspeed_response_s: Range = Range(1.0, 2.0)
     profiles: dict[str, ProfileDraws] = field(default_factory=dict)
     tick_s: float = 0.2
+    period_s: float = 1.0          # coordinate.live.CoordinatorSettings' (tests/test_sweep.py holds them equal)
+    min_change_m_s: float = 0.1
 
     @property
     def modes(self) -> tuple[bool, ...]:
@@ -118,7 +122,7 @@ class SweepConfig:
                          "response_s": self.airspeed_response_s.as_json()},
             "profile": {k: {kk: getattr(v, kk).as_json() for kk in ("acceptance_radius_m", "turn_rate_deg_s")
                             if getattr(v, kk) is not None} for k, v in self.profiles.items()},
-            "loop": {"tick_s": self.tick_s},
+            "loop": {"tick_s": self.tick_s, "period_s": self.period_s, "min_change_m_s": self.min_change_m_s},
         }
 
 
@@ -129,15 +133,15 @@ _RANGES = {
     "acceptance_radius_m": (0.0, 5000.0), "turn_rate_deg_s": (0.5, 720.0),
 }
 _NUMBERS = {"step_s": (0.001, 5.0), "wind.gust_tau_s": (0.1, 3600.0), "airspeed.bias_sigma_m_s": (0.0, 20.0),
-            "loop.tick_s": (0.01, 60.0)}
+            "loop.tick_s": (0.01, 60.0), "loop.period_s": (0.0, 600.0), "loop.min_change_m_s": (0.0, 50.0)}
 _INTS = {"runs": (1, MAX_RUNS), "seed": (0, 2**63 - 1), "batch_runs": (1, 1_000_000)}
 _FIELD = {"runs": "runs", "seed": "seed", "batch_runs": "batch_runs", "step_s": "step_s",
           "wind.speed_m_s": "wind_speed_m_s", "wind.from_deg": "wind_from_deg",
           "wind.gust_sigma_m_s": "gust_sigma_m_s", "wind.gust_tau_s": "gust_tau_s", "start.skew_s": "start_skew_s",
           "airspeed.bias_sigma_m_s": "airspeed_bias_sigma_m_s", "airspeed.response_s": "airspeed_response_s",
-          "loop.tick_s": "tick_s"}
+          "loop.tick_s": "tick_s", "loop.period_s": "period_s", "loop.min_change_m_s": "min_change_m_s"}
 _TABLES = {"wind": ("speed_m_s", "from_deg", "gust_sigma_m_s", "gust_tau_s"), "start": ("skew_s",),
-           "airspeed": ("bias_sigma_m_s", "response_s"), "loop": ("tick_s",)}
+           "airspeed": ("bias_sigma_m_s", "response_s"), "loop": ("tick_s", "period_s", "min_change_m_s")}
 
 
 def _number(where: str, key: str, v: Any, lo: float, hi: float) -> float:

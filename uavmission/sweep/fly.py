@@ -305,7 +305,7 @@ def fly_batch(team: Team, law: Law, cfg: SweepConfig, d: Draws, coordinator: boo
     sig_all = d.gust_sigma_m_s[:, None]
     gusty = bool(np.any(sig_all > 0))
     g_all = sig_all * g_rng.standard_normal((R, 2))  # stationary from the start; every run's, always
-    co = _Coordinator(team, law, R) if coordinator else None
+    co = _Coordinator(team, law, R, cfg) if coordinator else None
     full = _Step.of(d, np.full((R, J), dt))
     i = 0
     while True:
@@ -352,10 +352,10 @@ def _subset_step(st: _Step, rows) -> _Step:
 class _Coordinator:
     """``coordinate.live``'s loop state per (run, UAV), and one tick of it."""
 
-    def __init__(self, team: Team, law: Law, R: int):
+    def __init__(self, team: Team, law: Law, R: int, cfg: SweepConfig):
         J = team.n_uav
         self.team, self.law = team, law
-        self.settings = CoordinatorSettings()
+        self.settings = CoordinatorSettings(period_s=cfg.period_s, min_change_m_s=cfg.min_change_m_s)
         self.leg_commanded = np.full((R, J), -1, dtype=np.int64)
         self.last_sent = np.full((R, J), np.nan)
         self.last_at = np.full((R, J), -np.inf)
