@@ -404,3 +404,18 @@ def test_the_mode_key_and_the_loop_table_together(tmp_path):
     p.write_text('[sweep]\ncoordinator = "on"\nstep_s = 0.05\n[sweep.loop]\ntick_s = 0.5\n')
     cfg = load_config(p)
     assert cfg.modes == (True,) and cfg.tick_s == 0.5 and cfg.step_s == 0.05
+
+
+def test_without_distributed_it_runs_in_process_and_says_how_to_get_more(monkeypatch, caplog):
+    import sys
+
+    from uavmission.sweep.run import executor_for
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    caplog.set_level(logging.WARNING, "uavmission")
+    cfg = SweepConfig(runs=40, batch_runs=10)
+    assert executor_for("local", cfg, 2) == "inline"
+    assert "pip install 'uavmission[sweep]'" in caplog.text
+    r = invoke("sweep", ROOT, "--scheduler", "tcp://127.0.0.1:8786")
+    assert_exit(r, 2)
+    assert "uavmission[sweep]" in r.stderr

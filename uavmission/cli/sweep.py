@@ -50,7 +50,7 @@ def sweep_cmd(plan_dir, config_file, runs, seed, batch_runs, coordinator, wind_s
     from ..errors import PlanDirError
     from ..sweep.config import check, load_config, parse_range
     from ..sweep.output import summary_table, write_outputs
-    from ..sweep.run import run_sweep
+    from ..sweep.run import executor_for, run_sweep
     from ..sweep.team import load_team
 
     setup_logging(verbose, quiet)
@@ -64,12 +64,10 @@ def sweep_cmd(plan_dir, config_file, runs, seed, batch_runs, coordinator, wind_s
         if text is not None:
             over[field] = parse_range(opt, text, key)
     cfg = check(replace(cfg, **over), "options")
+    executor_for(scheduler, cfg, workers)  # a bad --scheduler fails before anything is read
     if not plan_dir.is_dir():
         raise PlanDirError(f"{plan_dir}: no such plan directory (make one with `uavmission plan SCENARIO -o DIR`)")
     team = load_team(plan_dir)
-    from ..sweep.run import executor_for
-
-    executor_for(scheduler, cfg, workers)  # a bad --scheduler fails before the bar
     total = cfg.runs * len(cfg.modes)
     bar = tqdm(total=total, desc=f"sweep {team.name}", unit="flight", file=sys.stderr, disable=quiet,
                leave=False, dynamic_ncols=True)
