@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plan-dir", type=Path)
     ap.add_argument("--runs", type=int, default=2000, help="runs per throughput measurement (one batch)")
     ap.add_argument("--scaling-runs", type=int, default=10_000)
-    ap.add_argument("--scaling-batch", type=int, default=1250)
+    ap.add_argument("--scaling-batch", type=int, default=1000, help="runs per task: 10 tasks, 5 per worker")
     a = ap.parse_args(argv)
     from uavmission.sweep import SweepConfig, load_team
 
