@@ -48,7 +48,7 @@ def _team(plan_dir: Path, flight: str | None, wind, speedup: float, base_port: i
     """(name, sysid, kind, port, vehicle) per UAV, not yet started."""
     from ..errors import InputError
     from ..plandir import load_plan_doc
-    from ..vehicles.launch import Placement, build_vehicle
+    from ..vehicles.launch import Placement, build_vehicle, fixed_wing_kind
 
     doc = load_plan_doc(plan_dir)
     manifest = doc.require_missions(plan_dir)
@@ -73,18 +73,21 @@ def _team(plan_dir: Path, flight: str | None, wind, speedup: float, base_port: i
         v = build_vehicle(kind, m.sysid, base_port + k, place, flight=flight, speedup=speedup,
                           wind_en=(wind.east_m_s, wind.north_m_s), speed_limits_m_s=limits, hold=hold)
         if flight is not None:
-            _warn_speeds(m.name, m.leg_speeds_m_s, v.dynamics.speed_limits_m_s, flight)
+            _warn_speeds(m.name, m.leg_speeds_m_s, v.dynamics.speed_limits_m_s, flight, fixed_wing_kind(kind))
         team.append((m.name, m.sysid, kind, base_port + k, v))
     return team
 
 
-def _warn_speeds(name: str, speeds, limits, flight: str) -> None:
+def _warn_speeds(name: str, speeds, limits, flight: str, fixed_wing: bool) -> None:
     lo, hi = limits
-    if speeds and (min(speeds) < lo - 1e-6 or max(speeds) > hi + 1e-6):
-        what = "the JSBSim aircraft's" if flight == "jsbsim" else "its"
-        log.warning("%s: its mission's leg speeds %.1f..%.1f m/s are outside %s %g..%g m/s: preflight and upload "
-                    "will refuse it (plan with [mission] speed_min_m_s/speed_max_m_s, or export with "
-                    "--speed-min/--speed-max, within them)", name, min(speeds), max(speeds), what, lo, hi)
+    if not speeds or (min(speeds) >= lo - 1e-6 and max(speeds) <= hi + 1e-6):
+        return
+    what = "the JSBSim aircraft's" if flight == "jsbsim" else "its"
+    then = ("preflight and upload will refuse it" if fixed_wing else
+            f"it flies them within {lo:g}..{hi:g} m/s (preflight warns), off the plan's schedule")
+    log.warning("%s: its mission's leg speeds %.1f..%.1f m/s are outside %s %g..%g m/s: %s (plan with [mission] "
+                "speed_min_m_s/speed_max_m_s, or export with --speed-min/--speed-max, within them)",
+                name, min(speeds), max(speeds), what, lo, hi, then)
 
 
 def _start_all(stack: ExitStack, team, base_port: int) -> None:
