@@ -5,8 +5,10 @@
 :meth:`~uavmission.coordinate.schedule.UavSchedule.window` compute for one:
 the same steps in the same order (the remaining legs, the schedule kept to
 the end of the current leg when it can be, else the one common fraction of
-the way to the speed limits found by bisection), written on arrays ``(M,)``
-and ``(M, L)``.  ``tests/test_sweep.py`` checks it against ``UavSchedule``
+the way to the speed limits that arrives on time), written on arrays ``(M,)``
+and ``(M, L)``.  Where ``UavSchedule`` bisects 40 times for that fraction,
+this finds the same root (to 2^-40) in closed form on the last leg, else by
+regula falsi between the breaks of the arrival time (:meth:`Law._root`).  ``tests/test_sweep.py`` checks it against ``UavSchedule``
 on random states, to 1e-9, so it stays the same law; a change to
 ``schedule.py`` that this module does not follow fails there.
 
@@ -58,7 +60,7 @@ def norm(x, y):
     """``sqrt(x² + y²)``: np.hypot's value to an ulp, at a third of its time, correctly rounded everywhere."""
     return np.sqrt(x * x + y * y)
 
-_BISECTIONS = 40  # UavSchedule.command's
+_BISECTIONS = 40  # UavSchedule.command's: the most halvings of a bracket _root makes (twice, at worst)
 
 
 class Law:
@@ -258,8 +260,7 @@ class Law:
                                            T[one_leg])
         many = np.flatnonzero(mid & ~one_leg)
         if many.size:
-            alpha[many] = self._root(j[many], t[many], tuple(x[many] for x in legs), T[many],
-                                     late[many] - T[many], early[many] - T[many])
+            alpha[many] = self._root(j[many], t[many], tuple(x[many] for x in legs), T[many])
         speed, gs = self._profile(j, legs[3], legs[1], legs[2], alpha)
         rows = np.arange(t.size)
         return speed[rows, k], gs[rows, k], sat
@@ -299,7 +300,7 @@ class Law:
         root = np.where(f_hi == 0, hi, np.where(f_just <= 0, lo, np.nan))
         return lo, hi, f_lo, f_hi, root
 
-    def _root(self, j, t, legs, T, f_lo, f_hi):
+    def _root(self, j, t, legs, T):
         """The root of ``arrival(alpha) = T`` on ``[-1, 1]`` (``late - T > 0 > early - T``), where the
         bisection of ``UavSchedule.command`` converges (within 2^-40): its smooth piece
         (:meth:`_bracket`), then regula falsi with the Illinois weighting there (halving the
@@ -327,15 +328,6 @@ class Law:
             conv = (np.abs(fc) <= 1e-10) | (hi[todo] - lo[todo] <= 1e-12)
             todo = todo[~conv]
         return out
-
-    def _bisect(self, j, t, legs, T):
-        a_lo, a_hi = -np.ones(t.size), np.ones(t.size)
-        for _ in range(_BISECTIONS):
-            a = 0.5 * (a_lo + a_hi)
-            late = self._arrival(j, t, legs, a) > T  # too late: faster
-            a_lo = np.where(late, a, a_lo)
-            a_hi = np.where(late, a_hi, a)
-        return 0.5 * (a_lo + a_hi)
 
 
 def common_arrival(law: Law, t: float, active: np.ndarray, early: np.ndarray, late: np.ndarray) -> np.ndarray:
