@@ -71,7 +71,8 @@ def _team(plan_dir: Path, flight: str | None, wind, speedup: float, base_port: i
                           m.leg_speeds_m_s[0] if m.leg_speeds_m_s else None)
         limits = (prof.speed_min_m_s, prof.speed_max_m_s) if flight == "point-mass" else None
         v = build_vehicle(kind, m.sysid, base_port + k, place, flight=flight, speedup=speedup,
-                          wind_en=(wind.east_m_s, wind.north_m_s), speed_limits_m_s=limits, hold=hold)
+                          wind_en=(wind.east_m_s, wind.north_m_s), speed_limits_m_s=limits, hold=hold,
+                          record=False)
         if flight is not None:
             _warn_speeds(m.name, m.leg_speeds_m_s, v.dynamics.speed_limits_m_s, flight, fixed_wing_kind(kind))
         team.append((m.name, m.sysid, kind, base_port + k, v))

@@ -52,8 +52,9 @@ Positions are kept in a local tangent plane at home on the WGS 84 ellipsoid
 ``uavmission.frame``.  At ``telemetry_hz`` (real time) it streams
 GLOBAL_POSITION_INT (ground velocity, heading, ``alt`` AMSL and ``relative_alt``
 above home), VFR_HUD (airspeed) and ATTITUDE.  ``track`` records ``(t_s, lat_deg,
-lon_deg, current_seq)`` (monotonic time) for the tests' separation checks;
-``samples`` records a :class:`Sample` (flight-model time, altitude, airspeed) per tick.
+lon_deg, current_seq)`` (monotonic time) per tick for the tests' separation checks;
+``samples`` a :class:`Sample` (flight-model time, altitude, airspeed) per sub-step; ``record=False``
+keeps neither (``uavmission sim``, which may run for hours).
 """
 
 from __future__ import annotations
@@ -137,6 +138,7 @@ class MissionFollower:
     start_heading_deg: float = 0.0              # clockwise from north, at first
     track: list = field(default_factory=list)
     samples: list = field(default_factory=list)
+    record: bool = True                         # keep track and samples (False: a long-running sim)
     _init: bool = False
 
     substep_s = 0.05  # the flight model's integration step (s of its own time)
@@ -224,11 +226,13 @@ class MissionFollower:
                 self._hold(h)
             self.sim_time_s += h
             dt -= h
-        if flying:
+            if self.record:  # every sub-step: as dense at any speedup and however late the tick
+                lat, lon = self._geo(self.e, self.n)
+                self.samples.append(Sample(self.sim_time_s, lat, lon, self.alt_m, self.va,
+                                           math.hypot(*self.ground), v.current_seq))
+        if flying and self.record:
             lat, lon = self._geo(self.e, self.n)
             self.track.append((now_s, lat, lon, v.current_seq))
-            self.samples.append(Sample(self.sim_time_s, lat, lon, self.alt_m, self.va, math.hypot(*self.ground),
-                                       v.current_seq))
         if now_s >= self.next_telemetry:
             self.next_telemetry = now_s + 1.0 / self.telemetry_hz
             self._telemetry(v)

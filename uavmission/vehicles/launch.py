@@ -88,12 +88,13 @@ def _dynamics(kind: str, flight: str, place: Placement, wind_en: tuple[float, fl
 
 def build_vehicle(kind: str, sysid: int, port: int, place: Placement, *, flight: str | None = None,
                   wind_en: tuple[float, float] = (0.0, 0.0), speedup: float = 1.0,
-                  speed_limits_m_s: tuple[float, float] | None = None, hold: str = "circle",
+                  speed_limits_m_s: tuple[float, float] | None = None, hold: str = "circle", record: bool = True,
                   **options) -> SimVehicle:
     """A ``kind`` vehicle (``ardupilot-plane``, ``ardupilot-copter``, ``px4``, ``px4-copter``) flown by
     ``flight`` (:data:`FLIGHTS`) in the wind ``wind_en`` (east, north m/s) at ``speedup``; flying, it
     starts in the air, armed, holding (ArduPilot LOITER, PX4 Hold) at ``place.start``.
-    ``speed_limits_m_s``: the point mass's (default the firmware's defaults); ``hold``: :data:`HOLDS`."""
+    ``speed_limits_m_s``: the point mass's (default the firmware's defaults); ``hold``: :data:`HOLDS`;
+    ``record``: keep the flown track (:mod:`.follow`)."""
     if kind not in _CLASSES:
         raise ValueError(f"unknown vehicle kind {kind!r}; known: {', '.join(_CLASSES)}")
     if flight not in FLIGHTS:
@@ -108,6 +109,7 @@ def build_vehicle(kind: str, sysid: int, port: int, place: Placement, *, flight:
     if flight is None:
         return cls(sysid, port, home=place.home, **options)
     dyn = _dynamics(kind, flight, place, wind_en, speedup, speed_limits_m_s, hold)
+    dyn.record = record
     params = dict(options.pop("params", None) or {})
     if flight == "jsbsim" or speed_limits_m_s is not None:
         params = {**_limits_params(kind, *dyn.speed_limits_m_s), **params}
