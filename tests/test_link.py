@@ -97,7 +97,7 @@ def test_paper_cases_land_on_three_autopilots_over_one_link(paper_plans):
             for v, peer in zip(out["vehicles"], peers):
                 assert v["verified"] and v["error"] is None and v["sysid"] == peer.sysid
                 items = uav_items(plan_dir, v["uav"])
-                assert v["items"] == len(items) == 11
+                assert v["items"] == len(items) == 12
                 assert_vehicle_holds(peer, items, k)
             assert all(len(p.uploads) == k for p in peers)
 
@@ -128,7 +128,7 @@ def test_table_and_only(case1):
         lines = r.stdout.splitlines()
         assert lines[0].split() == ["uav", "sysid", "items", "time_s", "verified", "link"]
         uav, sysid, items, _time_s, verified, link = lines[1].split()
-        assert (uav, sysid, items, verified, link) == ("uav2", "2", "11", "yes", connect[3])
+        assert (uav, sysid, items, verified, link) == ("uav2", "2", "12", "yes", connect[3])
         assert "1 of 1 vehicles hold their planned mission" in r.stdout
         assert not peers[0].uploads and not peers[2].uploads
         assert_vehicle_holds(peers[1], uav_items(case1, "uav2"))
@@ -204,8 +204,8 @@ def test_recv_timeout_raises_naming_what_and_whom():
 
 
 @pytest.mark.parametrize("code, at, fragments", [
-    (4, None, ["vehicle 2 has no room for the mission", "refused 11 items", "MAV_MISSION_NO_SPACE"]),
-    (8, 10, ["vehicle 2 refused param3 = 60 of item 10 (NAV_LOITER_UNLIM", "MAV_MISSION_INVALID_PARAM3"]),
+    (4, None, ["vehicle 2 has no room for the mission", "refused 12 items", "MAV_MISSION_NO_SPACE"]),
+    (8, 11, ["vehicle 2 refused param3 = 60 of item 11 (NAV_LOITER_UNLIM", "MAV_MISSION_INVALID_PARAM3"]),
     (3, 2, ["vehicle 2 does not support the command of item 2 (DO_CHANGE_SPEED", "MAV_MISSION_UNSUPPORTED"]),
     (14, None, ["vehicle 2 does not accept missions from this ground station", "MAV_MISSION_DENIED"]),
     (1, 5, ["vehicle 2 refused the upload with a generic error", "MAV_MISSION_ERROR"]),
@@ -245,7 +245,7 @@ def test_legacy_and_repeated_requests_are_answered_with_mission_item_int(case1):
         assert as_json(r)["vehicles"][0]["verified"]
         # Every MISSION_REQUEST was answered, twice each, and only with MISSION_ITEM_INT.
         assert set(v.item_types) == {"MISSION_ITEM_INT"}
-        assert len(v.item_types) >= 2 * 11
+        assert len(v.item_types) >= 2 * 12
         assert set(v.mission_types) == {0, 1}  # the mission, then its geofence (an ArduPilot vehicle)
         assert first_difference(uav_items(case1, "uav2"), [_item(m) for m in v.mission]) is None
 
@@ -273,7 +273,7 @@ def test_request_out_of_range_is_an_error(case1):
     with PymavlinkVehicle(2, port, behaviour=VehicleBehaviour(request_out_of_range=True)):
         r = invoke("upload", case1, "--connect", f"udpout:{LOCAL}:{port}", "--only", "uav2")
     assert_exit(r, 1)
-    assert "vehicle 2 requested item 11" in r.stderr and "the mission has 11 items (0..10)" in r.stderr
+    assert "vehicle 2 requested item 12" in r.stderr and "the mission has 12 items (0..11)" in r.stderr
 
 
 # ------------------------------------------------------------------ signing
@@ -402,10 +402,10 @@ def test_download_writes_plan_and_waypoints_that_read_back(case1, tmp_path):
         r = invoke("download", "--connect", connect[3], "--sysid", 2, "-o", got_plan, "--profile", "arduplane",
                    "--json")
         assert_exit(r, 0)
-        assert as_json(r)["items"] == 11
+        assert as_json(r)["items"] == 12
         r = invoke("download", "--connect", connect[3], "--sysid", 2, "-o", got_wp, "--profile", "arduplane")
         assert_exit(r, 0)
-        assert "vehicle 2: 11 items written to" in r.stdout
+        assert "vehicle 2: 12 items written to" in r.stdout
         # MAVSDK's autopilot says MAV_AUTOPILOT_GENERIC: without --profile the format is undecided.
         r = invoke("download", "--connect", connect[3], "--sysid", 2, "-o", tmp_path / "x.plan")
         assert_exit(r, 2)
@@ -553,7 +553,7 @@ def test_import_qgc_plan_reads_our_plan_files_as_we_do(case1):
     text = (case1 / "uav1.plan").read_text()
     ours = read_plan(case1 / "uav1.plan")
     got = import_qgc_plan(text)  # firmwareType 3: ArduPilot, home inserted as item 0
-    assert len(got) == len(ours.items) == 11
+    assert len(got) == len(ours.items) == 12
     assert got[0].command == 16 and got[0].frame == 5  # MAV_FRAME_GLOBAL_INT, ours is 0 (GLOBAL)
     assert (got[0].lat_deg, got[0].lon_deg, got[0].alt_m) == pytest.approx(ours.home)
     assert first_difference(ours.items, got, skip_seq0=True) is None
@@ -574,7 +574,7 @@ def test_lost_item_is_resent_by_the_ground_station(case1):
         assert_exit(r, 0)
         row = as_json(r)["vehicles"][0]
         assert row["verified"] and row["resends"] >= 1
-        assert [m.seq for m in v.items if m.mission_type == 0] == list(range(11))
+        assert [m.seq for m in v.items if m.mission_type == 0] == list(range(12))
 
 
 def test_upload_waits_for_a_vehicle_that_re_requests_slowly(case1):
@@ -588,7 +588,7 @@ def test_upload_waits_for_a_vehicle_that_re_requests_slowly(case1):
                    "--json")
         assert_exit(r, 0)
         assert as_json(r)["vehicles"][0]["verified"]
-        assert [m.seq for m in v.items if m.mission_type == 0] == list(range(11))
+        assert [m.seq for m in v.items if m.mission_type == 0] == list(range(12))
     assert ProtocolTiming().upload_item_wait_s >= 8.0
 
 
@@ -618,7 +618,7 @@ def test_interrupt_in_one_upload_cancels_every_transfer_at_once(case1):
             assert wait_until(lambda: 15 in v1.acks_received and 15 in v2.acks_received, 3.0), \
                 (v1.acks_received, v2.acks_received)
     assert elapsed < 10.0  # the silent vehicle alone would hold it for 27 s
-    assert len(v1.items) < 11 and v1.mission == []  # uav1's upload was cut short
+    assert len(v1.items) < 12 and v1.mission == []  # uav1's upload was cut short
 
 
 def test_ctrl_c_during_upload_exits_130_promptly_and_cancels(case1):
