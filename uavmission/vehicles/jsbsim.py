@@ -26,11 +26,13 @@ for the point mass.
   ArduCopter's WPNAV) sets the horizontal ground speed; it slows to stop where it
   hovers (a NAV_LOITER, out of AUTO) and flies through waypoints.
 
-**Wind** the plan does not know: ``atmosphere/wind-north-fps`` / ``wind-east-fps``.
+**Wind** the plan does not know: ``atmosphere/wind-north-fps`` / ``wind-east-fps``; the J3Cub
+starts trimmed in it (crabbed onto its initial course).
 **Time**: JSBSim steps at 120 Hz, the controllers at 60 Hz; ``speedup`` (see
-:mod:`.follow`) runs it faster than real time — one aircraft runs some 250× real
-time on one core, and the vehicle loop shares the CPU among all vehicles of the
-process, so the flight slows below the factor asked when the CPU is short.
+:mod:`.follow`) runs it faster than real time — one J3Cub with its controllers runs some 350×
+real time on one core, the vehicles of one process some 180 flight seconds per second in all
+(their threads share the interpreter), so a team slows below the factor asked when the CPU is
+short (``uavmission sim`` warns).
 Telemetry: GLOBAL_POSITION_INT, VFR_HUD (true airspeed, throttle), ATTITUDE.
 JSBSim's own console output (an F450 file-version note) is kept off stdout.
 """
@@ -50,7 +52,6 @@ from .guidance import G, L1Settings, Pid, Tecs, TecsSettings, l1_lateral_accel
 __all__ = ["J3CUB_SPEED_RANGE_M_S", "F450_SPEED_RANGE_M_S", "JsbsimCopter", "JsbsimPlane", "require_jsbsim"]
 
 FT = 0.3048
-KT = 0.514444
 #: The J3Cub's airspeeds here: from 1.3 × its 33 kt (17 m/s) stall — it slows a little in the
 #: turns — up to what it holds level with throttle to spare (it trims level at 80 kt on 82 %).
 J3CUB_SPEED_RANGE_M_S = (22.0, 36.0)
@@ -70,7 +71,8 @@ def require_jsbsim():
 
 def _quietly(fn):
     """Run ``fn()`` with the process's stdout (fd 1) sent to /dev/null: JSBSim prints its banner and
-    file notes there, where a user reads the ``--connect`` lines."""
+    file notes there (at loading, whatever its debug level), where a user reads the ``--connect``
+    lines.  Only while a model is loaded, in the thread that makes the vehicles, before they print."""
     with _LOAD_LOCK:
         sys.stdout.flush()
         saved = os.dup(1)
@@ -120,13 +122,10 @@ class _Jsbsim(MissionFollower):
         # No terrain model: the ground far below, so no gear ever touches it.
         f["ic/terrain-elevation-ft"] = (min(alt_m, v.home[2]) - 1000.0) / FT
         f["ic/psi-true-deg"] = math.degrees(self.heading)
-        # The wind the plan does not know, in the initial conditions too: the trim is then the
-        # steady flight in it (run_ic and the trim set the atmosphere's wind from them).
-        f["ic/vw-north-fps"] = self.wind_north_m_s / FT
-        f["ic/vw-east-fps"] = self.wind_east_m_s / FT
         self._initial_conditions(f)
-        _quietly(f.run_ic)
+        f.run_ic()  # silent once loaded (debug level 0): no stdout juggling in the vehicle's thread
         self._after_ic(f)
+        # The wind the plan does not know (run_ic and the trim leave the atmosphere calm).
         f["atmosphere/wind-north-fps"] = self.wind_north_m_s / FT
         f["atmosphere/wind-east-fps"] = self.wind_east_m_s / FT
         self._read()
@@ -215,7 +214,7 @@ class JsbsimPlane(_Jsbsim):
         f["ic/vn-fps"] = (va * math.cos(psi) + wn) / FT
         f["ic/ve-fps"] = (va * math.sin(psi) + we) / FT
         f["ic/vd-fps"] = 0.0
-        _quietly(f.run_ic)
+        f.run_ic()
         f["atmosphere/wind-north-fps"] = wn / FT
         f["atmosphere/wind-east-fps"] = we / FT
         f.run()  # one step (1/120 s): JSBSim's derived values (airspeed, sideslip) are those in the wind
