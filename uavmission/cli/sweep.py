@@ -18,9 +18,9 @@ from .common import handle_errors, output_options, setup_logging
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
               help="A TOML file with a [sweep] table (its keys: see README, 'Robustness sweeps'); the options "
                    "below override it.")
-@click.option("--runs", type=click.IntRange(1, 10_000_000), help="Team flights per coordinator mode [default: 2000].")
+@click.option("--runs", type=click.IntRange(1, 1_000_000), help="Team flights per coordinator mode [default: 2000].")
 @click.option("--seed", type=click.IntRange(min=0, max=2**63 - 1), help="Seed of every random stream [default: 0].")
-@click.option("--batch-runs", type=click.IntRange(1, 1_000_000),
+@click.option("--batch-runs", type=click.IntRange(1, 100_000),
               help="Runs per task [default: 1000]; with the seed it fixes the draws.")
 @click.option("--coordinator", type=click.Choice(["on", "off", "both"]),
               help="Fly with the live coordinator's law, without it, or both on the same draws [default: both].")

@@ -55,7 +55,7 @@ __all__ = ["Range", "ProfileDraws", "SweepConfig", "load_config", "parse_range",
 
 MODES = ("on", "off", "both")
 #: Most runs one sweep may ask for (bounded where it enters: the results table is this many rows).
-MAX_RUNS = 10_000_000
+MAX_RUNS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,7 @@ _RANGES = {
 }
 _NUMBERS = {"step_s": (0.001, 5.0), "wind.gust_tau_s": (0.1, 3600.0), "airspeed.bias_sigma_m_s": (0.0, 20.0),
             "loop.tick_s": (0.01, 60.0), "loop.period_s": (0.0, 600.0), "loop.min_change_m_s": (0.0, 50.0)}
-_INTS = {"runs": (1, MAX_RUNS), "seed": (0, 2**63 - 1), "batch_runs": (1, 1_000_000)}
+_INTS = {"runs": (1, MAX_RUNS), "seed": (0, 2**63 - 1), "batch_runs": (1, 100_000)}
 _FIELD = {"runs": "runs", "seed": "seed", "batch_runs": "batch_runs", "step_s": "step_s",
           "wind.speed_m_s": "wind_speed_m_s", "wind.from_deg": "wind_from_deg",
           "wind.gust_sigma_m_s": "gust_sigma_m_s", "wind.gust_tau_s": "gust_tau_s", "start.skew_s": "start_skew_s",
