@@ -89,10 +89,11 @@ def mean(xs) -> float:
 
 
 def test_the_j3cub_flies_its_speeds_and_altitudes_through_every_waypoint():
-    # Three legs of 1.5 km at 24, 32 and 22 m/s airspeed, climbing to 160 m and back, in 5 m/s from the west.
+    # Three legs of 1.5 km at 24, 32 and 23 m/s airspeed (its range: 22..36), climbing to 200 m AMSL and
+    # down to 160 m, in 5 m/s from the west.
     legs = [(24.0, (0.0, 1500.0, 120.0, FRAME_GLOBAL_RELATIVE_ALT)),
             (32.0, (1500.0, 1500.0, 200.0, FRAME_GLOBAL)),
-            (22.0, (1500.0, 0.0, 100.0, FRAME_GLOBAL_RELATIVE_ALT))]
+            (23.0, (1500.0, 0.0, 120.0, FRAME_GLOBAL_RELATIVE_ALT))]
     items = mission(legs, radius_m=90.0, speed_type=0)
     t0 = time.monotonic()
     v = fly("ardupilot-plane", items, speedup=MAX_SPEEDUP, timeout_s=25.0, wind_en=(5.0, 0.0))

@@ -10,8 +10,8 @@ for the point mass.
 
 * :class:`JsbsimPlane` — the Piper ``J3Cub`` (a 65 hp piston single, 1220 lb;
   JSBSim trims it level from 35 to 80 kt).  Lateral: L1 (``AP_L1_Control::update_waypoint``)
-  → bank angle (``atan(a / g)``, at most 30°: its elevator, ±8°, cannot hold a steeper turn
-  level near its low speeds) → ailerons (a PID on the bank error with roll-rate damping);
+  → bank angle (``atan(a / g)``, at most 30° at 22 m/s rising to 40° from 28 m/s: its elevator,
+  ±8°, cannot hold a steeper turn level near its low speeds) → ailerons (a PID on the bank error with roll-rate damping);
   the rudder nulls the sideslip and damps the yaw rate about a coordinated turn's.  Longitudinal: TECS
   (``AP_TECS``, simplified) → throttle and a pitch demand → elevator (a PI with
   pitch-rate damping).  It holds its **true airspeed** (the planner's airspeed;
@@ -172,7 +172,7 @@ class JsbsimPlane(_Jsbsim):
     model = "J3Cub"
     airspeed_m_s: float = 25.0
     speed_limits_m_s: tuple[float, float] = J3CUB_SPEED_RANGE_M_S
-    roll_max_deg: float = 30.0
+    roll_max_deg: float = 30.0  # at 22 m/s; 10° more from 28 m/s
     k_load_elevator: float = 0.6
     k_load_throttle: float = 0.3
     k_sideslip: float = 3.0
@@ -237,7 +237,8 @@ class JsbsimPlane(_Jsbsim):
             prev = None if target.prev is None else (target.prev[1], target.prev[0])
             acc = l1_lateral_accel((self.n, self.e), (self.ground[1], self.ground[0]),
                                    (target.point[1], target.point[0]), prev, self.l1)
-            lim = math.radians(self.roll_max_deg)
+            # Steeper when fast: the elevator has the authority for it there (30° at 22 m/s, 40° from 28 m/s).
+            lim = math.radians(self.roll_max_deg + 10.0 * max(0.0, min(1.0, (self.va - 22.0) / 6.0)))
             roll_dem = max(-lim, min(lim, math.atan(acc / G)))
         lo, hi = self.speed_limits_m_s
         throttle, pitch_dem = self._tecs.update(dt, self.alt_m, self.climb_m_s, self.va, self.tas_rate,
