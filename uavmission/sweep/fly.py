@@ -105,7 +105,7 @@ def _airspeed_for(speed, speed_type, ge, gn, hx, hy, we, wn):
 
 
 def _want_heading(dx, dy, va, we, wn):
-    """``PointMass._cruise``'s heading, ``course − asin(cross / va)``, as a unit vector (no trigonometry)."""
+    """``PointMass._fly``'s heading, ``course − asin(cross / va)``, as a unit vector (no trigonometry)."""
     inv = 1.0 / np.maximum(norm(dx, dy), 1e-9)  # the waypoint is never under it: it is reached first
     cx, cy = dx * inv, dy * inv
     s = np.minimum(np.maximum((we * cy - wn * cx) / np.maximum(va, 1e-3), -1.0), 1.0)
@@ -148,7 +148,7 @@ class _Step:
 
 
 def _move(team: Team, d: Draws, s: _State, st: _Step, we, wn) -> None:
-    """``PointMass._cruise``: steer, lag the airspeed, move."""
+    """``PointMass._fly``: steer, lag the airspeed, move."""
     wx, wy = _want_heading(s.wpx - s.e, s.wpy - s.n, s.va, we, wn)
     sin_t = wx * s.hy - wy * s.hx          # sin and cos of the turn asked for
     cos_t = wy * s.hy + wx * s.hx
@@ -164,7 +164,7 @@ def _move(team: Team, d: Draws, s: _State, st: _Step, we, wn) -> None:
 
 
 def _reach(team: Team, d: Draws, s: _State, we, wn) -> None:
-    """``PointMass._reached`` and the next leg's DO_CHANGE_SPEED; past the target the run-out
+    """``MissionFollower._reached`` and the next leg's DO_CHANGE_SPEED; past the target the run-out
     waypoint (no speed item of its own), then on along the ground track."""
     # Past the last waypoint the one flown to is 1e7 m ahead: never reached, so no mask is needed.
     de, dn = s.wpx - s.e, s.wpy - s.n
