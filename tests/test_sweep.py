@@ -354,6 +354,8 @@ def test_bad_options_exit_2_naming_the_option(short_dir, args, words):
     ("[sweep.profile.arduplane]\nturn_rate_deg_s = -1\n", ["profile.arduplane.turn_rate_deg_s", "0.5 to 720"]),
     ("[sweep\n", ["TOML syntax error"]),
     ("[other]\n", ["no [sweep] table"]),
+    # Refused before TOML reads it (its parser would take minutes, and may run out of memory).
+    ("[sweep]\n" + "a" + ".a" * 50_000 + " = 1\n", ["50001 levels deep", "sweep.wind.speed_m_s"]),
 ])
 def test_bad_config_exits_2_naming_the_file_and_key(short_dir, tmp_path, text, words):
     cfg = tmp_path / "sweep.toml"

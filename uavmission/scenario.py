@@ -410,19 +410,19 @@ _HEADER = re.compile(rf"^\s*\[\[?({_KEY_CHARS})\]\]?\s*(?:#.*)?$")
 _KEY = re.compile(rf"^\s*({_KEY_CHARS})=")
 
 
-def _check_key_depth(text: str, label: str) -> None:
+def check_key_depth(text: str, label: str,
+                    allowed: str = "a scenario's keys are at most a few levels deep (e.g. terrain.constants.a)") -> None:
     """Refuse a key or ``[table]`` header dotted absurdly deep before TOML reads it (its parser
-    takes minutes, and may run out of memory, on a key of 50,000 parts)."""
+    takes minutes, and may run out of memory, on a key of 50,000 parts); ``allowed`` ends the message."""
     for i, line in enumerate(text.splitlines(), 1):
         m = _HEADER.match(line) or _KEY.match(line)  # not a value's continuation line (an array of floats)
         key = m.group(1) if m else ""
         if key.count(".") > MAX_KEY_DOTS:
-            raise ScenarioError(f"{label}: line {i}: a key dotted {key.count('.') + 1} levels deep; a scenario's "
-                                f"keys are at most a few levels deep (e.g. terrain.constants.a)")
+            raise ScenarioError(f"{label}: line {i}: a key dotted {key.count('.') + 1} levels deep; {allowed}")
 
 
 def _parse(text: str, path: Path | None, label: str) -> LoadedScenario:
-    _check_key_depth(text, label)
+    check_key_depth(text, label)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SweepInputError
+from ..scenario import check_key_depth
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -246,6 +247,8 @@ def load_config(path: Path | None) -> SweepConfig:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepInputError(f"{where}: cannot read the sweep configuration: {exc}") from None
+    check_key_depth(text, str(where),
+                    "a sweep configuration's keys are at most three levels deep (e.g. sweep.wind.speed_m_s)")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
