@@ -216,6 +216,33 @@ def test_real_executable_bad_input_has_no_traceback(tmp_path, write_scenario):
     assert staging_dirs(tmp_path) == []
 
 
+def test_the_console_script_ends_a_plan_with_every_file_and_its_whole_output(tmp_path, case1_text, write_scenario):
+    """After a plan the console script ends the process without the interpreter's teardown
+    (main.main): the JSON on a pipe is complete, every file and image is there, the image worker
+    is gone, and the exit code is the plan's; an infeasible plan still exits 1."""
+    src = tmp_path / "case1.toml"
+    src.write_text(case1_text, encoding="utf-8")
+    cmd = [sys.executable, "-m", "uavmission.cli.main", "plan", str(src), "-o", str(tmp_path / "out"), "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["coordinated"] and doc["output"] == str(tmp_path / "out")
+    names = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"plan.json", "timeline.csv", "map.png", "convergence.png", "profile.png", "mission.geojson"} <= names
+    assert staging_dirs(tmp_path) == []
+    # No common arrival (test_a_scenario_without_a_common_arrival_exits_1_naming_the_uavs): exit 1.
+    apart = write_scenario(
+        "apart.toml",
+        ("seg_length_m = [400.0, 3500.0]", "seg_length_m = [400.0, 500.0]"),
+        ("start = { east_m = 3333.0, north_m = 2917.0 }", "start = { east_m = 4500.0, north_m = -4500.0 }"),
+        ("start = { east_m = 417.0, north_m = -1667.0 }", "start = { east_m = -1083.0, north_m = 817.0 }"),
+    )
+    proc = subprocess.run([*cmd[:4], str(apart), "-o", str(tmp_path / "apart"), "--generations", "20", "-q"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 1, proc.stderr
+    assert "no common arrival exists on these paths" in proc.stderr and "Traceback" not in proc.stderr
+
+
 # --------------------------------------------------------------------------
 # A successful run
 

@@ -19,3 +19,13 @@ def int_list(text: str) -> list[int]:
     if not vals:
         raise argparse.ArgumentTypeError("empty list")
     return vals
+
+
+def uavmission_command() -> list[str]:
+    """The console script beside this interpreter (what ``pip install`` makes; not a version
+    manager's shim in front of it), else ``python -m uavmission.cli.main``."""
+    import sys
+    from pathlib import Path
+
+    script = Path(sys.executable).parent / "uavmission"
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "uavmission.cli.main"]

@@ -47,7 +47,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
-from _bench import int_list  # noqa: E402
+from _bench import int_list, uavmission_command  # noqa: E402
 
 FLOOR_COMMAND = 0.5  # whole command / the peer's bare DE, at most
 FLOOR_THROUGHPUT = 25.0  # our evaluations per optimiser second / the peer's, at least
@@ -55,8 +55,7 @@ FLOOR_VERSION_S = 0.15
 
 
 def _uavmission() -> list[str]:
-    script = Path(sys.executable).parent / "uavmission"
-    return [str(script)] if script.is_file() else [sys.executable, "-m", "uavmission.cli.main"]
+    return uavmission_command()
 
 
 def _run(argv: list[str]) -> tuple[float, float, str]:

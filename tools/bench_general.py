@@ -34,11 +34,12 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tools"))
 import gen_scenarios as gen  # noqa: E402
 import independent_check as ic  # noqa: E402
+from _bench import uavmission_command  # noqa: E402
 
 
 def run_one(inst: dict, out: Path, timeout: float) -> dict:
     plan_dir = out / "plans" / inst["name"]
-    cmd = ["uavmission", "plan", inst["scenario"], "-o", str(plan_dir), "--json", "--no-images", "-q"]
+    cmd = uavmission_command() + ["plan", inst["scenario"], "-o", str(plan_dir), "--json", "--no-images", "-q"]
     t0 = time.monotonic()
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)

@@ -138,3 +138,13 @@ def parse_instant(text: str, option: str) -> float:
     if not math.isfinite(value):
         raise InputError(f"{option} {text!r}: expected a finite time")
     return value
+
+
+#: Set by a command whose work is complete and written when it returns, with no thread or child
+#: left that must finish: the console script (:func:`uavmission.cli.main.main`) then ends the
+#: process at once instead of tearing the interpreter down (a fifth of a second after a plan).
+FAST_EXIT = {"ok": False}
+
+
+def done_fast_exit() -> None:
+    FAST_EXIT["ok"] = True

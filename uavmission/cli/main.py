@@ -53,5 +53,36 @@ def cli() -> None:
     """Coordinated multi-UAV missions planned with Differential Evolution."""
 
 
+def main() -> None:
+    """The console script: :data:`cli`, then, after a command that says its work is complete
+    (``plan``: every file written atomically, its image worker stopped), the process ends with
+    ``os._exit`` once the output streams and the log are flushed: the interpreter's teardown of
+    numpy, scipy, pydantic and the rest takes about 0.2 s and does nothing a user needs.  Any
+    other command, and every error, exits the usual way."""
+    import os
+    import sys
+
+    from .common import FAST_EXIT
+
+    code = 0
+    try:
+        cli()
+    except SystemExit as exc:
+        code = exc.code
+        if not FAST_EXIT["ok"] or not (code is None or code == 0):
+            raise
+    if not FAST_EXIT["ok"]:
+        return
+    import logging
+
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say on it
+            pass
+    os._exit(0)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    cli()
+    main()

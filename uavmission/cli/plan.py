@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .common import EXIT_RUNTIME, handle_errors, output_options, setup_logging
+from .common import EXIT_RUNTIME, done_fast_exit, handle_errors, output_options, setup_logging
 
 
 @click.command("plan")
@@ -39,6 +39,9 @@ def plan_cmd(scenario, output, seed, generations, population, images, fit_profil
     finally:
         if worker is not None:
             worker.close()
+    # Everything is written (atomically) and the worker is gone: the console script may skip the
+    # interpreter's teardown of numpy, scipy and pydantic (main.main).
+    done_fast_exit()
 
 
 def _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker, fit_profile):
