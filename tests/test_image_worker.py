@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from uavmission.planner import plots
@@ -69,3 +70,25 @@ def test_no_worker_when_turned_off(monkeypatch):
     worker = ImageWorker.start()
     assert worker._proc is None
     worker.close()
+
+
+@pytest.mark.parametrize("scenario", ["paper-case1.toml", "unseen-lisbon.toml", "unseen-vestfold.toml"])
+def test_the_map_frames_the_flight(scenario, monkeypatch, tmp_path):
+    """map.png's axis limits frame the flight, not the terrain: the bounding box of the starts,
+    paths and target fills at least half of each axis (a 340 x 530 km DEM under a 20 km flight
+    was one blob), and every waypoint is on the map."""
+    from uavmission.planner import plots
+    from uavmission.planner.run import plan
+    from uavmission.scenario import load_scenario, resolve
+
+    p = plan(resolve(load_scenario(ROOT / "missions" / scenario)))
+    figs = []
+    monkeypatch.setattr(plots, "save_png", lambda fig, path, **kw: figs.append(fig))
+    plots.plot_map(p, tmp_path / "map.png")
+    ax = figs[0].axes[0]
+    (w, e), (s, n) = ax.get_xlim(), ax.get_ylim()
+    pts = np.vstack([p.paths.waypoints_m.reshape(-1, 2), p.scenario.target_m[None]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert (lo >= [w, s]).all() and (hi <= [e, n]).all()
+    fill = (hi - lo) / [e - w, n - s]
+    assert (fill >= 0.5).all(), (scenario, fill)

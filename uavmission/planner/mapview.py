@@ -8,26 +8,31 @@ import numpy as np
 __all__ = ["view", "geo_ticks"]
 
 
+#: The longest side of the map at most this many times its shortest (a thin flight still reads as a map).
+MAX_ASPECT = 4.0
+
+
 def view(plan) -> tuple[float, float, float, float]:
     """``(west, south, east, north)`` the map shows: the flight (starts, paths, target, the terminal
-    zone) with a margin of a sixth of its size (at least a kilometre), within the terrain unless a
-    path leaves it; the whole terrain when the flight spans most of it anyway."""
+    zone) with a margin on each axis of a sixth of its size that way (at least a twentieth of its
+    largest size, and 300 m), so the flight fills three quarters of each axis (at least half, for a
+    flight ten times longer than wide); no thinner than 1 : :data:`MAX_ASPECT`; within the terrain
+    unless a path leaves it; the whole terrain when the flight spans most of it both ways."""
     wp = np.asarray(plan.paths.waypoints_m, dtype=float).reshape(-1, 2)
     tgt = np.asarray(plan.scenario.target_m, dtype=float)
     r = float(plan.scenario.terminal_radius_m)
     lo = np.minimum(wp.min(axis=0), tgt - r)
     hi = np.maximum(wp.max(axis=0), tgt + r)
-    pad = max(float(max(hi - lo)) / 6.0, 1000.0)
+    size = hi - lo
+    pad = np.maximum(np.maximum(size / 6.0, 0.05 * float(size.max())), 300.0)
     lo, hi = lo - pad, hi + pad
-    # About square, so the map fills its square figure.
-    side = float(max(hi - lo))
-    mid = 0.5 * (lo + hi)
-    lo, hi = mid - 0.5 * side, mid + 0.5 * side
+    grow = np.maximum(float((hi - lo).max()) / MAX_ASPECT - (hi - lo), 0.0) / 2.0
+    lo, hi = lo - grow, hi + grow
     w, s, e, n = plan.terrain.extent_m
     # Within the terrain, except where a path itself leaves it.
     lo = np.maximum(lo, np.minimum([w, s], wp.min(axis=0) - 0.02 * pad))
     hi = np.minimum(hi, np.maximum([e, n], wp.max(axis=0) + 0.02 * pad))
-    if (hi - lo).prod() > 0.6 * (e - w) * (n - s):
+    if ((hi - lo) > 0.8 * np.array([e - w, n - s])).all():
         lo = np.minimum([w, s], lo)
         hi = np.maximum([e, n], hi)
     return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
