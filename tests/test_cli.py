@@ -430,12 +430,21 @@ def test_same_seed_gives_the_same_plan(tmp_path, write_scenario):
     assert a == b
 
 
-def test_speeds_outside_the_profile_are_refused_before_planning(tmp_path, write_scenario, case1_text):
+def test_speeds_outside_the_profile_are_refused_before_planning(tmp_path, write_scenario, case1_text, monkeypatch):
     src = write_scenario("mc.toml", text=case1_text + '\n[mission]\nprofile = "px4-multicopter"\n')
     out = tmp_path / "out"
     r = invoke("plan", write_scenario("ok.toml"), "-o", out, "--generations", "20", "-q")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    r = invoke("plan", src, "-o", out, "--generations", "20", "-q")
+    import uavmission.planner.de as de_module
+    import uavmission.planner.run as run_module
+
+    def no_planning(*a, **k):
+        raise AssertionError("the planner ran before the speeds were checked")
+
+    with monkeypatch.context() as m:  # not one optimiser generation, not the planner at all
+        m.setattr(run_module, "plan", no_planning)
+        m.setattr(de_module.DifferentialEvolution, "step", no_planning)
+        r = invoke("plan", src, "-o", out, "--generations", "20", "-q")
     assert_exit(r, 2)
     # Up front, naming the UAV, the key and the firmware's limit; the earlier plan is untouched.
     assert "uav[0] ('uav1').speed_max_m_s" in r.stderr and "MPC_XY_VEL_MAX = 12 m/s" in r.stderr
