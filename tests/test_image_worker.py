@@ -72,15 +72,16 @@ def test_no_worker_when_turned_off(monkeypatch):
     worker.close()
 
 
-@pytest.mark.parametrize("scenario", ["paper-case1.toml", "unseen-lisbon.toml", "unseen-vestfold.toml"])
-def test_the_map_frames_the_flight(scenario, monkeypatch, tmp_path):
+@pytest.mark.parametrize("scenario, dem", [("paper-case1.toml", None), ("unseen-lisbon.toml", "LisbonElevation.tif"),
+                                           ("unseen-vestfold.toml", "vestfold.tif")])
+def test_the_map_frames_the_flight(scenario, dem, monkeypatch, tmp_path):
     """map.png's axis limits frame the flight, not the terrain: the bounding box of the starts,
     paths and target fills at least half of each axis (a 340 x 530 km DEM under a 20 km flight
     was one blob), and every waypoint is on the map."""
-    from uavmission.planner import plots
-    from uavmission.planner.run import plan
-    from uavmission.scenario import load_scenario, resolve
+    from conftest import find_shared_data
 
+    if dem is not None:
+        find_shared_data("dem", dem)
     p = plan(resolve(load_scenario(ROOT / "missions" / scenario)))
     figs = []
     monkeypatch.setattr(plots, "save_png", lambda fig, path, **kw: figs.append(fig))
