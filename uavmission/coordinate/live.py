@@ -209,8 +209,8 @@ def _track_approach(state: UavState, now: float | None) -> None:
     # Receding after the target was reached (or after passing within its acceptance radius) ...
     near = state.reached_s is not None or state.closest[0] <= max(sch.acceptance_radius_m, 30.0)
     # ... or, reached, still circling it (a loiter inside the acceptance radius never recedes).
-    settled = (state.reached_s is not None and
-               now > state.reached_s + 2.0 * (sch.acceptance_radius_m + _RECEDE_M) / float(sch.leg_ground_speeds_m_s[-1]) + 5.0)
+    wait_s = 2.0 * (sch.acceptance_radius_m + _RECEDE_M) / float(sch.leg_ground_speeds_m_s[-1]) + 5.0
+    settled = state.reached_s is not None and now > state.reached_s + wait_s
     if (near and d_now > state.closest[0] + _RECEDE_M) or settled:
         state.arrived_s = state.closest[1]
 
