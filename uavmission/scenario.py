@@ -410,25 +410,30 @@ _HEADER = re.compile(rf"^\s*\[\[?({_KEY_CHARS})\]\]?\s*(?:#.*)?$")
 _KEY = re.compile(rf"^\s*({_KEY_CHARS})=")
 
 
-def check_key_depth(text: str, label: str,
-                    allowed: str = "a scenario's keys are at most a few levels deep (e.g. terrain.constants.a)") -> None:
-    """Refuse a key or ``[table]`` header dotted absurdly deep before TOML reads it (its parser
-    takes minutes, and may run out of memory, on a key of 50,000 parts); ``allowed`` ends the message."""
+def check_key_depth(text: str, label: str, allowed: str = "a scenario's keys are at most a few levels deep "
+                    "(e.g. terrain.constants.a)", error: type[Exception] = ScenarioError) -> None:
+    """Refuse a key or ``[table]`` header dotted absurdly deep before TOML reads it (minutes, or no memory left)."""
     for i, line in enumerate(text.splitlines(), 1):
         m = _HEADER.match(line) or _KEY.match(line)  # not a value's continuation line (an array of floats)
         key = m.group(1) if m else ""
         if key.count(".") > MAX_KEY_DOTS:
-            raise ScenarioError(f"{label}: line {i}: a key dotted {key.count('.') + 1} levels deep; {allowed}")
+            raise error(f"{label}: line {i}: a key dotted {key.count('.') + 1} levels deep; {allowed}")
+
+
+def read_toml(text: str, label: str, *, error: type[Exception] = ScenarioError,
+              deep: str = "a scenario has tables of tables at most", **depth) -> dict:
+    """``text`` as TOML, its keys' depth checked first (:func:`check_key_depth`); an ``error`` naming ``label``."""
+    check_key_depth(text, label, error=error, **depth)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{label}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise error(f"{label}: TOML nested too deeply; {deep}") from None
 
 
 def _parse(text: str, path: Path | None, label: str) -> LoadedScenario:
-    check_key_depth(text, label)
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{label}: TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise ScenarioError(f"{label}: TOML nested too deeply; a scenario has tables of tables at most") from None
+    raw = read_toml(text, label)
     try:
         doc = Scenario.model_validate(raw)
     except ValidationError as exc:

@@ -39,18 +39,12 @@ min_change_m_s = 0.1     # smaller changes are not sent
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from ..errors import SweepInputError
-from ..scenario import check_key_depth
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from ..scenario import read_toml
 
 __all__ = ["Range", "ProfileDraws", "SweepConfig", "load_config", "parse_range", "MODES"]
 
@@ -247,14 +241,8 @@ def load_config(path: Path | None) -> SweepConfig:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepInputError(f"{where}: cannot read the sweep configuration: {exc}") from None
-    check_key_depth(text, str(where),
-                    "a sweep configuration's keys are at most three levels deep (e.g. sweep.wind.speed_m_s)")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepInputError(f"{where}: TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise SweepInputError(f"{where}: TOML nested too deeply") from None
+    raw = read_toml(text, where, error=SweepInputError, deep="a sweep configuration has tables of tables at most",
+                    allowed="a sweep configuration's keys are at most three levels deep (e.g. sweep.wind.speed_m_s)")
     table = raw.get("sweep")
     if not isinstance(table, dict):
         raise SweepInputError(f"{where}: no [sweep] table (see `uavmission sweep --help` for its keys)")
