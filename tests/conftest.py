@@ -164,22 +164,28 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.slow)
 
 
-@pytest.fixture(scope="session")
-def quick_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """paper-case1 planned with 5 generations (a second, not the full run), no images: its missions are real."""
+def quick_plan_dir(tmp_path_factory: pytest.TempPathFactory, scenario: str, tag: str) -> Path:
+    """``missions/<scenario>`` planned with 5 generations (a second, not the full run), no images,
+    into a new plan directory: its missions are real."""
     import warnings
 
     from uavmission.pipeline import write_plan_dir
     from uavmission.planner.run import plan
     from uavmission.scenario import load_scenario, resolve
 
-    sc = resolve(load_scenario(Path(__file__).resolve().parent.parent / "missions" / "paper-case1.toml"))
+    sc = resolve(load_scenario(Path(__file__).resolve().parent.parent / "missions" / scenario))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         p = plan(sc, generations=5)
-    d = tmp_path_factory.mktemp("quick") / "plan"
+    d = tmp_path_factory.mktemp(tag) / "plan"
     write_plan_dir(p, d, images=False)
     return d
+
+
+@pytest.fixture(scope="session")
+def quick_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """paper-case1 planned with 5 generations, no images (:func:`quick_plan_dir`)."""
+    return quick_plan_dir(tmp_path_factory, "paper-case1.toml", "quick")
 
 
 def pytest_sessionstart(session) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -34,17 +33,9 @@ FAST = dict(step_s=0.2, tick_s=0.4, batch_runs=20, wind_speed_m_s=Range(0.0, 8.0
 
 @pytest.fixture(scope="session")
 def short_dir(tmp_path_factory) -> Path:
-    from uavmission.pipeline import write_plan_dir
-    from uavmission.planner.run import plan
-    from uavmission.scenario import load_scenario, resolve
+    from conftest import quick_plan_dir
 
-    sc = resolve(load_scenario(ROOT / "missions" / "short3.toml"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        p = plan(sc, generations=5)
-        d = tmp_path_factory.mktemp("sweep") / "plan"
-        write_plan_dir(p, d, images=False)
-    return d
+    return quick_plan_dir(tmp_path_factory, "short3.toml", "sweep")
 
 
 @pytest.fixture(scope="session")
