@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import pytest
 
@@ -154,3 +155,50 @@ def test_in_real_time_the_telemetry_and_a_commanded_speed_go_through_mavlink():
     assert seen["airspeed"] == pytest.approx(25.0, abs=2.0)
     assert seen["results"] == (0, 4)  # ACCEPTED, FAILED (outside AIRSPEED_MIN..AIRSPEED_MAX)
     assert seen["va"] == 28.0
+
+
+def test_a_wind_aware_plan_flown_by_j3cubs_passes_the_target_on_time(tmp_path):
+    """Issue 20: planned for its wind and flown in it without ``coordinate``, each J3Cub passes over
+    the target within 2 s of the planned time: the missions' leg speeds allow for the Cubs' turns
+    (``flight.l1``; missions/short3-j3cub.toml gives their bank limit and L1 period)."""
+    from cli_helpers import assert_exit, invoke
+    from uavmission.cli import sim as sim_cli
+    from uavmission.flight import UniformWind
+    from uavmission.plandir import load_plan_doc
+
+    root = Path(__file__).resolve().parent.parent
+    text = (root / "missions" / "short3-j3cub.toml").read_text()
+    scn = tmp_path / "cub-wind.toml"
+    scn.write_text(text.replace("[de]", "[wind]\nspeed_m_s = 5.0\nfrom_deg = 270.0\n\n[de]", 1))
+    plan = tmp_path / "plan"
+    assert_exit(invoke("plan", scn, "-o", plan, "-q", "--no-images"), 0)
+    doc = load_plan_doc(plan)
+    assert doc.missions.turn_timing
+    speedup = 25.0
+    team = sim_cli._team(plan, "jsbsim", UniformWind.from_metar(5.0, 270.0), speedup, free_udp_port(), "freeze")
+    for *_, v in team:
+        v.dynamics.record = True
+        v.__enter__()
+    try:
+        connect = [a for (_, _, _, port, _) in team for a in ("--connect", f"udpout:127.0.0.1:{port}")]
+        assert_exit(invoke("upload", plan, *connect, "-q"), 0)
+        assert_exit(invoke("start", plan, *connect), 0)
+        last = {v.sysid: v.item_count(0) - 1 for *_, v in team}
+        assert wait_until(lambda: all(v.current_seq >= last[v.sysid] for *_, v in team), 200.0 / speedup + 20, 0.05)
+    finally:
+        for *_, v in team:
+            v.__exit__(None, None, None)
+    man = {m.name: m for m in doc.missions.uavs}
+    for (name, *_, v), u in zip(team, doc.uavs):
+        samples = v.dynamics.samples
+        t0 = next(s.sim_t_s for s in samples if s.seq >= man[name].start_seq)  # released
+        tgt = u.waypoints[-1]
+        k = math.cos(math.radians(tgt.lat_deg))
+
+        def dist(s):
+            return math.hypot((s.lat_deg - tgt.lat_deg) * 111_320.0, (s.lon_deg - tgt.lon_deg) * 111_320.0 * k)
+
+        over = min((s for s in samples if s.sim_t_s >= t0), key=dist)
+        late = over.sim_t_s - t0 - tgt.t_s
+        print(f"{name}: over the target {dist(over):.1f} m, {late:+.2f} s against the planned {tgt.t_s:.2f} s")
+        assert dist(over) < 15.0 and abs(late) <= 2.0, (name, late)

@@ -24,6 +24,8 @@ from click.testing import CliRunner
 from uavmission.cli.main import cli
 from uavmission.errors import PlanDirError, ScenarioError, ValidationInputError, WindError
 from uavmission.flight import Flight, UniformWind, leg_airspeeds_m_s, leg_ground_speeds_m_s, ramp_times_s
+from uavmission.flight.l1 import fly_l1
+from uavmission.missions.profiles import PROFILES
 from uavmission.pipeline import write_plan_dir
 from uavmission.plandir import load_plan_doc, plan_json_text
 from uavmission.planner import _kernels
@@ -253,7 +255,11 @@ def test_plan_json_records_the_wind_and_old_files_load(short_wind, short_calm, t
 
 
 def test_fixed_wing_missions_command_airspeeds_multicopters_ground_speeds(short_wind, tmp_path):
-    doc = load_plan_doc(short_wind)
+    # Straight legs (no allowance for the turns): each leg's airspeed flies its mean ground speed.
+    r = CliRunner().invoke(cli, ["export", str(short_wind), "--no-turn-timing", "-o", str(tmp_path / "straight"), "-q"])
+    assert r.exit_code == 0, r.output
+    doc = load_plan_doc(tmp_path / "straight")
+    assert doc.missions.turn_timing is False
     wind = doc.planned_wind
     for m in doc.missions.uavs:
         u = doc.uav(m.name)
@@ -263,6 +269,17 @@ def test_fixed_wing_missions_command_airspeeds_multicopters_ground_speeds(short_
         np.testing.assert_allclose(air, leg_airspeeds_m_s(gs, *wind.leg_components(u.points_m)), atol=1e-5)
         assert ARDUPLANE[0] <= air.min() and air.max() <= ARDUPLANE[1]
         assert np.abs(air - gs).max() > 1.0  # in 6 m/s of wind, airspeed and ground speed differ
+    # As written by `plan` (turn timing on): the airspeeds at which ArduPlane, turning at its bank
+    # limit under L1 in that wind, passes every waypoint at its planned time.
+    doc = load_plan_doc(short_wind)
+    assert doc.missions.turn_timing is True
+    turns = PROFILES["arduplane"].turns
+    for m in doc.missions.uavs:
+        u = doc.uav(m.name)
+        air = np.asarray(m.leg_speeds_m_s)
+        assert ARDUPLANE[0] <= air.min() and air.max() <= ARDUPLANE[1]
+        passes = fly_l1(u.points_m, air, np.full(len(u.t_s), 90.0), turns, wind)
+        np.testing.assert_allclose(passes, u.t_s, atol=0.1)
     # A multicopter holds ground speed (downwind above the airspeeds: its limit raised for the test).
     r = CliRunner().invoke(cli, ["export", str(short_wind), "--vehicle", "arducopter", "--speed-max", "30",
                                  "-o", str(tmp_path / "copter"), "-q"])

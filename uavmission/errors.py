@@ -211,6 +211,11 @@ class RunOutWarning(UavMissionWarning):
     or a plan that records no room for it): that vehicle may turn away before the target."""
 
 
+class TurnTimingWarning(UavMissionWarning):
+    """A fixed wing's leg speeds cannot make up, within its speed limits, the time its turns at
+    the waypoints cost (missions.build, flight.l1): it passes the target off the planned time."""
+
+
 class ValidationWarning(UavMissionWarning):
     """Root of the warnings of ``validate``."""
 

@@ -196,6 +196,9 @@ class ProfileRecord(_Model):
     speed_max_m_s: Speed
     acceptance_radius_m: Radius
     loiter_radius_m: Radius
+    # The turn model the leg speeds allow for (Manifest.turn_timing): LIM_ROLL_CD, NAVL1_PERIOD.
+    roll_limit_deg: Annotated[float, Field(ge=5, le=80, allow_inf_nan=False, strict=True)] | None = None
+    l1_period_s: Annotated[float, Field(ge=1, le=100, allow_inf_nan=False, strict=True)] | None = None
 
 
 class Home(_Model):
@@ -241,6 +244,9 @@ class Manifest(_Model):
     end_action: Literal["loiter", "rtl", "none"]
     takeoff: Annotated[bool, Field(strict=True)]
     run_out: Annotated[bool, Field(strict=True)] = True  # MissionOptions.run_out
+    # MissionOptions.turn_timing: the fixed wings' leg speeds allow for their turns (flight.l1);
+    # files without the key were written before, with straight-leg speeds.
+    turn_timing: Annotated[bool, Field(strict=True)] = False
     target_layer_m: Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)] = 20.0
     formats: list[Literal["plan", "waypoints", "geojson"]]
     geojson: str | None = None

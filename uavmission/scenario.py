@@ -281,11 +281,11 @@ class MissionSpec(_Strict):
     alt_frame: Literal["rel", "amsl"] = "amsl"
     end_action: Literal["loiter", "rtl", "none"] = "loiter"
     takeoff: Bool = False
-    # A waypoint beyond the target on the final approach line: the vehicle crosses the target at
-    # the planned time instead of turning away at its acceptance radius (missions.build).
-    run_out: Bool = True
-    target_layer_m: Real = Field(default=20.0, ge=0, le=500,
-                                  description="altitude step between UAVs at the target")
+    run_out: Bool = True  # a waypoint beyond the target on the final approach line (missions.build)
+    turn_timing: Bool = True  # fixed-wing leg speeds allow for the turns (missions.build, flight.l1)
+    roll_limit_deg: Real | None = Field(default=None, ge=5, le=80)  # ArduPlane LIM_ROLL_CD, NAVL1_PERIOD
+    l1_period_s: Real | None = Field(default=None, ge=1, le=100)
+    target_layer_m: Real = Field(default=20.0, ge=0, le=500)  # altitude step between UAVs at the target
     formats: list[Literal["plan", "waypoints", "geojson"]] = Field(
         default_factory=lambda: ["plan", "waypoints", "geojson"], min_length=1)
     speed_min_m_s: Real | None = Field(default=None, gt=0, le=MAX_SPEED_M_S)

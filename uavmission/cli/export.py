@@ -26,6 +26,13 @@ PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
 @click.option("--run-out/--no-run-out", default=None,
               help="A waypoint beyond the target on the final approach line, so the vehicle flies over the "
                    "target at the planned time instead of turning away at its acceptance radius [default: on].")
+@click.option("--turn-timing/--no-turn-timing", default=None,
+              help="Fixed wings: each leg's airspeed allows for the turns the aircraft flies at the waypoints "
+                   "(ArduPlane's L1 at its bank limit), so it passes them at the planned times [default: on].")
+@click.option("--roll-limit", "roll_limit_deg", type=FiniteFloat(5, 80),
+              help="ArduPlane: the bank limit (LIM_ROLL_CD, in degrees) the turns are flown at [default: 45].")
+@click.option("--l1-period", "l1_period_s", type=FiniteFloat(1, 100),
+              help="ArduPlane: NAVL1_PERIOD (s) of the turns [default: 17].")
 @click.option("--target-layer", "target_layer_m", type=FiniteFloat(0, 500),
               help="Altitude step (m) between UAVs at the target.")
 @click.option("--speed-min", "speed_min_m_s", type=FiniteFloat(0, MAX_SPEED_M_S, min_open=True),
@@ -39,7 +46,8 @@ PROFILE_NAMES = ("arduplane", "arducopter", "px4-fixedwing", "px4-multicopter")
               help="Output directory [default: PLAN_DIR].")
 @output_options(json_help="Print the manifest as JSON.", quiet_help="Only errors.", verbose_help="More log output.")
 @handle_errors
-def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, run_out, target_layer_m, speed_min_m_s,
+def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, run_out, turn_timing, roll_limit_deg,
+               l1_period_s, target_layer_m, speed_min_m_s,
                speed_max_m_s, acceptance_radius_m, loiter_radius_m, output, as_json, verbose, quiet):
     """Write the per-UAV missions of PLAN_DIR (made by `uavmission plan`):
     <uav>.plan, <uav>.waypoints, mission.geojson, and the manifest in
@@ -50,7 +58,8 @@ def export_cmd(plan_dir, vehicle, formats, alt_frame, end_action, takeoff, run_o
     fmts = None if formats is None else [f for f in formats.split(",") if f.strip()]
     missions, written = export_plan_dir(
         plan_dir, output, formats=fmts, vehicle=vehicle, alt_frame=alt_frame, end_action=end_action,
-        takeoff=takeoff, run_out=run_out, target_layer_m=target_layer_m, speed_min_m_s=speed_min_m_s, speed_max_m_s=speed_max_m_s,
+        takeoff=takeoff, run_out=run_out, turn_timing=turn_timing, roll_limit_deg=roll_limit_deg,
+        l1_period_s=l1_period_s, target_layer_m=target_layer_m, speed_min_m_s=speed_min_m_s, speed_max_m_s=speed_max_m_s,
         acceptance_radius_m=acceptance_radius_m, loiter_radius_m=loiter_radius_m)
     out_dir = plan_dir if output is None else output
     if as_json:

@@ -7,7 +7,16 @@ ground speed: multicopter profiles (DO_CHANGE_SPEED type 1) command it as it
 is.  Fixed-wing profiles hold an airspeed (type 0), so in the plan's wind
 (``PlanDocument.wind``) each leg commands the airspeed whose ground speed on
 the leg's track is that mean (:func:`leg_speeds_m_s`); the profile's airspeed
-limits are checked on those values.  The layout is described in :mod:`.items`.
+limits are checked on those values.
+
+A fixed wing cannot turn on the spot at a waypoint as the timeline does: it
+switches legs at its acceptance radius and turns at its bank limit, overshooting
+a sharp corner (the more in a tailwind) or cutting a shallow one.  Where the
+profile models its turns (:attr:`.VehicleProfile.turns`, ArduPlane's L1) and
+``MissionOptions.turn_timing`` is on, each leg's airspeed is then set so that the
+aircraft flown so (:func:`uavmission.flight.l1.turn_compensated_airspeeds`, in the
+plan's wind) passes every waypoint, the target above all, at its planned time
+(:func:`turn_timed_speeds`).  The layout is described in :mod:`.items`.
 """
 
 from __future__ import annotations
@@ -18,15 +27,20 @@ import warnings
 import numpy as np
 
 from ..errors import MissionError
-from ..errors import RunOutWarning, WindError
+from ..errors import RunOutWarning, TurnTimingWarning, WindError
 from ..flight import UniformWind, as_wind, leg_airspeeds_m_s, mean_leg_speeds
+from ..flight.l1 import turn_compensated_airspeeds
 from ..frame import EnuFrame
 from ..plandir import PlanDocument, UavRecord
 from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_DELAY, NAV_LOITER_UNLIM,
                     NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, as_float32, deg_to_e7, e7_to_deg)
 from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
 
-__all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s", "run_out_length_m"]
+__all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s", "run_out_length_m",
+           "turn_timed_speeds"]
+
+#: Off the planned time over the target by more than this after the turn allowance: a warning.
+TURN_TIMING_WARN_S = 0.5
 
 
 # plan.json rounds times to 1e-6 s and positions to 1e-3 m: a leg planned at a speed
@@ -70,6 +84,42 @@ def leg_speeds_m_s(u: UavRecord, prof: VehicleProfile, wind: UniformWind | None)
         raise WindError(f"{u.name} leg {k + 1} of {air.size}: its planned ground speed {speeds[k]:.2f} m/s is not above "
                         f"the tailwind of the plan's wind {wind.text()}; no airspeed flies it (re-plan)")
     return air
+
+
+def turn_timed_speeds(u: UavRecord, prof: VehicleProfile, speeds_m_s: np.ndarray,
+                      wind: UniformWind | None) -> np.ndarray:
+    """The leg airspeeds ``(n_leg,)`` of ``u`` that allow for its turns (see the module
+    docstring), from the straight legs' ``speeds_m_s (n_leg,)``, within the profile's limits;
+    a :class:`~uavmission.errors.TurnTimingWarning` when the target is still passed more than
+    :data:`TURN_TIMING_WARN_S` off the plan."""
+    t_s = np.asarray(u.t_s, dtype=float)
+    accept = np.full(t_s.size, float(prof.acceptance_radius_m))
+    va, passes = turn_compensated_airspeeds(u.points_m, t_s, np.asarray(speeds_m_s, dtype=float), accept,
+                                            (prof.speed_min_m_s, prof.speed_max_m_s), prof.turns, wind)
+    if not np.all(np.isfinite(passes)):
+        _turn_warn(f"{u.name}: flown with its turns ({prof.name}: bank {prof.roll_limit_deg:g}°, L1 period "
+                   f"{prof.l1_period_s:g} s), it does not come near every waypoint; its legs keep the straight "
+                   f"legs' speeds")
+        return np.asarray(speeds_m_s, dtype=float)
+    off = float(passes[-1] - t_s[-1])
+    if abs(off) > TURN_TIMING_WARN_S:
+        _turn_warn(f"{u.name}: its turns at the waypoints ({prof.name}: bank {prof.roll_limit_deg:g}°, L1 period "
+                   f"{prof.l1_period_s:g} s) cost time its leg speeds cannot make up within "
+                   f"{prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s: it passes the target {off:+.1f} s off "
+                   f"the planned {t_s[-1]:.1f} s (re-plan with gentler corners, or wider limits)")
+    return va
+
+
+def _mission_speeds(u: UavRecord, options: MissionOptions, wind: UniformWind | None) -> np.ndarray:
+    prof = options.profile
+    speeds = check_leg_speeds(u.name, leg_speeds_m_s(u, prof, wind), prof)
+    if options.turn_timing and prof.turns is not None and len(u.t_s) > 1:
+        speeds = turn_timed_speeds(u, prof, speeds, wind)
+    return speeds
+
+
+def _turn_warn(text: str) -> None:
+    warnings.warn(text, TurnTimingWarning, stacklevel=5)
 
 
 def _target_alt_m(u: UavRecord, rank: int, options: MissionOptions, layer_base_m: float | None) -> float:
@@ -129,7 +179,7 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     waypoint (none without it).
     """
     prof = options.profile
-    speeds = check_leg_speeds(u.name, leg_speeds_m_s(u, prof, wind), prof)
+    speeds = _mission_speeds(u, options, wind)
     # On MAVLink's 1e-7 degree grid, so every rendering carries the same value.
     lat = [e7_to_deg(deg_to_e7(p.lat_deg)) for p in u.waypoints]
     lon = [e7_to_deg(deg_to_e7(p.lon_deg)) for p in u.waypoints]

@@ -44,7 +44,8 @@ def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: st
                  end_action: str | None = None, takeoff: bool | None = None, target_layer_m: float | None = None,
                  speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
                  acceptance_radius_m: float | None = None, loiter_radius_m: float | None = None,
-                 geofence: bool | None = None, run_out: bool | None = None) -> MissionOptions:
+                 geofence: bool | None = None, run_out: bool | None = None, turn_timing: bool | None = None,
+                 roll_limit_deg: float | None = None, l1_period_s: float | None = None) -> MissionOptions:
     """Mission options: the scenario's ``[mission]`` section (as resolved in
     ``plan.json``), with each given keyword replacing its value."""
     m: MissionSpec = doc.scenario.resolved.mission
@@ -55,7 +56,8 @@ def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: st
     def pick(given, key):
         if given is not None:
             return given
-        if key in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m", "loiter_radius_m") and not same_vehicle:
+        if key in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m", "loiter_radius_m", "roll_limit_deg",
+                   "l1_period_s") and not same_vehicle:
             if getattr(m, key) is not None:
                 log.info("[mission] %s = %s is for %s; %s uses its own default", key, getattr(m, key),
                          m.profile, vehicle)
@@ -65,12 +67,13 @@ def options_from(doc: PlanDocument, *, vehicle: str | None = None, alt_frame: st
     prof = profile(vehicle or m.profile).with_overrides(
         speed_min_m_s=pick(speed_min_m_s, "speed_min_m_s"), speed_max_m_s=pick(speed_max_m_s, "speed_max_m_s"),
         acceptance_radius_m=pick(acceptance_radius_m, "acceptance_radius_m"),
-        loiter_radius_m=pick(loiter_radius_m, "loiter_radius_m"))
+        loiter_radius_m=pick(loiter_radius_m, "loiter_radius_m"), roll_limit_deg=pick(roll_limit_deg, "roll_limit_deg"),
+        l1_period_s=pick(l1_period_s, "l1_period_s"))
     return MissionOptions(profile=prof, alt_frame=pick(alt_frame, "alt_frame"),
                           end_action=pick(end_action, "end_action"), takeoff=bool(pick(takeoff, "takeoff")),
                           target_layer_m=float(pick(target_layer_m, "target_layer_m")),
                           geofence=True if geofence is None else bool(geofence),
-                          run_out=bool(pick(run_out, "run_out")))
+                          run_out=bool(pick(run_out, "run_out")), turn_timing=bool(pick(turn_timing, "turn_timing")))
 
 
 def formats_from(doc: PlanDocument, formats: Iterable[str] | None = None) -> list[str]:
@@ -104,9 +107,10 @@ def manifest(missions: list[Mission], options: MissionOptions, formats: list[str
     return Manifest(
         profile={"name": p.name, "autopilot": p.autopilot, "speed_type": p.speed_type,
                  "speed_min_m_s": p.speed_min_m_s, "speed_max_m_s": p.speed_max_m_s,
-                 "acceptance_radius_m": p.acceptance_radius_m, "loiter_radius_m": p.loiter_radius_m},
+                 "acceptance_radius_m": p.acceptance_radius_m, "loiter_radius_m": p.loiter_radius_m,
+                 **({"roll_limit_deg": p.roll_limit_deg, "l1_period_s": p.l1_period_s} if p.turns else {})},
         alt_frame=options.alt_frame, end_action=options.end_action, takeoff=options.takeoff,
-        run_out=options.run_out, target_layer_m=options.target_layer_m, formats=formats,
+        run_out=options.run_out, turn_timing=options.turn_timing and p.turns is not None, target_layer_m=options.target_layer_m, formats=formats,
         geojson="mission.geojson" if "geojson" in formats else None, uavs=uavs,
         start_delay_utc=_instant_text(options.start_delay_at_s))
 
@@ -125,7 +129,8 @@ def options_from_manifest(doc: PlanDocument, man: Manifest) -> MissionOptions:
     return options_from(doc, vehicle=p.name, alt_frame=man.alt_frame, end_action=man.end_action, takeoff=man.takeoff,
                         run_out=man.run_out, target_layer_m=man.target_layer_m, speed_min_m_s=p.speed_min_m_s,
                         speed_max_m_s=p.speed_max_m_s, acceptance_radius_m=p.acceptance_radius_m,
-                        loiter_radius_m=p.loiter_radius_m)
+                        loiter_radius_m=p.loiter_radius_m, turn_timing=man.turn_timing,
+                        roll_limit_deg=p.roll_limit_deg, l1_period_s=p.l1_period_s)
 
 
 def export_on_board_start(plan_dir: str | Path, go_wall_time_s: float | None, *,

@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 from .. import mavenums as mav
 from ..errors import MissionError
+from ..flight.l1 import L1Turns
 
 ALT_FRAMES = {"rel": mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, "amsl": mav.MAV_FRAME_GLOBAL}
 END_ACTIONS = ("loiter", "rtl", "none")
@@ -45,6 +46,16 @@ class VehicleProfile:
     cruise_speed_m_s: float
     hover_speed_m_s: float
     takeoff_pitch_deg: float = 0.0
+    # How the fixed wing turns (flight.l1): LIM_ROLL_CD and NAVL1_PERIOD; None: not modelled.
+    roll_limit_deg: float | None = None
+    l1_period_s: float | None = None
+
+    @property
+    def turns(self) -> L1Turns | None:
+        """The turn model the missions' leg speeds allow for (:mod:`uavmission.flight.l1`), or None."""
+        if not self.fixed_wing or self.roll_limit_deg is None or self.l1_period_s is None:
+            return None
+        return L1Turns(roll_limit_deg=self.roll_limit_deg, period_s=self.l1_period_s)
 
     @property
     def home_at_seq0(self) -> bool:
@@ -96,8 +107,18 @@ class VehicleProfile:
 
     def with_overrides(self, *, speed_min_m_s: float | None = None, speed_max_m_s: float | None = None,
                        acceptance_radius_m: float | None = None,
-                       loiter_radius_m: float | None = None) -> "VehicleProfile":
+                       loiter_radius_m: float | None = None, roll_limit_deg: float | None = None,
+                       l1_period_s: float | None = None) -> "VehicleProfile":
         changes: dict[str, Any] = {}
+        for key, v, lo, hi in (("roll_limit_deg", roll_limit_deg, 5.0, 80.0), ("l1_period_s", l1_period_s, 1.0, 100.0)):
+            if v is None:
+                continue
+            if getattr(self, key) is None:
+                raise MissionError(f"vehicle profile {self.name}: {key} = {v}: its turns are not modelled "
+                                   f"(allowed only for arduplane)")
+            if not lo <= float(v) <= hi:
+                raise MissionError(f"vehicle profile {self.name}: {key} = {v}: allowed is {lo:g} to {hi:g}")
+            changes[key] = float(v)
         if speed_min_m_s is not None:
             changes.update(speed_min_m_s=float(speed_min_m_s), speed_min_param="speed_min_m_s (override)")
         if speed_max_m_s is not None:
@@ -122,7 +143,7 @@ PROFILES: dict[str, VehicleProfile] = {
         "arduplane", "ardupilot", AUTOPILOT_ARDUPILOTMEGA, TYPE_FIXED_WING, speed_type=0,
         speed_min_m_s=9.0, speed_max_m_s=22.0, speed_min_param="AIRSPEED_MIN", speed_max_param="AIRSPEED_MAX",
         acceptance_radius_m=90.0, loiter_radius_m=60.0, cruise_speed_m_s=15.0, hover_speed_m_s=5.0,
-        takeoff_pitch_deg=15.0),
+        takeoff_pitch_deg=15.0, roll_limit_deg=45.0, l1_period_s=17.0),  # LIM_ROLL_CD 4500, NAVL1_PERIOD 17
     # ArduCopter: types 0 and 1 both set the horizontal speed; WPNAV_SPEED
     # accepts 20..2000 cm/s; WPNAV_RADIUS 200 cm.
     "arducopter": VehicleProfile(
@@ -166,6 +187,9 @@ class MissionOptions:
     # A NAV_WAYPOINT beyond the target on the final approach line (VehicleProfile.run_out_m), so the
     # vehicle crosses the target at the planned time instead of turning away at its acceptance radius.
     run_out: bool = True
+    # Fixed-wing legs' airspeeds allow for the turns the aircraft flies at the waypoints
+    # (VehicleProfile.turns, flight.l1), so it passes them, and the target, at the planned times.
+    turn_timing: bool = True
     # On-board timed start: a MAV_CMD_NAV_DELAY until this UTC time of day (hour, minute, second)
     # right after the start waypoint (missions.items); None: no delay item.
     start_delay_utc: tuple[int, int, int] | None = None

@@ -257,9 +257,12 @@ def _profile(mu: ManifestUav, manifest: Manifest, where: str) -> VehicleProfile:
     if p.name == mu.profile:
         # The manifest records the limits the missions were built with (overrides included).
         changed = {k: getattr(p, k) for k in ("speed_min_m_s", "speed_max_m_s", "acceptance_radius_m",
-                                              "loiter_radius_m") if getattr(p, k) != getattr(prof, k)}
+                                              "loiter_radius_m", "roll_limit_deg", "l1_period_s")
+                   if getattr(p, k) is not None and getattr(p, k) != getattr(prof, k)}
         if changed:
             prof = prof.with_overrides(**changed)
+    if not manifest.turn_timing:  # straight-leg speeds: re-flown without the turn allowance
+        prof = replace(prof, roll_limit_deg=None, l1_period_s=None)
     return prof
 
 

@@ -24,8 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from ..missions.formats import MissionFile, read_mission_file
-from ..errors import MissionFileError, MissionFilesDifferWarning, ValidationWarning
-from ..flight import Flight
+from ..errors import MissionFileError, MissionFilesDifferWarning, ValidationWarning, WindError
+from ..flight import Flight, leg_airspeeds_m_s
+from ..flight.l1 import fly_l1
+from ..flight.model import leg_lengths_m
 from ..flight.turns import fly_turning
 from ..frame import EnuFrame
 from ..missions.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_WAYPOINT,
@@ -194,6 +196,28 @@ def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
     return mf
 
 
+def _turn_timed(legs: MissionLegs, u: PlannedUav, wind) -> np.ndarray:
+    """The speeds ``(n_leg,)`` at which the straight legs take as long as the fixed wing flying them
+    with its turns (``flight.l1``, as the missions allowed for them: the manifest's ``turn_timing``),
+    so the re-fly passes each waypoint when the aircraft would; the commanded speeds otherwise."""
+    turns = u.profile.turns
+    if turns is None or legs.n_leg == 0:
+        return legs.speeds_m_s
+    try:
+        passes = fly_l1(legs.points_m, legs.speeds_m_s, legs.accept_m, turns, wind)
+    except WindError:
+        return legs.speeds_m_s  # the straight re-fly names the leg the wind defeats
+    dur = np.diff(passes)
+    if not np.all(np.isfinite(dur)) or np.any(dur <= 0):
+        warnings.warn(f"{legs.path}: {legs.uav}: flown with its turns it does not pass every waypoint; "
+                      f"re-flown without the turns' time", ValidationWarning, stacklevel=3)
+        return legs.speeds_m_s
+    gs = leg_lengths_m(legs.points_m) / dur
+    if wind is None:
+        return gs
+    return leg_airspeeds_m_s(gs, *wind.leg_components(legs.points_m))
+
+
 def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[Timeline, list[MissionLegs]]:
     """Fly every UAV's mission file (see :class:`ReflyModel`).
 
@@ -221,7 +245,7 @@ def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[
             if model.turn_radius_m is not None:
                 log.info("%s: %s is not a fixed-wing profile; the turn radius is not used", u.name, u.profile.name)
             # The flight model's constant law: each leg at its DO_CHANGE_SPEED, entered at the acceleration limit.
-            flight = Flight.constant(legs.points_m, legs.speeds_m_s, accel_limit_m_s2=model.accel_limit_m_s2,
+            flight = Flight.constant(legs.points_m, _turn_timed(legs, u, wind), accel_limit_m_s2=model.accel_limit_m_s2,
                                      alt_m=legs.alt_m, wind=wind, who=f"{legs.path.name}: {legs.uav}")
             tr, arrival = flight.track(dt, waypoint_rows=True), flight.arrival_s
         log.info("%s: re-flown %s: %d legs, arrival %s s", u.name, legs.path.name, legs.n_leg,

@@ -26,64 +26,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..flight.l1 import L1Settings, l1_lateral_accel
+
 __all__ = ["L1Settings", "Pid", "Tecs", "TecsSettings", "l1_lateral_accel", "G"]
 
 G = 9.80665
-
-
-@dataclass(frozen=True)
-class L1Settings:
-    """``NAVL1_PERIOD`` (ArduPlane's default 17 s; shorter for a small model) and ``NAVL1_DAMPING``."""
-
-    period_s: float = 17.0
-    damping: float = 0.75
-
-
-def _cross(a: tuple[float, float], b: tuple[float, float]) -> float:
-    return a[0] * b[1] - a[1] * b[0]
-
-
-def _dot(a: tuple[float, float], b: tuple[float, float]) -> float:
-    return a[0] * b[0] + a[1] * b[1]
-
-
-def l1_lateral_accel(pos_ne: tuple[float, float], vel_ne: tuple[float, float], target_ne: tuple[float, float],
-                     prev_ne: tuple[float, float] | None, s: L1Settings = L1Settings()) -> float:
-    """The lateral acceleration demand (m/s², positive: to the right) that flies the leg
-    ``prev_ne`` → ``target_ne`` (``prev_ne`` None: straight at ``target_ne``)."""
-    gs = max(math.hypot(*vel_ne), 0.1)
-    l1_dist = max(s.damping * s.period_s * gs / math.pi, 0.1)
-    k_l1 = 4.0 * s.damping * s.damping
-    ab = None
-    if prev_ne is not None:
-        ab_vec = (target_ne[0] - prev_ne[0], target_ne[1] - prev_ne[1])
-        ab_len = math.hypot(*ab_vec)
-        if ab_len > 1e-3:
-            ab = (ab_vec[0] / ab_len, ab_vec[1] / ab_len)
-    if ab is None:  # no leg: fly to the point
-        prev_ne, ab_len = target_ne, 0.0
-    a_air = (pos_ne[0] - prev_ne[0], pos_ne[1] - prev_ne[1])
-    wp_a_dist = math.hypot(*a_air)
-    along = _dot(a_air, ab) if ab is not None else 0.0
-    if ab is None or (wp_a_dist > l1_dist and along / max(wp_a_dist, 1.0) < -0.7071):
-        # fly to A (the start of the leg, or the point itself)
-        if wp_a_dist < 1e-3:
-            return 0.0
-        unit = (-a_air[0] / wp_a_dist, -a_air[1] / wp_a_dist)
-        nu = math.atan2(_cross(vel_ne, unit), _dot(vel_ne, unit))
-    elif along > ab_len + gs * 3.0:
-        # past B: fly to B
-        b_air = (pos_ne[0] - target_ne[0], pos_ne[1] - target_ne[1])
-        d = max(math.hypot(*b_air), 1e-3)
-        unit = (-b_air[0] / d, -b_air[1] / d)
-        nu = math.atan2(_cross(vel_ne, unit), _dot(vel_ne, unit))
-    else:
-        xtrack_err = _cross(a_air, ab)
-        nu2 = math.atan2(_cross(vel_ne, ab), _dot(vel_ne, ab))
-        sine_nu1 = max(-0.7071, min(0.7071, xtrack_err / l1_dist))
-        nu = math.asin(sine_nu1) + nu2
-    nu = max(-1.5708, min(1.5708, nu))
-    return k_l1 * gs * gs / l1_dist * math.sin(nu)
 
 
 @dataclass

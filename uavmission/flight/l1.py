@@ -1,0 +1,238 @@
+"""How a fixed wing really flies a mission's corners: ArduPlane's L1 guidance on a kinematic aircraft.
+
+The plan's timeline turns on the spot at every waypoint.  An aircraft cannot: it
+takes a waypoint as reached at its acceptance radius (``WP_RADIUS``, the item's
+param2) or once past the line through it square to the leg
+(``ArduPlane/commands_logic.cpp``, ``Plane::verify_nav_wp``), then turns onto
+the next leg under L1 (:func:`l1_lateral_accel`, after
+``libraries/AP_L1_Control/AP_L1_Control.cpp``, ``AP_L1_Control::update_waypoint``)
+at a bank of at most ``LIM_ROLL_CD``.  A sharp corner flown so overshoots and
+comes back, the more in a tailwind (the ground-frame turn is wider): seconds
+that the straight legs do not have.
+
+:func:`fly_l1` flies one UAV's legs so and returns when it passes each waypoint
+(its closest approach).  The aircraft is kinematic: the L1 demand becomes a bank
+``atan(a / g)`` within the roll limit, which the aircraft reaches as a
+first-order lag (``roll_tau_s``); it turns its air heading at ``g · tan(φ) / va``,
+flies each leg's commanded airspeed (reached at ``accel_m_s2``, as TECS moves its
+speed demand) and drifts with the wind.  Settled on a leg (on its line, wings
+level, at its speed) it skips ahead to just before the next switch: the
+straight parts cost nothing.  :func:`turn_compensated_airspeeds` sets each leg's
+airspeed so that the flight passes every waypoint, the target above all, at the
+planned time (``missions.build``).  The JSBSim J3Cub (:mod:`uavmission.vehicles.jsbsim`)
+flies the same L1 law on a 6-DoF airframe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .wind import UniformWind
+
+__all__ = ["L1Settings", "L1Turns", "fly_l1", "l1_lateral_accel", "turn_compensated_airspeeds"]
+
+G = 9.80665
+
+
+@dataclass(frozen=True)
+class L1Settings:
+    """``NAVL1_PERIOD`` (ArduPlane's default 17 s; shorter for a small model) and ``NAVL1_DAMPING``."""
+
+    period_s: float = 17.0
+    damping: float = 0.75
+
+
+def _cross(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _dot(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def l1_lateral_accel(pos_ne: tuple[float, float], vel_ne: tuple[float, float], target_ne: tuple[float, float],
+                     prev_ne: tuple[float, float] | None, s: L1Settings = L1Settings()) -> float:
+    """The lateral acceleration demand (m/s², positive: to the right) that flies the leg
+    ``prev_ne`` → ``target_ne`` (``prev_ne`` None: straight at ``target_ne``)."""
+    gs = max(math.hypot(*vel_ne), 0.1)
+    l1_dist = max(s.damping * s.period_s * gs / math.pi, 0.1)
+    k_l1 = 4.0 * s.damping * s.damping
+    ab = None
+    if prev_ne is not None:
+        ab_vec = (target_ne[0] - prev_ne[0], target_ne[1] - prev_ne[1])
+        ab_len = math.hypot(*ab_vec)
+        if ab_len > 1e-3:
+            ab = (ab_vec[0] / ab_len, ab_vec[1] / ab_len)
+    if ab is None:  # no leg: fly to the point
+        prev_ne, ab_len = target_ne, 0.0
+    a_air = (pos_ne[0] - prev_ne[0], pos_ne[1] - prev_ne[1])
+    wp_a_dist = math.hypot(*a_air)
+    along = _dot(a_air, ab) if ab is not None else 0.0
+    if ab is None or (wp_a_dist > l1_dist and along / max(wp_a_dist, 1.0) < -0.7071):
+        # fly to A (the start of the leg, or the point itself)
+        if wp_a_dist < 1e-3:
+            return 0.0
+        unit = (-a_air[0] / wp_a_dist, -a_air[1] / wp_a_dist)
+        nu = math.atan2(_cross(vel_ne, unit), _dot(vel_ne, unit))
+    elif along > ab_len + gs * 3.0:
+        # past B: fly to B
+        b_air = (pos_ne[0] - target_ne[0], pos_ne[1] - target_ne[1])
+        d = max(math.hypot(*b_air), 1e-3)
+        unit = (-b_air[0] / d, -b_air[1] / d)
+        nu = math.atan2(_cross(vel_ne, unit), _dot(vel_ne, unit))
+    else:
+        xtrack_err = _cross(a_air, ab)
+        nu2 = math.atan2(_cross(vel_ne, ab), _dot(vel_ne, ab))
+        sine_nu1 = max(-0.7071, min(0.7071, xtrack_err / l1_dist))
+        nu = math.asin(sine_nu1) + nu2
+    nu = max(-1.5708, min(1.5708, nu))
+    return k_l1 * gs * gs / l1_dist * math.sin(nu)
+
+
+
+@dataclass(frozen=True)
+class L1Turns:
+    """How a fixed wing turns.  Defaults: ArduPlane's parameter defaults (``LIM_ROLL_CD``
+    4500, ``NAVL1_PERIOD`` 17, ``NAVL1_DAMPING`` 0.75); ``roll_tau_s`` and ``accel_m_s2``: how
+    fast the airframe follows its bank and airspeed demands."""
+
+    roll_limit_deg: float = 45.0
+    period_s: float = 17.0
+    damping: float = 0.75
+    roll_tau_s: float = 0.5
+    accel_m_s2: float = 1.0
+
+    def __post_init__(self):
+        for name, lo, hi in (("roll_limit_deg", 5.0, 80.0), ("period_s", 1.0, 100.0), ("damping", 0.3, 2.0),
+                             ("roll_tau_s", 0.0, 10.0), ("accel_m_s2", 0.01, 100.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"L1Turns.{name} = {v!r}: allowed is {lo:g} to {hi:g}")
+
+    @property
+    def l1(self) -> L1Settings:
+        return L1Settings(self.period_s, self.damping)
+
+
+def _legs_with_run_on(points_m, airspeeds_m_s, accept_m, turns: L1Turns, run_on_m: float | None):
+    """The legs as lists, with the run-on point beyond the target (see :func:`fly_l1`)."""
+    pts = [tuple(map(float, p)) for p in np.asarray(points_m, dtype=float)]
+    va_leg = [float(v) for v in airspeeds_m_s]
+    (pe, pn), (te, tn) = pts[-2], pts[-1]
+    d = max(math.hypot(te - pe, tn - pn), 1e-9)
+    l1_of = turns.damping * turns.period_s / math.pi  # L1 distance per m/s of ground speed
+    extra = max(run_on_m if run_on_m is not None else (3.0 + l1_of) * va_leg[-1], 1.0)
+    pts.append((te + (te - pe) / d * extra, tn + (tn - pn) / d * extra))
+    va_leg.append(va_leg[-1])
+    acc = [float(a) for a in accept_m][:-1] + [0.0, 0.0]  # the target is flown over, its closest approach measured
+    return pts, va_leg, acc
+
+
+def fly_l1(points_m: np.ndarray, airspeeds_m_s: np.ndarray, accept_m: np.ndarray, turns: L1Turns = L1Turns(),
+           wind: UniformWind | None = None, *, run_on_m: float | None = None, dt_s: float = 0.1) -> np.ndarray:
+    """Fly the legs ``points_m (n_wp, 2)`` (east, north m; the first the start, the last the
+    target) at ``airspeeds_m_s (n_leg,)`` (calm air: ground speeds), each waypoint reached at
+    ``accept_m (n_wp,)`` or once past it (see the module docstring).
+
+    It starts at the first point heading along the first leg at the first airspeed.  After the
+    target it flies on along the final leg's line (``run_on_m`` beyond it, default 3 s of
+    airspeed plus one L1 distance, as a run-out waypoint) until past its closest approach.
+
+    Returns the times ``(n_wp,)`` (s from the start) of the closest approach to each waypoint
+    (the first: 0), interpolated within the step; NaN for one it never came near before the
+    time ran out (twice the legs' length at the slowest ground speed, plus 2 minutes).
+    """
+    pts, va_leg, acc = _legs_with_run_on(points_m, airspeeds_m_s, accept_m, turns, run_on_m)
+    n_wp = len(pts) - 1
+    te, tn = pts[-2]
+    we, wn = (wind.east_m_s, wind.north_m_s) if wind is not None else (0.0, 0.0)
+    wind_speed = math.hypot(we, wn)
+    length = sum(math.dist(a, b) for a, b in zip(pts[:-2], pts[1:-1]))
+    t_max = 2.0 * length / max(min(va_leg) - wind_speed, 1.0) + 120.0
+    roll_lim = math.radians(turns.roll_limit_deg)
+    lag = 1.0 if turns.roll_tau_s <= 0 else 1.0 - math.exp(-dt_s / turns.roll_tau_s)
+    dv_max = turns.accel_m_s2 * dt_s
+    l1s = turns.l1
+    e, n = pts[0]
+    psi = math.atan2(pts[1][1] - n, pts[1][0] - e)  # air heading, rad CCW from east
+    va, phi = va_leg[0], 0.0
+    best_d = [math.inf] * (n_wp + 1)
+    best_t = [math.nan] * (n_wp + 1)
+    best_d[0], best_t[0] = 0.0, 0.0
+    k, t = 1, 0.0  # flying to waypoint k
+    while t < t_max:
+        (ae, an), (be, bn) = pts[k - 1], pts[k]
+        ve, vn = va * math.cos(psi) + we, va * math.sin(psi) + wn
+        le, ln = be - ae, bn - an
+        ab = math.hypot(le, ln)
+        ue, un = (le / ab, ln / ab) if ab > 1e-9 else (0.0, 0.0)
+        along = (e - ae) * ue + (n - an) * un
+        cross = (e - ae) * un - (n - an) * ue
+        gs = math.hypot(ve, vn)
+        # Settled on the leg: skip the straight flight to just before the switch.
+        if (abs(cross) < 0.2 and abs(phi) < 1e-3 and abs(va - va_leg[k - 1]) < 1e-6 and along > 0.0
+                and abs(ve * un - vn * ue) < 1e-3 * gs and k < n_wp):
+            skip = ab - along - acc[k] - 2.0 * gs * dt_s
+            if skip > gs * dt_s:
+                e, n = e + ue * skip, n + un * skip
+                t += skip / (ve * ue + vn * un)
+                continue
+        a_lat = l1_lateral_accel((n, e), (vn, ve), (bn, be), (an, ae), l1s)
+        phi += (max(-roll_lim, min(roll_lim, math.atan(a_lat / G))) - phi) * lag
+        psi -= G * math.tan(phi) / max(va, 1.0) * dt_s  # a right bank turns clockwise
+        va += max(-dv_max, min(dv_max, va_leg[k - 1] - va))
+        ve, vn = va * math.cos(psi) + we, va * math.sin(psi) + wn
+        qe, qn = e + ve * dt_s, n + vn * dt_s
+        se, sn = qe - e, qn - n
+        s2 = max(se * se + sn * sn, 1e-12)
+        for i in (k - 1, k):  # the closest approach within the step, to the last and the next waypoint
+            if 1 <= i < n_wp:
+                wpe, wpn = pts[i]
+                u = min(1.0, max(0.0, ((wpe - e) * se + (wpn - n) * sn) / s2))
+                dd = math.hypot(e + u * se - wpe, n + u * sn - wpn)
+                if dd < best_d[i]:
+                    best_d[i], best_t[i] = dd, t + u * dt_s
+        e, n = qe, qn
+        t += dt_s
+        if k == n_wp:  # on the run-on: done once moving away from the target, past it
+            if (e - te) * ve + (n - tn) * vn > 0 and math.hypot(e - te, n - tn) > 2.0 * gs * dt_s:
+                break
+            continue
+        de, dn = e - be, n - bn
+        if math.hypot(de, dn) <= acc[k] or le * de + ln * dn > 0:  # Plane::verify_nav_wp
+            k += 1
+    return np.array(best_t[:n_wp])
+
+
+def turn_compensated_airspeeds(points_m: np.ndarray, t_s: np.ndarray, airspeeds_m_s: np.ndarray,
+                               accept_m: np.ndarray, limits_m_s: tuple[float, float], turns: L1Turns = L1Turns(),
+                               wind: UniformWind | None = None, *, rounds: int = 4,
+                               tol_s: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Each leg's airspeed ``(n_leg,)`` so that :func:`fly_l1` passes every waypoint at its
+    planned time ``t_s (n_wp,)``, starting from ``airspeeds_m_s (n_leg,)`` (the straight legs'):
+    each leg's ground speed is scaled by its flown time (from the pass of its first waypoint
+    to that of its last) over the planned one, within ``limits_m_s``; a few rounds, as the turns
+    change with the speeds.  Returns the airspeeds and the passes they fly ``(n_wp,)``."""
+    lo, hi = limits_m_s
+    pts = np.asarray(points_m, dtype=float)
+    t_s = np.asarray(t_s, dtype=float)
+    va = np.asarray(airspeeds_m_s, dtype=float).copy()
+    we, wn = (wind.east_m_s, wind.north_m_s) if wind is not None else (0.0, 0.0)
+    d = np.diff(pts, axis=0)
+    u = d / np.maximum(np.hypot(*d.T), 1e-9)[:, None]
+    w_al, w_cr = u[:, 0] * we + u[:, 1] * wn, u[:, 1] * we - u[:, 0] * wn
+    plan = np.maximum(np.diff(t_s), 1e-6)
+    passes = fly_l1(pts, va, accept_m, turns, wind)
+    for _ in range(rounds):
+        if not np.all(np.isfinite(passes)) or np.max(np.abs(passes - t_s)) <= tol_s:
+            break
+        gs = w_al + np.sqrt(np.maximum(va * va - w_cr * w_cr, 0.0))
+        va_new = np.clip(np.hypot(gs * np.diff(passes) / plan - w_al, w_cr), lo, hi)
+        if np.array_equal(va_new, va):
+            break
+        va = va_new
+        passes = fly_l1(pts, va, accept_m, turns, wind)
+    return va, passes
