@@ -149,8 +149,14 @@ def point_mass_times(path: Path, frame: EnuFrame) -> np.ndarray:
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_point_mass_on_the_speed_schedule_keeps_the_simulated_times(paper_plans, case):
-    p, d = paper_plans[case]
+def test_point_mass_on_the_speed_schedule_keeps_the_simulated_times(paper_plans, case, tmp_path):
+    """The straight legs' speeds (``--no-turn-timing``): a point mass holding each reaches every
+    waypoint at the simulated time.  (As ``plan`` writes them, the speeds allow for ArduPlane's
+    turns: tests/test_l1.py, tests/test_wind.py.)"""
+    p, d0 = paper_plans[case]
+    d = tmp_path / "straight"
+    r = CliRunner().invoke(cli, ["export", str(d0), "--no-turn-timing", "-o", str(d), "-q"])
+    assert r.exit_code == 0, r.output
     arrivals = []
     for j, u in enumerate(p.scenario.doc.uav):
         t = point_mass_times(d / f"{u.name}.waypoints", p.scenario.frame)

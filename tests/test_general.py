@@ -29,6 +29,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import independent_check as ic  # noqa: E402
 
+# One worker makes the set (in pytest's cache directory) and plans it: no two writers race.
+pytestmark = pytest.mark.xdist_group("general-set")
+
 SEED = 17
 SOLVABLE_KINDS = ["syn", "lisbon", "syn", "ok03", "syn", "vestfold", "syn", "ok24", "syn", "lisbon", "syn", "vestfold"]
 INFEASIBLE_KINDS = ["inf-window", "inf-enclosed", "inf-terminal", "inf-window", "inf-enclosed", "inf-terminal"]

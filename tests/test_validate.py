@@ -60,6 +60,16 @@ def case1(paper_plans, tmp_path) -> Path:
     return dst
 
 
+@pytest.fixture
+def case1_straight(paper_plans, tmp_path) -> Path:
+    """Paper case 1's missions with the straight legs' speeds (``export --no-turn-timing``): each
+    leg's time is its length over its speed, which the re-fly keeps exactly."""
+    dst = tmp_path / "case1-straight"
+    r = CliRunner().invoke(cli, ["export", str(paper_plans[1].dir), "--no-turn-timing", "-o", str(dst), "-q"])
+    assert r.exit_code == 0, r.output
+    return dst
+
+
 def edit_plan_file(path: Path, edit) -> None:
     """Edit a .plan file as a person would: load the JSON, change items, save."""
     doc = json.loads(path.read_text(encoding="utf-8"))
@@ -190,8 +200,9 @@ def test_unmodified_paper_missions_pass(paper_plans, case):
     assert [c for c in doc["failed"]] == []
     assert r.exit_code == 0, r.output
     for u in doc["uavs"]:
-        # The files reproduce the planned waypoint times and the planned path.
-        assert check(doc, u["name"], "timing")["value"] < 0.01
+        # The files reproduce the planned waypoint times (flown with ArduPlane's turns, which their
+        # leg speeds allow for: within the allowance's 0.02 s and the files' float32 speeds) and the path.
+        assert check(doc, u["name"], "timing")["value"] < 0.05
         assert check(doc, u["name"], "cross_track")["value"] < 0.1
         assert all(w["t_flown_s"] is not None for w in u["waypoints"])
 
@@ -218,7 +229,8 @@ def test_validation_png_is_written(case1):
 
 # ------------------------------------------------------- hand-edited missions
 
-def test_leg_speed_20_percent_off_fails_timing_and_names_uav_and_leg(case1):
+def test_leg_speed_20_percent_off_fails_timing_and_names_uav_and_leg(case1_straight):
+    case1 = case1_straight
     commanded = []
 
     def faster(items):
@@ -489,8 +501,8 @@ def test_do_change_speed_types_and_no_change_values_as_the_autopilot_reads_them(
     assert report.uav("uav2").check("timing").value < 0.01
 
 
-def test_reflown_speed_at_a_waypoint_is_the_arriving_legs(case1):
-    plan = load_plan(case1)
+def test_reflown_speed_at_a_waypoint_is_the_arriving_legs(case1_straight, case1):
+    plan = load_plan(case1_straight)
     tl, legs = refly_plan(plan)
     for j, lg in enumerate(legs):
         tr = tl.of(j)
@@ -499,8 +511,14 @@ def test_reflown_speed_at_a_waypoint_is_the_arriving_legs(case1):
         for k in range(1, lg.n_leg + 1):
             i = int(np.argmin(np.abs(tr["t_s"] - t_wp[k])))
             assert tr["t_s"][i] == pytest.approx(t_wp[k], abs=1e-6)  # a row on the waypoint
-            assert tr["speed_m_s"][i] == lg.speeds_m_s[k - 1]  # the leg arriving there
-        assert tr["speed_m_s"][0] == lg.speeds_m_s[0]
+            assert tr["speed_m_s"][i] == pytest.approx(lg.speeds_m_s[k - 1], rel=1e-12)  # the leg arriving there
+        assert tr["speed_m_s"][0] == pytest.approx(lg.speeds_m_s[0], rel=1e-12)
+    # With the turns' allowance the rows show the commanded speeds too (the turns take the time).
+    tl, legs = refly_plan(load_plan(case1))
+    for j, lg in enumerate(legs):
+        tr = tl.of(j)
+        on = tr["leg"] < lg.n_leg
+        np.testing.assert_allclose(tr["speed_m_s"][on], lg.speeds_m_s[tr["leg"][on].astype(int)], rtol=1e-9)
 
 
 def test_turn_radius_and_acceleration_limit_shape_the_reflight(case1):

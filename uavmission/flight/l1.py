@@ -209,8 +209,8 @@ def fly_l1(points_m: np.ndarray, airspeeds_m_s: np.ndarray, accept_m: np.ndarray
 
 def turn_compensated_airspeeds(points_m: np.ndarray, t_s: np.ndarray, airspeeds_m_s: np.ndarray,
                                accept_m: np.ndarray, limits_m_s: tuple[float, float], turns: L1Turns = L1Turns(),
-                               wind: UniformWind | None = None, *, rounds: int = 4,
-                               tol_s: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+                               wind: UniformWind | None = None, *, rounds: int = 6,
+                               tol_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
     """Each leg's airspeed ``(n_leg,)`` so that :func:`fly_l1` passes every waypoint at its
     planned time ``t_s (n_wp,)``, starting from ``airspeeds_m_s (n_leg,)`` (the straight legs'):
     each leg's ground speed is scaled by its flown time (from the pass of its first waypoint

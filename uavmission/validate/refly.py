@@ -196,26 +196,29 @@ def _read_mission(uav: PlannedUav, plan: ValidationPlan) -> MissionFile:
     return mf
 
 
-def _turn_timed(legs: MissionLegs, u: PlannedUav, wind) -> np.ndarray:
+def _turn_timed(legs: MissionLegs, u: PlannedUav, wind) -> tuple[np.ndarray, np.ndarray | None]:
     """The speeds ``(n_leg,)`` at which the straight legs take as long as the fixed wing flying them
     with its turns (``flight.l1``, as the missions allowed for them: the manifest's ``turn_timing``),
-    so the re-fly passes each waypoint when the aircraft would; the commanded speeds otherwise."""
+    so the re-fly passes each waypoint when the aircraft would, and per leg the ratio of the
+    commanded ground speed to that one (None, and the commanded speeds, without the allowance)."""
     turns = u.profile.turns
     if turns is None or legs.n_leg == 0:
-        return legs.speeds_m_s
+        return legs.speeds_m_s, None
     try:
         passes = fly_l1(legs.points_m, legs.speeds_m_s, legs.accept_m, turns, wind)
     except WindError:
-        return legs.speeds_m_s  # the straight re-fly names the leg the wind defeats
+        return legs.speeds_m_s, None  # the straight re-fly names the leg the wind defeats
     dur = np.diff(passes)
     if not np.all(np.isfinite(dur)) or np.any(dur <= 0):
         warnings.warn(f"{legs.path}: {legs.uav}: flown with its turns it does not pass every waypoint; "
                       f"re-flown without the turns' time", ValidationWarning, stacklevel=3)
-        return legs.speeds_m_s
+        return legs.speeds_m_s, None
     gs = leg_lengths_m(legs.points_m) / dur
     if wind is None:
-        return gs
-    return leg_airspeeds_m_s(gs, *wind.leg_components(legs.points_m))
+        return gs, legs.speeds_m_s / gs
+    w_al, w_cr = wind.leg_components(legs.points_m)
+    gs_cmd = w_al + np.sqrt(np.maximum(legs.speeds_m_s ** 2 - w_cr ** 2, 0.0))
+    return leg_airspeeds_m_s(gs, w_al, w_cr), gs_cmd / gs
 
 
 def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[Timeline, list[MissionLegs]]:
@@ -245,9 +248,12 @@ def refly_plan(plan: ValidationPlan, model: ReflyModel = ReflyModel()) -> tuple[
             if model.turn_radius_m is not None:
                 log.info("%s: %s is not a fixed-wing profile; the turn radius is not used", u.name, u.profile.name)
             # The flight model's constant law: each leg at its DO_CHANGE_SPEED, entered at the acceleration limit.
-            flight = Flight.constant(legs.points_m, _turn_timed(legs, u, wind), accel_limit_m_s2=model.accel_limit_m_s2,
+            speeds, ratio = _turn_timed(legs, u, wind)
+            flight = Flight.constant(legs.points_m, speeds, accel_limit_m_s2=model.accel_limit_m_s2,
                                      alt_m=legs.alt_m, wind=wind, who=f"{legs.path.name}: {legs.uav}")
             tr, arrival = flight.track(dt, waypoint_rows=True), flight.arrival_s
+            if ratio is not None:  # the aircraft flies its commanded airspeed; the turns take the time
+                tr["speed_m_s"] = tr["speed_m_s"] * ratio[np.clip(tr["leg"].astype(int), 0, legs.n_leg - 1)]
         log.info("%s: re-flown %s: %d legs, arrival %s s", u.name, legs.path.name, legs.n_leg,
                  "none" if arrival is None else f"{arrival:.2f}")
         tracks.append(tr)
