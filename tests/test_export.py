@@ -539,3 +539,18 @@ def test_real_mission_files_from_qgc_and_mission_planner_are_read(shared_data):
             assert it.lat_deg == raw["params"][4] and it.lon_deg == raw["params"][5]
         read += 1
     assert read >= 2
+
+
+def test_the_mavlink_numbers_are_pymavlinks():
+    """uavmission.mavenums writes MAVLink's numbers out (planning does not load pymavlink); each is
+    the value of pymavlink's generated common dialect, and enum_name reads its names."""
+    from pymavlink.dialects.v20 import common
+
+    from uavmission import mavenums
+
+    assert len(mavenums.NAMES) >= 35
+    for name in mavenums.NAMES:
+        assert getattr(mavenums, name) == getattr(common, name), name
+    assert mavenums.enum_name("MAV_RESULT", 4) == "MAV_RESULT_FAILED"
+    assert mavenums.enum_name("MAV_RESULT", 4, strip_prefix=True) == "FAILED"
+    assert mavenums.enum_name("MAV_RESULT", 999) == "MAV_RESULT 999"
