@@ -246,3 +246,56 @@ def test_problems_are_grouped_for_large_teams():
     assert len(out) <= 12
     assert any("40 pairs below d_safe" in line for line in out)
     assert any("and 37 more pairs below d_safe" in line for line in out)
+
+
+def _cub_problem(tmp_path, wind_from_deg: float, extra: str = ""):
+    """missions/short3-j3cub.toml (the J3Cub's speeds and turns) in a 5 m/s wind the plan knows."""
+    text = (MISSIONS / "short3-j3cub.toml").read_text()
+    path = tmp_path / f"cub-{wind_from_deg:g}.toml"
+    path.write_text(text.replace("[de]", f"[wind]\nspeed_m_s = 5.0\nfrom_deg = {wind_from_deg}\n\n[de]", 1)
+                    .replace("[mission]\n", "[mission]\n" + extra, 1))
+    sc = resolve(load_scenario(path))
+    return sc, CoordinationProblem(sc, build_terrain(sc))
+
+
+def test_a_downwind_uav_is_stretched_by_its_gate_farther_out(tmp_path):
+    """West flies with the wind behind it and its route is too short to arrive with east, which
+    flies into it: two free segments within ±35° cannot bulge enough, so its gate moves out along
+    its radial (the final leg is no free segment).  Before, no plan was constructed ("arrival
+    windows") though the DE finds one."""
+    sc, problem = _cub_problem(tmp_path, 270.0)
+    c = construct(problem, sc.doc.coordination.margin_m)
+    assert c.ok, [x.message for x in c.causes]
+    assert accepts(problem, c.x, sc.doc.coordination.margin_m)
+    paths = problem.decode(c.x)
+    final = np.hypot(*(paths.waypoints_m[:, -2] - problem.target).T)
+    assert final.max() > c.gate_radius_m + 100.0  # one gate (west's) out beyond the others'
+
+
+def test_fixed_wing_plans_pass_their_targets_on_time_or_the_missions_say_which_uav_does_not(tmp_path):
+    """Flown as ArduPlane turns (flight.l1), with the missions' allowance: a constructed J3Cub plan
+    passes its targets within 0.5 s, or the export's TurnTimingWarning names the UAV that does not."""
+    import warnings
+
+    from uavmission.errors import TurnTimingWarning
+    from uavmission.pipeline import write_plan_dir
+    from uavmission.planner.turn_fit import turn_gate_radius_m, turn_shortfall, turns_of
+
+    for wind_from in (0.0, 90.0, 270.0):
+        sc, problem = _cub_problem(tmp_path, wind_from)
+        turns = turns_of(problem)
+        assert turns.roll_limit_deg == 40.0 and turns.period_s == 15.0  # the scenario's [mission]
+        c = construct(problem, sc.doc.coordination.margin_m)
+        assert c.ok, (wind_from, [x.message for x in c.causes])
+        short = {sc.doc.uav[j].name for j, _ in turn_shortfall(problem, c.x, turns)}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            write_plan_dir(plan(sc, terrain=problem.terrain), tmp_path / f"p{wind_from:g}")
+        named = {u.name for u in sc.doc.uav for w in caught
+                 if issubclass(w.category, TurnTimingWarning) and str(w.message).startswith(u.name + ":")}
+        print(wind_from, "short of time:", short or "none", "named:", named or "none")
+        assert short <= named, (wind_from, short, named)
+    # No turn model (turn timing off): no check, and no room asked for.
+    assert turns_of(_cub_problem(tmp_path, 270.0, "turn_timing = false\n")[1]) is None
+    sc, problem = _cub_problem(tmp_path, 270.0)
+    assert turn_gate_radius_m(problem, turns_of(problem)) > problem.approach_radius_m + 2 * 90.0

@@ -32,7 +32,7 @@ import numpy as np
 
 from .wind import UniformWind
 
-__all__ = ["L1Settings", "L1Turns", "fly_l1", "l1_lateral_accel", "turn_compensated_airspeeds"]
+__all__ = ["FIRMWARE_TURNS", "L1Settings", "L1Turns", "fly_l1", "l1_lateral_accel", "turn_compensated_airspeeds"]
 
 G = 9.80665
 
@@ -115,6 +115,11 @@ class L1Turns:
     @property
     def l1(self) -> L1Settings:
         return L1Settings(self.period_s, self.damping)
+
+
+#: The turns of each ``[mission] profile`` that models them, at the firmware's parameter defaults
+#: (ArduPlane: LIM_ROLL_CD 4500, NAVL1_PERIOD 17); ``missions.profiles`` and the planner read them here.
+FIRMWARE_TURNS = {"arduplane": L1Turns(roll_limit_deg=45.0, period_s=17.0)}
 
 
 def _legs_with_run_on(points_m, airspeeds_m_s, accept_m, turns: L1Turns, run_on_m: float | None):

@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 from .. import mavenums as mav
 from ..errors import MissionError
-from ..flight.l1 import L1Turns
+from ..flight.l1 import FIRMWARE_TURNS, L1Turns
 
 ALT_FRAMES = {"rel": mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, "amsl": mav.MAV_FRAME_GLOBAL}
 END_ACTIONS = ("loiter", "rtl", "none")
@@ -143,7 +143,8 @@ PROFILES: dict[str, VehicleProfile] = {
         "arduplane", "ardupilot", AUTOPILOT_ARDUPILOTMEGA, TYPE_FIXED_WING, speed_type=0,
         speed_min_m_s=9.0, speed_max_m_s=22.0, speed_min_param="AIRSPEED_MIN", speed_max_param="AIRSPEED_MAX",
         acceptance_radius_m=90.0, loiter_radius_m=60.0, cruise_speed_m_s=15.0, hover_speed_m_s=5.0,
-        takeoff_pitch_deg=15.0, roll_limit_deg=45.0, l1_period_s=17.0),  # LIM_ROLL_CD 4500, NAVL1_PERIOD 17
+        takeoff_pitch_deg=15.0, roll_limit_deg=FIRMWARE_TURNS["arduplane"].roll_limit_deg,
+        l1_period_s=FIRMWARE_TURNS["arduplane"].period_s),
     # ArduCopter: types 0 and 1 both set the horizontal speed; WPNAV_SPEED
     # accepts 20..2000 cm/s; WPNAV_RADIUS 200 cm.
     "arducopter": VehicleProfile(

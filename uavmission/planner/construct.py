@@ -34,6 +34,7 @@ import numpy as np
 from .assignment import min_cost_assignment
 from .cost import CoordinationProblem, paths_from_waypoints
 from ..scenario import ACCEPTANCE_RADIUS_M
+from .turn_fit import turn_gate_radius_m, turn_shortfall, turns_of
 from .routes import RoutePlanner
 from .separation import Tracks, min_separation_m, pair_conflicts
 from .terminal import SlotSet, min_gap_rad, open_azimuths, ray_free, sectors_text, slot_sets, terminal_limits
@@ -242,11 +243,17 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
     # CPU time, so a busy machine does not cut the search short.
     deadline = time.process_time() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
     # The gates clear of the vehicle's early turn first; without that room, as close as the grid allows.
-    radii = [_gate_radius(problem, f, True) for f in GATE_FACTORS] + [_gate_radius(problem, f) for f in GATE_FACTORS]
-    for factor, R in zip(GATE_FACTORS * 2, radii):
+    pairs = [(f, _gate_radius(problem, f, True)) for f in GATE_FACTORS] + [(f, _gate_radius(problem, f))
+                                                                         for f in GATE_FACTORS]
+    # A fixed wing's plan whose final leg cannot hold the turn onto it (turn_fit) is kept aside,
+    # and the gates moved out for it.
+    turns, turn_short = turns_of(problem), None
+    i = 0
+    while i < len(pairs):
+        (factor, R), i = pairs[i], i + 1
         if time.process_time() > deadline:
             break
-        if R in radii[:radii.index(R)]:
+        if any(r == R for _, r in pairs[:i - 1]):
             continue
         rp = RoutePlanner(problem, R)
         free = open_azimuths(problem, R, 2.0 * problem.terrain.cell_m)
@@ -279,6 +286,14 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
             tried.add(tuple(np.round(np.degrees(az))))
             result = _build(problem, rp, az, margin_m)
             if isinstance(result, Construction):
+                if not result.short_of_margin and turns is not None and turn_shortfall(problem, result.x, turns):
+                    turn_short = turn_short or result
+                    wide = turn_gate_radius_m(problem, turns)
+                    if wide > R and all(r < wide for _, r in pairs):
+                        log.info("%s: a final leg of %.0f m is too short for the turn onto it; gates out to %.0f m",
+                                 problem.scenario.name, R - problem.approach_radius_m, wide)
+                        pairs[i:i] = [(factor, R + f * (wide - R)) for f in (0.5, 1.0, 1.5)]
+                    break
                 if not result.short_of_margin:
                     return result
                 if reduced is None or result.min_separation_route_m > reduced.min_separation_route_m:
@@ -286,6 +301,8 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
                 continue
             causes.extend(result)
             banned.extend((j, float(az[j])) for c in result if isinstance(c, _FitCause) for j in c.uavs)
+    if turn_short is not None:
+        return turn_short  # the missions warn which UAV is off the planned time (missions.build)
     if reduced is not None:
         log.warning("%s: the constructed plan keeps d_safe but not all of separation_margin_m = %g m: %s",
                     problem.scenario.name, margin_m, "; ".join(reduced.short_of_margin[:3]))
@@ -421,6 +438,8 @@ def _stretch(problem: CoordinationProblem, rp: RoutePlanner, fits, routes):
             if f is None:
                 f = rp.fit(j, routes[j], problem.n_free, length_goal_m=goal)
             if f is None:
+                f = _stretch_out(problem, rp, j, fits[j], goal, need / late[j])
+            if f is None:
                 far = int(np.argmax(early))
                 L = [float(np.hypot(*np.diff(_waypoints(problem, fits)[i], axis=0).T).sum()) for i in (far, j)]
                 u, w = problem.scenario.doc.uav[far], problem.scenario.doc.uav[j]
@@ -435,6 +454,31 @@ def _stretch(problem: CoordinationProblem, rp: RoutePlanner, fits, routes):
             fits[j] = f
     return None, None, [Cause("arrival windows", "arrival windows: the routes could not be stretched to a "
                                                   "common arrival time")]
+
+
+def _stretch_out(problem: CoordinationProblem, rp: RoutePlanner, j: int, fit, goal_m: float, ratio: float):
+    """A longer path for UAV ``j`` by its gate farther out on the same radial (the final leg is
+    not a free segment: its length is free, and a gate beyond the target from the start adds
+    twice what it moves), for a whole path ``ratio`` times as long as now; None if none fits."""
+    gate = fit.points_m[-1]
+    R0 = float(np.hypot(*(gate - problem.target)))
+    if R0 <= 0:
+        return None
+    u = (gate - problem.target) / R0
+    total = (fit.length_m + R0) * ratio * 1.03
+    step = max(rp.seg_lo, 0.25 * (total - fit.length_m - R0))
+    az = np.array([math.atan2(u[1], u[0])])
+    for k in range(1, 9):
+        R = R0 + k * step
+        if not ray_free(problem.route_masks[j], problem, az, 0.0, R + 0.5 * rp.seg_lo)[0]:
+            return None
+        route = rp.route(j, problem.target + R * u)
+        if route is None:
+            continue
+        f = rp.fit(j, route, problem.n_free, length_goal_m=max(total - R, 0.0), thorough=False)
+        if f is not None and f.length_m + R >= total - 1e-6:
+            return f
+    return None
 
 
 def _schedule(problem: CoordinationProblem, wp: np.ndarray, T: np.ndarray, beta: np.ndarray):
