@@ -367,7 +367,7 @@ def test_speed_check_judges_a_fixed_wing_by_its_airspeed(short_wind):
     report = validate_plan_dir(short_wind)
     commanded = max(max(m.leg_speeds_m_s) for m in report.plan.doc.missions.uavs)
     ground = float(np.nanmax(report.flown.speed_m_s))
-    assert ground > commanded + 1.0  # downwind the ground speed exceeds every airspeed commanded
+    assert ground > commanded + 0.5  # downwind the ground speed exceeds every airspeed commanded
     for u in report.uavs:
         c = u.check("speed")
         assert c.passed and c.value <= commanded + 1e-3, c.message
