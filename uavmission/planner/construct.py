@@ -371,6 +371,16 @@ def _fit_one(problem: CoordinationProblem, rp: RoutePlanner, j: int, az: float):
     gate radius, else farther out on the same radial while it is open (the turn
     onto the final leg is free, so a gate out on the radial often saves the
     route a corner).  ``(fit, route)``; fit None when none fits."""
+    # Another slot assignment at this gate radius gives a UAV the same slot again: its route and fit
+    # are the same (deterministic), so they are kept on the route planner.
+    memo = rp.__dict__.setdefault("_fit_one_memo", {})
+    key = (j, az)
+    if key not in memo:
+        memo[key] = _fit_one_new(problem, rp, j, az)
+    return memo[key]
+
+
+def _fit_one_new(problem: CoordinationProblem, rp: RoutePlanner, j: int, az: float):
     u = np.array([math.cos(az), math.sin(az)])
     R0 = rp.gate_radius_m
     far = float(np.hypot(*(problem.starts[j] - problem.target)))

@@ -193,6 +193,13 @@ class RoutePlanner:
         x = mid + _angle_wrap(heading - mid)
         return float(max(0.0, lo - x, x - hi))
 
+    def _first_heading_excess_many(self, j: int, heading: np.ndarray, pad: float = 0.0) -> np.ndarray:
+        """:meth:`_first_heading_excess` of each of ``heading``, shape ``(m,)``."""
+        lo, hi = np.radians(self.p.scenario.first_angle_deg[j]) + np.array([pad, -pad])
+        mid = 0.5 * (lo + hi)
+        x = mid + _angle_wrap(heading - mid)
+        return np.maximum(np.maximum(0.0, lo - x), x - hi)
+
     # ------------------------------------------------------------------ fit
     def fit(self, j: int, route: np.ndarray, k_free: int, length_goal_m: float | None = None,
             thorough: bool = True) -> Fit | None:
@@ -254,12 +261,20 @@ class RoutePlanner:
 
         res = _Residuals(self, j, start, gate, k, goal)
         x0 = guess[1:-1].ravel()
+        # The Jacobian's points in one batch where scipy takes them (1.16+): the same fit, sooner.
+        batched = {"workers": res.columns} if _lsq_takes_workers(optimize.least_squares) else {}
         try:
             sol = optimize.least_squares(res, x0, method="trf", x_scale=self.seg_lo, max_nfev=60 * x0.size,
-                                         xtol=1e-10, ftol=1e-10)
+                                         xtol=1e-10, ftol=1e-10, **batched)
         except (ValueError, FloatingPointError):
             return None
         return np.vstack([start, sol.x.reshape(-1, 2), gate])
+
+
+def _lsq_takes_workers(least_squares) -> bool:
+    import inspect
+
+    return "workers" in inspect.signature(least_squares).parameters
 
 
 def _bulge(pts: np.ndarray, goal: float, sign: float) -> np.ndarray:
@@ -305,24 +320,41 @@ class _Residuals:
                                        cval=-1e4).reshape(x.shape)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
+        """The residuals at one point ``x``, shape ``(2 (k - 1),)``."""
+        return self.batch(x[None, :])[0]
+
+    def batch(self, x: np.ndarray) -> np.ndarray:
+        """The residuals at ``m`` points ``x``, shape ``(m, 2 (k - 1))``: ``(m, n_res)``.
+
+        Every operation is elementwise or along a row, so each row is the same, bit for bit,
+        as a point's own evaluation: the finite-difference Jacobian of :meth:`columns` takes
+        all its points at once and the fit is the one of point-by-point evaluation."""
         rp = self.rp
-        pts = np.vstack([self.start, x.reshape(-1, 2), self.gate])
-        d = np.diff(pts, axis=0)
-        length = np.hypot(d[:, 0], d[:, 1])
+        m = x.shape[0]
+        pts = np.concatenate([np.broadcast_to(self.start, (m, 1, 2)), x.reshape(m, -1, 2),
+                              np.broadcast_to(self.gate, (m, 1, 2))], axis=1)
+        d = np.diff(pts, axis=1)
+        length = np.hypot(d[..., 0], d[..., 1])
         # Aim a little inside every limit: a fit that ends on a bound would break it by rounding.
         lo, hi = rp.seg_lo * 1.002, rp.seg_hi * 0.998
         r_len = (np.maximum(lo - length, 0) + np.maximum(length - hi, 0)) / rp.seg_lo * 20.0
-        h = np.arctan2(d[:, 1], d[:, 0])
-        turns = _angle_wrap(np.diff(h))
+        h = np.arctan2(d[..., 1], d[..., 0])
+        turns = _angle_wrap(np.diff(h, axis=1))
         pad = 0.002 * (rp.turn_hi - rp.turn_lo)
         r_turn = (np.maximum(rp.turn_lo + pad - turns, 0) + np.maximum(turns - rp.turn_hi + pad, 0)) * 20.0
-        r_first = np.array([rp._first_heading_excess(self.j, float(h[0]), pad) * 20.0])
-        samples = pts[:-1, None, :] + self.u * d[:, None, :]
+        r_first = rp._first_heading_excess_many(self.j, h[:, 0], pad)[:, None] * 20.0
+        samples = pts[:, :-1, None, :] + self.u[None] * d[:, :, None, :]
         need = 1.2 * self.cell
-        r_obs = np.maximum(need - self._clearance(samples), 0.0).ravel() / self.cell * 5.0
-        total = float(length.sum())
+        r_obs = np.maximum(need - self._clearance(samples), 0.0).reshape(m, -1) / self.cell * 5.0
+        total = length.sum(axis=1)
         if self.goal is None:
-            r_goal = np.array([0.05 * total / self.L0])
+            r_goal = (0.05 * total / self.L0)[:, None]
         else:
-            r_goal = np.array([5.0 * max(self.goal - total, 0.0) / self.goal + 0.02 * total / self.goal])
-        return np.concatenate([r_len, r_turn, r_first, r_obs, r_goal])
+            r_goal = (5.0 * np.maximum(self.goal - total, 0.0) / self.goal + 0.02 * total / self.goal)[:, None]
+        return np.concatenate([r_len, r_turn, r_first, r_obs, r_goal], axis=1)
+
+    def columns(self, fun, points) -> list[np.ndarray]:
+        """``least_squares``'s ``workers``: the finite-difference points of one Jacobian in
+        one :meth:`batch` (``fun`` is this object's own wrapper: the same residuals)."""
+        pts = list(points)
+        return list(self.batch(np.stack(pts))) if pts else []
