@@ -220,7 +220,11 @@ def turn_compensated_airspeeds(points_m: np.ndarray, t_s: np.ndarray, airspeeds_
     planned time ``t_s (n_wp,)``, starting from ``airspeeds_m_s (n_leg,)`` (the straight legs'):
     each leg's ground speed is scaled by its flown time (from the pass of its first waypoint
     to that of its last) over the planned one, within ``limits_m_s``; a few rounds, as the turns
-    change with the speeds.  Returns the airspeeds and the passes they fly ``(n_wp,)``."""
+    change with the speeds.  Where a leg at its limit leaves the target pass more than ``tol_s``
+    off (a sharp turn onto a short final leg costs more than that leg can make up), every leg's
+    airspeed is then scaled by one factor, within the limits, that puts the target pass on time
+    (:func:`_on_target`): the target above all, the waypoints before it a little early or late.
+    Returns the airspeeds and the passes they fly ``(n_wp,)``."""
     lo, hi = limits_m_s
     pts = np.asarray(points_m, dtype=float)
     t_s = np.asarray(t_s, dtype=float)
@@ -240,4 +244,50 @@ def turn_compensated_airspeeds(points_m: np.ndarray, t_s: np.ndarray, airspeeds_
             break
         va = va_new
         passes = fly_l1(pts, va, accept_m, turns, wind)
+    if np.all(np.isfinite(passes)) and abs(passes[-1] - t_s[-1]) > tol_s:
+        va, passes = _on_target(pts, t_s[-1], va, passes, accept_m, (lo, hi), turns, wind, tol_s)
     return va, passes
+
+
+def _on_target(pts: np.ndarray, t_target_s: float, va: np.ndarray, passes: np.ndarray, accept_m: np.ndarray,
+               limits_m_s: tuple[float, float], turns: L1Turns, wind: UniformWind | None,
+               tol_s: float, iterations: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """The airspeeds ``clip(s · va, limits)`` of the one factor ``s`` whose flight passes the
+    target at ``t_target_s`` (regula falsi, Illinois, on the target pass's time), or of the
+    limit factor nearest to it; ``(airspeeds, passes)``, the given ones if none is nearer."""
+    lo, hi = limits_m_s
+
+    def off(s: float) -> tuple[float, np.ndarray, np.ndarray]:
+        v = np.clip(va * s, lo, hi)
+        p = fly_l1(pts, v, accept_m, turns, wind)
+        return (float(p[-1] - t_target_s) if np.isfinite(p[-1]) else math.nan), v, p
+
+    f1 = float(passes[-1] - t_target_s)
+    # Late: faster, up to every leg at the top of its range; early: slower, down to the bottom.
+    s_end = hi / float(va.min()) if f1 > 0 else lo / float(va.max())
+    f_end, v_end, p_end = off(s_end)
+    best = (abs(f1), va, passes)
+    if math.isnan(f_end):
+        return va, passes
+    if abs(f_end) < best[0]:
+        best = (abs(f_end), v_end, p_end)
+    if f_end * f1 > 0:  # even the limit does not reach the planned time: as near as it gets
+        return best[1], best[2]
+    a, fa, b, fb, side = 1.0, f1, s_end, f_end, 0
+    for _ in range(iterations):
+        c = b - fb * (b - a) / (fb - fa)
+        fc, vc, pc = off(c)
+        if math.isnan(fc):
+            break
+        if abs(fc) < best[0]:
+            best = (abs(fc), vc, pc)
+        if abs(fc) <= tol_s:
+            break
+        if fc * fb < 0:
+            a, fa = b, fb
+            side = 0
+        else:  # Illinois: halve the kept end's value when the same end is kept twice
+            fa = fa / 2.0 if side == -1 else fa
+            side = -1
+        b, fb = c, fc
+    return best[1], best[2]

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -134,6 +133,10 @@ def _ground_speeds(problem: CoordinationProblem, C_az: np.ndarray) -> tuple[np.n
 BAN_RAD = math.radians(4.0)
 #: Builds tried per gate radius.
 BUILDS_PER_RADIUS = 4
+#: Builds (slot assignments) one construction tries at most, over all its gate radii.
+MAX_BUILDS = 12
+#: Builds tried after the first plan whose final leg is too short for the turn onto it.
+TURN_RETRIES = 2
 
 
 def _assign(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray,
@@ -228,11 +231,12 @@ def proven_window_cause(problem: CoordinationProblem) -> Cause | None:
         f"the starts, or allow more or longer segments"), (i, j))
 
 
-def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float | None = None) -> Construction:
+def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | None = None) -> Construction:
     """Build a coordinated plan for ``problem`` with planned clearance
     ``margin_m`` above d_safe (see :mod:`.separation`), or say why not.
-    ``time_limit_s`` (default ``6 + N / 4`` s of CPU time): no new slot set or
-    gate radius is tried after it."""
+    ``max_builds`` (default :data:`MAX_BUILDS`): the slot assignments tried at
+    most, over every gate radius; a count, not a time, so the same scenario
+    gives the same plan on every machine."""
     n = problem.n_uav
     proven = proven_window_cause(problem)
     if proven is not None:
@@ -240,8 +244,8 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
     gap = min_gap_rad(problem.d_safe_m, problem.approach_radius_m) if n > 1 else 0.0
     causes: list[Cause] = []
     reduced: Construction | None = None  # the best plan apart by d_safe but short of the margin
-    # CPU time, so a busy machine does not cut the search short.
-    deadline = time.process_time() + (6.0 + 0.25 * n if time_limit_s is None else time_limit_s)
+    budget = MAX_BUILDS if max_builds is None else max_builds
+    builds = 0
     # The gates clear of the vehicle's early turn first; without that room, as close as the grid allows.
     pairs = [(f, _gate_radius(problem, f, True)) for f in GATE_FACTORS] + [(f, _gate_radius(problem, f))
                                                                          for f in GATE_FACTORS]
@@ -251,7 +255,7 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
     i = 0
     while i < len(pairs):
         (factor, R), i = pairs[i], i + 1
-        if time.process_time() > deadline:
+        if builds >= budget:
             break
         if any(r == R for _, r in pairs[:i - 1]):
             continue
@@ -269,8 +273,9 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
         banned: list[tuple[int, float]] = []
         tried: set = set()
         for _ in range(BUILDS_PER_RADIUS):
-            if time.process_time() > deadline:
-                causes.append(Cause("separation", "no plan was constructed within the planner's time limit"))
+            if builds >= budget:
+                causes.append(Cause("separation", f"no plan was constructed in {budget} slot assignments "
+                                                  f"(the constructive planner's limit)"))
                 break
             # Re-ranked after each failed build, without the gates a route could not be fitted to.
             fresh = [(total, s, cols) for total, s, cols in _assign(problem, rp, sets, free, mats, tuple(banned))
@@ -285,8 +290,11 @@ def construct(problem: CoordinationProblem, margin_m: float, time_limit_s: float
             az = s.az_rad[cols]
             tried.add(tuple(np.round(np.degrees(az))))
             result = _build(problem, rp, az, margin_m)
+            builds += 1
             if isinstance(result, Construction):
                 if not result.short_of_margin and turns is not None and turn_shortfall(problem, result.x, turns):
+                    if turn_short is None:  # a flyable plan in hand: a few more tries for one on time
+                        budget = min(budget, builds + TURN_RETRIES)
                     turn_short = turn_short or result
                     wide = turn_gate_radius_m(problem, turns)
                     if wide > R and all(r < wide for _, r in pairs):
