@@ -554,3 +554,46 @@ def test_the_mavlink_numbers_are_pymavlinks():
     assert mavenums.enum_name("MAV_RESULT", 4) == "MAV_RESULT_FAILED"
     assert mavenums.enum_name("MAV_RESULT", 4, strip_prefix=True) == "FAILED"
     assert mavenums.enum_name("MAV_RESULT", 999) == "MAV_RESULT 999"
+
+
+def test_missions_whose_turns_miss_the_arrival_tolerance_are_named(quick_dir, tmp_path):
+    """Predicted target passes (turn timing) more than arrival_tolerance_s apart: which UAVs, how far."""
+    from dataclasses import replace
+
+    from uavmission.missions.build import turn_timing_miss
+
+    missions, _ = export_plan_dir(quick_dir, tmp_path / "m", vehicle="arduplane")
+    assert turn_timing_miss(missions, 1.0) is None  # the allowance holds every target pass
+    off = [replace(m, target_pass_off_s=s) for m, s in zip(missions, (0.4, -0.5, 0.0))]
+    assert turn_timing_miss(off, 1.0) is None  # 0.9 s apart: within the tolerance
+    off = [replace(m, target_pass_off_s=s) for m, s in zip(missions, (0.1, 1.6, -0.2))]
+    why = turn_timing_miss(off, 1.0)
+    assert why.startswith("arrival tolerance:") and "uav2 passes the target +1.6 s" in why and "uav1" not in why
+    assert "uav3 -0.2 s" in why and "1.8 s apart" in why and "arrival_tolerance_s = 1 s" in why
+
+
+def test_export_writes_missions_that_miss_the_tolerance_but_exits_1(quick_dir, tmp_path, monkeypatch):
+    """Never a success for missions that miss the tolerance as flown: every file is written for
+    inspection, and `export` exits 1 naming the constraint."""
+    from uavmission.missions import export as export_mod
+
+    monkeypatch.setattr(export_mod, "turn_timing_miss",
+                        lambda missions, tol: f"arrival tolerance: {missions[0].uav} late (tolerance {tol:g} s)")
+    out = tmp_path / "x"
+    r = CliRunner().invoke(cli, ["export", str(quick_dir), "-o", str(out), "--vehicle", "arduplane"])
+    assert r.exit_code == 1, r.output
+    assert "not coordinated: arrival tolerance: uav1 late (tolerance 1 s)" in r.stderr
+    assert {"uav1.plan", "uav1.waypoints", "plan.json"} <= {p.name for p in out.iterdir()}
+    assert "Traceback" not in r.stderr
+
+
+def test_plan_writes_missions_that_miss_the_tolerance_but_exits_1(tmp_path, monkeypatch):
+    from uavmission.missions import export as export_mod
+
+    monkeypatch.setattr(export_mod, "turn_timing_miss", lambda missions, tol: f"arrival tolerance: {missions[-1].uav} late")
+    out = tmp_path / "p"
+    r = CliRunner().invoke(cli, ["plan", str(Path(__file__).resolve().parent.parent / "missions" / "short3.toml"),
+                                 "-o", str(out), "--no-images", "-q"])
+    assert r.exit_code == 1, r.output
+    assert "not coordinated: arrival tolerance: " in r.stderr and "Traceback" not in r.stderr
+    assert (out / "plan.json").is_file() and any(p.suffix == ".plan" for p in out.iterdir())

@@ -99,3 +99,36 @@ def test_profiles_model_the_turns_of_arduplane_only():
     assert all(PROFILES[p].turns is None for p in ("arducopter", "px4-fixedwing", "px4-multicopter"))
     with pytest.raises(ValueError, match="not modelled"):
         PROFILES["px4-fixedwing"].with_overrides(roll_limit_deg=30.0)
+
+
+def _short_final(final_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """1500 m east, then a 130° turn onto a final leg of ``final_m``; planned at 30 m/s."""
+    a = np.radians(-130.0)
+    pts = np.array([[0.0, 0.0], [1500.0, 0.0], [1500.0 + final_m * np.cos(a), final_m * np.sin(a)]])
+    return pts, np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T) / 30.0)])
+
+
+@pytest.mark.parametrize("final_m", [400.0, 600.0])
+def test_a_short_final_leg_at_its_limit_still_passes_the_target_on_time(final_m):
+    """The final leg at 36 m/s cannot make up the turn onto it: the leg before it is flown faster
+    instead, so the target is passed on time and the corner a little early."""
+    pts, t = _short_final(final_m)
+    straight = np.array([30.0, 30.0])
+    before = fly_l1(pts, straight, np.full(3, 90.0), CUB)
+    va, passes = turn_compensated_airspeeds(pts, t, straight, np.full(3, 90.0), (22.0, 36.0), CUB)
+    assert before[-1] - t[-1] > 2.0  # the turn costs seconds
+    assert abs(passes[-1] - t[-1]) <= 0.1
+    assert va[-1] == pytest.approx(36.0) and va[0] > 30.0 and va.max() <= 36.0
+    assert passes[1] < t[1]  # the corner early: the time is made up before it
+    np.testing.assert_allclose(fly_l1(pts, va, np.full(3, 90.0), CUB), passes)  # what it claims
+
+
+def test_a_corner_passed_far_off_its_time_for_the_targets_sake_is_named():
+    pts, t = _short_final(250.0)
+    prof = PROFILES["arduplane"].with_overrides(speed_min_m_s=22.0, speed_max_m_s=36.0, roll_limit_deg=40.0,
+                                                l1_period_s=15.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        turn_timed_speeds(_Uav(pts, t), prof, np.array([30.0, 30.0]), None)
+    msgs = [str(w.message) for w in caught if issubclass(w.category, TurnTimingWarning)]
+    assert len(msgs) == 1 and msgs[0].startswith("u7: to pass the target on time") and "waypoint 1" in msgs[0], msgs

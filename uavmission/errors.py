@@ -58,6 +58,11 @@ class MissionError(InputError, ValueError):
     limits, an unknown profile, a damaged plan)."""
 
 
+class MissionTimingError(UavMissionError, RuntimeError):
+    """The missions, flown as the vehicles fly their turns, miss the plan's arrival tolerance
+    (missions.build.turn_timing_miss): written, but not a coordinated flight (exit 1)."""
+
+
 class MissionFileError(InputError, ValueError):
     """A mission file is missing, unreadable or malformed (names the file and the item)."""
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import MissionError
+from .errors import MissionError, MissionTimingError
 
 from .missions.export import write_plan_dir as _write_plan_dir
 from .planner.image_worker import ImageWorker
@@ -25,11 +25,13 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, *, images: bool = True, miss
     ``image_worker`` if given) and (``missions``) the mission files of the
     scenario's ``[mission]`` section into ``out_dir``.  If the missions cannot
     be built (a speed outside the vehicle's limits) the rest is written and
-    :class:`~uavmission.errors.MissionError` raised."""
+    :class:`~uavmission.errors.MissionError` raised; if, flown with their turns, they miss the
+    arrival tolerance, everything is written and :class:`~uavmission.errors.MissionTimingError`
+    raised."""
     doc, files = plan_files(plan, images=images, image_worker=image_worker)
     try:
         written = _write_plan_dir(doc, out_dir, files, missions=missions, terrain=plan.terrain)
-    except MissionError:  # plan.json was written all the same
+    except (MissionError, MissionTimingError):  # plan.json was written all the same
         _drop_old_images(out_dir, images)
         raise
     _drop_old_images(out_dir, images)

@@ -47,7 +47,7 @@ def plan_cmd(scenario, output, seed, generations, population, images, fit_profil
 def _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker, fit_profile):
     from tqdm import tqdm
 
-    from ..errors import MissionError
+    from ..errors import MissionError, MissionTimingError
     from ..pipeline import write_plan_dir
     from ..planner.output import summary
     from ..planner.cost import CoordinationProblem
@@ -97,14 +97,14 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
     mission_error = None
     try:
         write_plan_dir(result, out_dir, images=images, image_worker=worker)
-    except MissionError as exc:  # the plan is written; report it, then the error
+    except (MissionError, MissionTimingError) as exc:  # the plan is written; report it, then the error
         mission_error = exc
     s = summary(result)
     if as_json:
         s["output"] = str(out_dir)
         click.echo(json.dumps(s, indent=2))
     else:  # -q hides the bar and the warnings, not the result
-        click.echo(_table(s, out_dir, missions=mission_error is None, images=images))
+        click.echo(_table(s, out_dir, missions=not isinstance(mission_error, MissionError), images=images))
     if s["problems"]:
         # Never a success for a broken plan: name the UAV and the constraint of each failure; the
         # planner's verdict comes first, and a mission-file error after it.

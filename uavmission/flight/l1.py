@@ -32,9 +32,13 @@ import numpy as np
 
 from .wind import UniformWind
 
-__all__ = ["FIRMWARE_TURNS", "L1Settings", "L1Turns", "fly_l1", "l1_lateral_accel", "turn_compensated_airspeeds"]
+__all__ = ["FIRMWARE_TURNS", "L1Settings", "L1Turns", "WAYPOINT_TIME_TOL_S", "fly_l1", "l1_lateral_accel",
+           "turn_compensated_airspeeds"]
 
 G = 9.80665
+#: Off its planned time by more than this at a waypoint before the target, a turn-timed flight is
+#: off schedule (``validate``'s default ``--max-time-error``).
+WAYPOINT_TIME_TOL_S = 2.0
 
 
 @dataclass(frozen=True)

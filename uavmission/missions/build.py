@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import MissionError
 from ..errors import RunOutWarning, TurnTimingWarning, WindError
 from ..flight import UniformWind, as_wind, leg_airspeeds_m_s, mean_leg_speeds
-from ..flight.l1 import turn_compensated_airspeeds
+from ..flight.l1 import WAYPOINT_TIME_TOL_S, turn_compensated_airspeeds
 from ..frame import EnuFrame
 from ..plandir import PlanDocument, UavRecord
 from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_DELAY, NAV_LOITER_UNLIM,
@@ -37,7 +37,7 @@ from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_DELAY, NAV
 from .profiles import ALT_FRAMES, MissionOptions, VehicleProfile
 
 __all__ = ["build_mission", "build_missions", "check_leg_speeds", "leg_speeds_m_s", "run_out_length_m",
-           "turn_timed_speeds"]
+           "turn_timed_speeds", "turn_timing_miss"]
 
 #: Off the planned time over the target by more than this after the turn allowance: a warning.
 TURN_TIMING_WARN_S = 0.5
@@ -92,6 +92,12 @@ def turn_timed_speeds(u: UavRecord, prof: VehicleProfile, speeds_m_s: np.ndarray
     docstring), from the straight legs' ``speeds_m_s (n_leg,)``, within the profile's limits;
     a :class:`~uavmission.errors.TurnTimingWarning` when the target is still passed more than
     :data:`TURN_TIMING_WARN_S` off the plan."""
+    return _turn_timed(u, prof, speeds_m_s, wind)[0]
+
+
+def _turn_timed(u: UavRecord, prof: VehicleProfile, speeds_m_s: np.ndarray,
+                wind: UniformWind | None) -> tuple[np.ndarray, float]:
+    """:func:`turn_timed_speeds` and how far off the plan the target is passed (s)."""
     t_s = np.asarray(u.t_s, dtype=float)
     accept = np.full(t_s.size, float(prof.acceptance_radius_m))
     va, passes = turn_compensated_airspeeds(u.points_m, t_s, np.asarray(speeds_m_s, dtype=float), accept,
@@ -100,22 +106,46 @@ def turn_timed_speeds(u: UavRecord, prof: VehicleProfile, speeds_m_s: np.ndarray
         _turn_warn(f"{u.name}: flown with its turns ({prof.name}: bank {prof.roll_limit_deg:g}°, L1 period "
                    f"{prof.l1_period_s:g} s), it does not come near every waypoint; its legs keep the straight "
                    f"legs' speeds")
-        return np.asarray(speeds_m_s, dtype=float)
+        return np.asarray(speeds_m_s, dtype=float), 0.0
     off = float(passes[-1] - t_s[-1])
+    err = np.abs(passes[:-1] - t_s[:-1])
+    k = int(np.argmax(err)) if err.size else 0
+    if abs(off) <= TURN_TIMING_WARN_S and err.size and err[k] > WAYPOINT_TIME_TOL_S:
+        _turn_warn(f"{u.name}: to pass the target on time with its turns ({prof.name}: bank "
+                   f"{prof.roll_limit_deg:g}°, L1 period {prof.l1_period_s:g} s) within "
+                   f"{prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s, it passes its waypoint {k} after the start "
+                   f"{passes[k] - t_s[k]:+.1f} s off its planned time (a sharp turn onto a short leg; re-plan "
+                   f"with gentler corners, or wider limits)")
     if abs(off) > TURN_TIMING_WARN_S:
         _turn_warn(f"{u.name}: its turns at the waypoints ({prof.name}: bank {prof.roll_limit_deg:g}°, L1 period "
                    f"{prof.l1_period_s:g} s) cost time its leg speeds cannot make up within "
                    f"{prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s: it passes the target {off:+.1f} s off "
                    f"the planned {t_s[-1]:.1f} s (re-plan with gentler corners, or wider limits)")
-    return va
+    return va, off
 
 
-def _mission_speeds(u: UavRecord, options: MissionOptions, wind: UniformWind | None) -> np.ndarray:
+def _mission_speeds(u: UavRecord, options: MissionOptions, wind: UniformWind | None) -> tuple[np.ndarray, float]:
+    """The legs' speeds ``(n_leg,)`` and the target pass's offset from the plan (s)."""
     prof = options.profile
     speeds = check_leg_speeds(u.name, leg_speeds_m_s(u, prof, wind), prof)
     if options.turn_timing and prof.turns is not None and len(u.t_s) > 1:
-        speeds = turn_timed_speeds(u, prof, speeds, wind)
-    return speeds
+        return _turn_timed(u, prof, speeds, wind)
+    return speeds, 0.0
+
+
+def turn_timing_miss(missions: list[Mission], tolerance_s: float) -> str | None:
+    """Why ``missions`` flown with their turns miss the arrival tolerance (their predicted target
+    passes more than ``tolerance_s`` apart: which UAVs, how far off), or None."""
+    off = [m.target_pass_off_s for m in missions]
+    if len(off) < 2 or max(off) - min(off) <= tolerance_s:
+        return None
+    late, early = int(np.argmax(off)), int(np.argmin(off))
+    m = missions[late]
+    return (f"arrival tolerance: flown with its turns ({m.profile.name}: bank {m.profile.roll_limit_deg:g}°, "
+            f"L1 period {m.profile.l1_period_s:g} s) at speeds within its limits, {m.uav} passes the target "
+            f"{off[late]:+.1f} s and {missions[early].uav} {off[early]:+.1f} s off the planned "
+            f"{m.arrival_s:.1f} s: {max(off) - min(off):.1f} s apart, more than arrival_tolerance_s = "
+            f"{tolerance_s:g} s; re-plan with gentler corners, longer final legs or wider speed limits")
 
 
 def _turn_warn(text: str) -> None:
@@ -179,7 +209,7 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     waypoint (none without it).
     """
     prof = options.profile
-    speeds = _mission_speeds(u, options, wind)
+    speeds, pass_off_s = _mission_speeds(u, options, wind)
     # On MAVLink's 1e-7 degree grid, so every rendering carries the same value.
     lat = [e7_to_deg(deg_to_e7(p.lat_deg)) for p in u.waypoints]
     lon = [e7_to_deg(deg_to_e7(p.lon_deg)) for p in u.waypoints]
@@ -245,7 +275,7 @@ def build_mission(u: UavRecord, rank: int, options: MissionOptions, *, layer_bas
     return Mission(uav=u.name, sysid=u.sysid, profile=prof, alt_frame=options.alt_frame, home_lat_deg=lat[0],
                    home_lon_deg=lon[0], home_alt_m=home_alt, items=mitems, start_seq=start_index,
                    arrival_s=t[-1], start_s=t[0], leg_speeds_m_s=tuple(float(v) for v in speeds),
-                   start_delay_utc=options.start_delay_utc, run_out_m=run_out)
+                   start_delay_utc=options.start_delay_utc, run_out_m=run_out, target_pass_off_s=pass_off_s)
 
 
 def build_missions(doc: PlanDocument, options: MissionOptions) -> list[Mission]:

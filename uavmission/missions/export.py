@@ -25,14 +25,14 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ..atomic import write_files_atomically
-from ..errors import MissionError, PlanDirError, UavMissionError
+from ..errors import MissionError, MissionTimingError, PlanDirError, UavMissionError
 from ..plandir import Manifest, ManifestUav, PlanDocument, load_plan_doc, plan_json_text
 from ..scenario import MissionSpec
 from .fence import fence_items, fence_polygons
 from .formats import geojson_text, plan_text, waypoints_text
 from .items import Mission
 from .profiles import MissionOptions, profile
-from .build import build_missions
+from .build import build_missions, turn_timing_miss
 
 log = logging.getLogger(__name__)
 
@@ -233,7 +233,15 @@ def export_plan_dir(plan_dir: str | Path, out_dir: str | Path | None = None, *,
     for m in missions:
         log.info("%s: %d items for %s (first coordinated item %d)", m.uav, len(m.items), m.profile.name,
                  m.start_seq)
+    _check_timing(doc, missions, out_dir)
     return missions, written
+
+
+def _check_timing(doc: PlanDocument, missions: list[Mission], out_dir: Path) -> None:
+    """Written, but flown with their turns the missions miss the arrival tolerance: exit 1."""
+    why = turn_timing_miss(missions, doc.scenario.resolved.coordination.arrival_tolerance_s)
+    if why is not None:
+        raise MissionTimingError(f"the missions in {out_dir} are not coordinated: {why}")
 
 
 def write_plan_dir(doc: PlanDocument, out_dir: str | Path, files: dict[str, Writer], *,
@@ -248,9 +256,10 @@ def write_plan_dir(doc: PlanDocument, out_dir: str | Path, files: dict[str, Writ
     writers = dict(files)
     mission_error = None
     man = None
+    built: list[Mission] = []
     if missions:
         try:
-            _, mission_files, man = mission_writers(doc, options_from(doc), formats_from(doc), terrain)
+            built, mission_files, man = mission_writers(doc, options_from(doc), formats_from(doc), terrain)
             writers.update(mission_files)
         except MissionError as exc:
             mission_error = exc
@@ -259,4 +268,5 @@ def write_plan_dir(doc: PlanDocument, out_dir: str | Path, files: dict[str, Writ
     if mission_error is not None:
         raise MissionError(f"the plan was written to {out_dir}, its missions were not: {mission_error}; "
                            f"fix that and run `uavmission export {out_dir}`")
+    _check_timing(doc, built, out_dir)
     return written

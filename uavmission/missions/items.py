@@ -196,6 +196,9 @@ class Mission:
     fence: tuple[MissionItem, ...] = field(default=())  # MAV_MISSION_TYPE_FENCE items (missions.fence)
     start_delay_utc: tuple[int, int, int] | None = None  # the on-board start's NAV_DELAY (hour, min, sec UTC)
     run_out_m: float = 0.0  # the run-out NAV_WAYPOINT this far beyond the target (0: none)
+    #: How far off ``arrival_s`` the vehicle's own turns put its target pass (turn timing, s;
+    #: 0 where the turns are not modelled or the allowance holds the time).
+    target_pass_off_s: float = 0.0
 
     @property
     def nav_items(self) -> list[MissionItem]:

@@ -136,7 +136,7 @@ BUILDS_PER_RADIUS = 4
 #: Builds (slot assignments) one construction tries at most, over all its gate radii.
 MAX_BUILDS = 12
 #: Builds tried after the first plan whose final leg is too short for the turn onto it.
-TURN_RETRIES = 2
+TURN_RETRIES = 6
 
 
 def _assign(problem: CoordinationProblem, rp: RoutePlanner, sets: list[SlotSet], free: np.ndarray,
@@ -231,6 +231,16 @@ def proven_window_cause(problem: CoordinationProblem) -> Cause | None:
         f"the starts, or allow more or longer segments"), (i, j))
 
 
+def _slots_at(problem: CoordinationProblem, R: float, gap: float) -> tuple[np.ndarray, list[SlotSet]]:
+    """The open azimuths at gate radius ``R`` (shape (N, n_az)) and the slot sets
+    they hold; a lone UAV gets up to 24 open single slots."""
+    free = open_azimuths(problem, R, 2.0 * problem.terrain.cell_m)
+    if problem.n_uav > 1:
+        return free, slot_sets(free.all(axis=0), problem.n_uav, gap)
+    return free, [SlotSet(np.array([2 * math.pi * i / free.shape[1]]), 2 * math.pi)
+                  for i in np.flatnonzero(free[0])[:: max(1, free.shape[1] // 24)]]
+
+
 def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | None = None) -> Construction:
     """Build a coordinated plan for ``problem`` with planned clearance
     ``margin_m`` above d_safe (see :mod:`.separation`), or say why not.
@@ -244,8 +254,7 @@ def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | N
     gap = min_gap_rad(problem.d_safe_m, problem.approach_radius_m) if n > 1 else 0.0
     causes: list[Cause] = []
     reduced: Construction | None = None  # the best plan apart by d_safe but short of the margin
-    budget = MAX_BUILDS if max_builds is None else max_builds
-    builds = 0
+    budget, builds = (MAX_BUILDS if max_builds is None else max_builds), 0
     # The gates clear of the vehicle's early turn first; without that room, as close as the grid allows.
     pairs = [(f, _gate_radius(problem, f, True)) for f in GATE_FACTORS] + [(f, _gate_radius(problem, f))
                                                                          for f in GATE_FACTORS]
@@ -260,11 +269,7 @@ def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | N
         if any(r == R for _, r in pairs[:i - 1]):
             continue
         rp = RoutePlanner(problem, R)
-        free = open_azimuths(problem, R, 2.0 * problem.terrain.cell_m)
-        sets = [SlotSet(np.array([0.0]), 2 * math.pi)] if n == 1 else slot_sets(free.all(axis=0), n, gap)
-        if n == 1:
-            sets = [SlotSet(np.array([2 * math.pi * i / free.shape[1]]), 2 * math.pi)
-                    for i in np.flatnonzero(free[0])[:: max(1, free.shape[1] // 24)]]
+        free, sets = _slots_at(problem, R, gap)
         if not sets:
             if not any(c.kind == "terminal geometry" for c in causes):  # the limits are asked once
                 causes.append(_terminal_cause(problem, free.all(axis=0), R, factor, rp))

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from ..flight import leg_airspeeds_m_s
-from ..flight.l1 import FIRMWARE_TURNS, L1Turns, turn_compensated_airspeeds
+from ..flight.l1 import FIRMWARE_TURNS, WAYPOINT_TIME_TOL_S, L1Turns, turn_compensated_airspeeds
 from ..scenario import ACCEPTANCE_RADIUS_M
 
 __all__ = ["turn_gate_radius_m", "turn_shortfall", "turns_of"]
@@ -51,7 +51,8 @@ def turn_gate_radius_m(problem, turns: L1Turns) -> float:
 
 def turn_shortfall(problem, x: np.ndarray, turns: L1Turns, tol_s: float = 0.5) -> list[tuple[int, float]]:
     """``(uav index, s off)`` for each UAV of ``x (n_var,)`` that passes its target more than
-    ``tol_s`` off the planned time (or not near it: inf) even with the turn allowance, its
+    ``tol_s`` off the planned time (or not near it: inf), or a waypoint before it more than
+    :data:`~uavmission.flight.l1.WAYPOINT_TIME_TOL_S` off, even with the turn allowance, its
     airspeeds within ``[mission]``'s limits (default: its own speed range)."""
     m = problem.scenario.doc.mission
     paths = problem.decode(x)
@@ -68,6 +69,7 @@ def turn_shortfall(problem, x: np.ndarray, turns: L1Turns, tol_s: float = 0.5) -
         _, passes = turn_compensated_airspeeds(pts, t, va, np.full(t.size, acc), (min(lo, va.min()), max(hi, va.max())),
                                                turns, problem.wind)
         off = float(passes[-1] - t[-1]) if np.isfinite(passes[-1]) else math.inf
-        if abs(off) > tol_s:
+        before = float(np.max(np.abs(passes[:-1] - t[:-1]), initial=0.0))
+        if abs(off) > tol_s or not before <= WAYPOINT_TIME_TOL_S:
             out.append((j, off))
     return out
