@@ -7,13 +7,14 @@ subprocess (timeout 120 s), checks every plan directory with ``tests/independent
 prints one markdown table by kind, then the acceptance floors of issue 17.
 
     python tools/bench_general.py [--count 200] [--seed 0] [--jobs 2] [--kinds syn,...] [--out DIR]
-                                  [--timeout 120] [--no-scale] [--reuse]
+                                  [--timeout 120] [--no-scale] [--reuse] [--table-only]
 
 Solved = exit 0 and the independent check passes.  For planted-infeasible kinds: exit-1 rate, the
 rate within 10 s, the rate whose stderr names the planted cause (its words, e.g. "terminal" /
 "sector", "arrival window" / "common arrival", "enclosed" / "no route") and the exit-0 count
 (must be 0).  ``--scale`` (default on) also times one 64 UAVs x 6 free waypoints instance.
-Results go to ``OUT/results.json`` too.
+Results go to ``OUT/results.json`` too (``--table-only`` prints them again).  Time is the whole
+command as a new process; planning is its ``optimizer_s`` (construction, DE and refinement).
 """
 
 from __future__ import annotations
@@ -102,9 +103,9 @@ def table(recs: list[dict]) -> str:
     for r in recs:
         if r["kind"] not in kinds:
             kinds.append(r["kind"])
-    L = ["| kind | n | N range | K range | solved | exit 0 / 1 / 2 / timeout | median time s | max time s | "
+    L = ["| kind | n | N range | K range | solved | exit 0 / 1 / 2 / timeout | median time s | median planning s | max time s | "
          "median spread % | min sep − d_safe (m) | min sep / d_safe | failures (rc 0 but check fails: kinds) |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     Li = ["| infeasible kind | n | exit 1 | exit 1 within 10 s | names the planted cause | exit 0 | exit 2 | timeout | "
           "median time s | causes the planner named |", "|---|---|---|---|---|---|---|---|---|---|"]
     for k in kinds:
@@ -128,6 +129,7 @@ def table(recs: list[dict]) -> str:
             sep_txt = _f(min(seps) if seps else None) + ("" if not marg else f" (beyond the margin: {min(marg):.1f})")
             L.append(f"| {k} | {n} | {min(Ns)}–{max(Ns)} | {min(Ks)}–{max(Ks)} | {len(solved)}/{n} ({100 * len(solved) / n:.0f} %) | "
                      f"{cnt(0)} / {cnt(1)} / {cnt(2)} / {cnt(None)} | {_f(_med([r['time_s'] for r in rs]))} | "
+                     f"{_f(_med([r.get('optimizer_s') for r in rs]), '{:.2f}')} | "
                      f"{_f(max(r['time_s'] for r in rs))} | {_f(_med([r.get('spread_pct') for r in solved]), '{:.3f}')} | "
                      f"{sep_txt} | {_f(min(ratio) if ratio else None, '{:.4f}')} | "
                      f"{len(bad)}{'' if not bk else ': ' + ', '.join(f'{a} {b}' for a, b in sorted(bk.items()))} |")
@@ -157,7 +159,9 @@ def floors(recs: list[dict], scale: dict | None) -> str:
         ts = [r["time_s"] for r in sel]
         if ts:
             m = statistics.median(ts)
-            L.append(f"| median time {label} ≤ {lim:g} s | {m:.1f} s (n = {len(ts)}) | {'yes' if m <= lim else 'NO'} |")
+            p = _med([r.get("optimizer_s") for r in sel])
+            L.append(f"| median time {label} ≤ {lim:g} s | the command {m:.1f} s (n = {len(ts)}), of it planning "
+                     f"{_f(p, '{:.2f}')} s | {'yes' if m <= lim else 'NO'} |")
 
     med_time([r for r in sol if r["n_uav"] <= 5], 1.0, "N ≤ 5")
     med_time([r for r in sol if r["n_uav"] == 8 and r["free_waypoints"] == 5], 5.0, "8 × 5")
@@ -191,8 +195,13 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", dest="scale", action="store_true", default=True)
     ap.add_argument("--no-scale", dest="scale", action="store_false")
     ap.add_argument("--reuse", action="store_true", help="reuse the instances already generated in OUT/scenarios")
+    ap.add_argument("--table-only", action="store_true", help="print the tables of OUT/results.json, run nothing")
     a = ap.parse_args(argv)
     out = a.out or Path(f"/tmp/bench_general-{a.seed}")
+    if a.table_only:
+        res = json.loads((out / "results.json").read_text())
+        print(table(res["records"]) + "\n\n" + floors(res["records"], res["scale"]))
+        return 0
     sdir = out / "scenarios"
     kinds = [k for k in a.kinds.split(",") if k] or None
     t0 = time.time()
