@@ -192,6 +192,6 @@ def pytest_sessionstart(session) -> None:
     """Build (or load) the planner's ahead-of-time kernels once, before any
     test: on a fresh machine the first build takes 20-40 s, which would
     otherwise land inside whichever test plans first (and its time limits)."""
-    from uavmission.planner import _compiled
+    from uavmission import _compiled
 
     _compiled.ensure_loaded()

@@ -1,4 +1,4 @@
-"""The planner's compiled entry points (``planner/_compiled.py``): the
+"""The planner's compiled entry points (``uavmission/_compiled.py``): the
 ahead-of-time module computes what numba's JIT dispatchers compute, bit for
 bit, and the commands load only what they use."""
 
@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uavmission.planner import _compiled, _kernels
+from uavmission import _compiled
+from uavmission.planner import _kernels
 from uavmission.planner.cost import CoordinationProblem
 from uavmission.scenario import load_scenario, resolve
 from uavmission.terrain import build_terrain
@@ -59,7 +60,7 @@ def test_a_loaded_module_is_loaded_once():
 
 
 def _modules_after(code: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-c", code + "; import sys; print(' '.join(sys.modules))"],
+    out = subprocess.run([sys.executable, "-c", code + "\nimport sys; print(' '.join(sys.modules))"],
                          capture_output=True, text=True, check=True, cwd=ROOT)
     return set(out.stdout.split())
 
@@ -79,3 +80,65 @@ def test_planning_with_the_ahead_of_time_module_does_not_import_numba():
         "from uavmission.scenario import load_scenario, resolve; from uavmission.planner.run import plan; "
         f"plan(resolve(load_scenario({str(ROOT / 'missions' / 'paper-case1.toml')!r})), generations=2)")
     assert "numba" not in loaded
+
+
+def test_the_compiled_flight_loop_is_its_plain_python_source_bit_for_bit(monkeypatch):
+    """``fly_l1``'s time loop runs compiled; the same function as plain Python (its
+    ``py_func``, with its helpers' too) flies every random team leg for leg to the same
+    numbers, so the compiled module is the documented loop and nothing else."""
+    from uavmission.flight import _l1_kernel, l1
+    from uavmission.flight.wind import UniformWind
+
+    for name in ("_len", "_l1_accel"):
+        monkeypatch.setattr(_l1_kernel, name, getattr(_l1_kernel, name).py_func)
+    compiled = _compiled.kernels().fly_l1_steps
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        n = int(rng.integers(2, 6))
+        pts = np.cumsum(rng.uniform(-900.0, 900.0, (n + 1, 2)) + [600.0, 0.0], axis=0)
+        va = rng.uniform(14.0, 24.0, n)
+        acc = rng.uniform(20.0, 90.0, n + 1)
+        wind = UniformWind.from_metar(float(rng.uniform(0.0, 7.0)), float(rng.uniform(0.0, 360.0)))
+        turns = l1.L1Turns()
+        p, v, a = l1._legs_with_run_on(pts, va, acc, turns, None)
+        args = (np.array(p), np.array(v), np.array(a), wind.east_m_s, wind.north_m_s, 4000.0,
+                np.radians(turns.roll_limit_deg), 1.0 - np.exp(-0.1 / turns.roll_tau_s),
+                turns.accel_m_s2 * 0.1, turns.period_s, turns.damping, 0.1)
+        fast, slow = np.empty(len(p) - 1), np.empty(len(p) - 1)
+        compiled(*args, fast)
+        _l1_kernel.fly_l1_steps.py_func(*args, slow)
+        assert np.array_equal(fast, slow, equal_nan=True)
+        assert np.all(np.isfinite(fast)) and np.all(np.diff(fast) > 0)
+
+
+def test_scipy_is_imported_without_the_numpy_submodules_it_never_uses():
+    """``uavmission/_scipy.py``: planning imports scipy without ``numpy.f2py``,
+    ``numpy.ma`` or ``numpy.testing`` (a tenth of a second of every command), and scipy's
+    array-API clone of numpy still answers those names, with numpy's own modules."""
+    code = ("import uavmission.planner.routes, sys, numpy; "
+            "late = [m for m in ('numpy.f2py', 'numpy.ma', 'numpy.testing', 'unittest') if m in sys.modules]; "
+            "from scipy._lib.array_api_compat import numpy as clone; "
+            "from scipy.optimize import least_squares; "
+            "r = least_squares(lambda x: x - 2.0, numpy.zeros(2)); "
+            "print(late, clone.ma is numpy.ma, clone.testing is numpy.testing, bool(abs(r.x - 2).max() < 1e-9))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == ["[]", "True", "True", "True"]
+
+
+def test_export_and_validate_load_neither_numba_nor_the_planner(tmp_path):
+    """The missions' turn timing flies the compiled flight loop: with the ahead-of-time module
+    built, ``export`` and ``validate`` (new processes) still load neither numba nor the
+    optimiser (the import contract of ``.importlinter`` at run time)."""
+    if _compiled.kernels().kind != "aot":
+        pytest.skip("no ahead-of-time build here")
+    out = tmp_path / "plan"
+    _modules_after("from uavmission.cli.main import cli\ntry:\n cli.main(%r, standalone_mode=False)\n"
+                   "except SystemExit: pass" % (["plan", str(ROOT / "missions" / "paper-case1.toml"), "-o", str(out),
+                                                  "--no-images", "-q"],))
+    for argv in (["export", str(out), "--vehicle", "arduplane", "-o", str(tmp_path / "m"), "-q"],
+                 ["validate", str(out), "-q"]):
+        loaded = _modules_after("from uavmission.cli.main import cli\ntry:\n cli.main(%r, standalone_mode=False)\n"
+                                "except SystemExit: pass" % (argv,))
+        assert not {"numba", "uavmission.planner"} & loaded, argv
+        assert "uavmission.flight.l1" in loaded, argv
+    assert list((tmp_path / "m").glob("*.waypoints")), "export wrote no mission"

@@ -72,6 +72,17 @@ def _run(argv: list[str]) -> tuple[float, float, str]:
     return wall, cpu, proc.stdout
 
 
+def _paper_de(scenario: Path, tmp: Path) -> Path:
+    """A copy of ``scenario`` planned by the paper's DE alone (``[de] algorithm = "paper"``)."""
+    path = tmp / f"{scenario.stem}-paper-de.toml"
+    if not path.is_file():
+        text = scenario.read_text()
+        if "\n[de]\n" not in text:
+            raise SystemExit(f"{scenario}: no [de] table to set algorithm = \"paper\" in")
+        path.write_text(text.replace("\n[de]\n", '\n[de]\nalgorithm = "paper"\n', 1))
+    return path
+
+
 def _round(scenario: Path, out: Path) -> dict[str, float]:
     r: dict[str, float] = {}
     _, r["peer_cpu"], text = _run([sys.executable, str(ROOT / "tools" / "peer_numpy_de.py"), str(scenario), "--json"])
@@ -84,6 +95,14 @@ def _round(scenario: Path, out: Path) -> dict[str, float]:
     r["optimizer"], r["kernel_load"] = ours["optimizer_s"], ours["kernel_load_s"]
     r["our_eps"] = ours["evaluations"] / ours["optimizer_s"]
     r["evaluations"] = ours["evaluations"]
+    # The same command with the paper's DE (``[de] algorithm = "paper"``): the peer's budget, 10,050
+    # evaluations, so the two throughputs count the same work.
+    shutil.rmtree(out, ignore_errors=True)
+    r["paper_plan"], _, text = _run(_uavmission() + ["plan", str(_paper_de(scenario, out.parent)), "-o", str(out),
+                                                      "--json", "-q"])
+    ours = json.loads(text)
+    r["paper_optimizer"], r["paper_evaluations"] = ours["optimizer_s"], ours["evaluations"]
+    r["paper_eps"] = ours["evaluations"] / ours["optimizer_s"]
     r["version"], r["version_cpu"], _ = _run(_uavmission() + ["--version"])
     r["help"], r["help_cpu"], _ = _run(_uavmission() + ["plan", "--help"])
     r["python"], r["python_cpu"], _ = _run([sys.executable, "-c", "pass"])
@@ -94,6 +113,7 @@ def _report(name: str, rounds: list[dict[str, float]]) -> list[str]:
     m = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
     cmd_ratio = m["plan"] / m["peer_de"]
     thr_ratio = m["our_eps"] / m["peer_eps"]
+    paper_ratio = m["paper_eps"] / m["peer_eps"]
 
     def verdict(ok: bool) -> str:
         return "meets the floor" if ok else "BELOW THE FLOOR"
@@ -109,6 +129,9 @@ def _report(name: str, rounds: list[dict[str, float]]) -> list[str]:
         f"{verdict(cmd_ratio <= FLOOR_COMMAND)}",
         f"  (b) throughput ours / peer's       {thr_ratio:7.1f} x   floor >= {FLOOR_THROUGHPUT:g} x: "
         f"{verdict(thr_ratio >= FLOOR_THROUGHPUT)}",
+        f"      the paper's DE alone ([de] algorithm = \"paper\"): the command {m['paper_plan']:.3f} s, "
+        f"optimizer_s {m['paper_optimizer']:.3f} s for {m['paper_evaluations']:.0f} evaluations, "
+        f"{m['paper_eps']:.0f} evaluations/s: {paper_ratio:.1f} x the peer's",
         f"  (c) uavmission --version           {m['version']:7.3f} s (CPU {m['version_cpu']:.3f} s)   floor <= "
         f"{FLOOR_VERSION_S} s: {verdict(m['version'] <= FLOOR_VERSION_S)}",
         f"      uavmission plan --help         {m['help']:7.3f} s (CPU {m['help_cpu']:.3f} s)",

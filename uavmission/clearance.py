@@ -42,6 +42,7 @@ class TerrainClearance:
     """
 
     def __init__(self, terrain: Terrain, alt_m: float, clearance_m: float, margin_m: float):
+        from . import _scipy  # noqa: F401  (before scipy: see there)
         from scipy import ndimage
 
         self.t = terrain

@@ -22,6 +22,7 @@ def cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     local Jacobian of the cells' centres, and the pixel holding each sample (the DEM's own value
     there) counts.  A lattice that would be too much work falls back to a max filter as wide as a
     cell's footprint at the four pixels around its centre, which covers every such pixel and more."""
+    from . import _scipy  # noqa: F401  (before scipy: see there)
     from scipy import ndimage
 
     ny, nx = rows.shape

@@ -166,6 +166,7 @@ class Terrain:
         everywhere when nothing is solid.  The one distance transform behind
         ``validate``'s terrain clearance and the grown obstacles (:meth:`obstacles`
         grows them the same way without it where that is less work)."""
+        from . import _scipy  # noqa: F401  (before scipy: see there)
         from scipy import ndimage  # here: scipy's import is a fifth of a plan command's start
 
         solid = self.solid(alt_m, clearance_m, peak=peak)
@@ -415,6 +416,7 @@ def _resample_dem(dem: _Dem, frame: EnuFrame, to_dem, west: float, south: float,
     four arrays of shape ``(ny, nx)`` (float, bool, bool, float); then the
     highest terrain within each sub-cell ``(ny * d, nx * d)`` and ``d``
     (:func:`fine_division`).  Off the DEM and nodata get elevation 0."""
+    from . import _scipy  # noqa: F401  (before scipy: see there)
     from scipy import ndimage  # GeoTIFF terrains only
 
     ce = west + (np.arange(nx) + 0.5) * cell_m

@@ -19,7 +19,7 @@ from .common import EXIT_RUNTIME, done_fast_exit, handle_errors, output_options,
 @click.option("--generations", type=click.IntRange(min=0), help="DE generations [default: the scenario's].")
 @click.option("--population", type=click.IntRange(min=4), help="DE population size [default: the scenario's].")
 @click.option("--images/--no-images", default=True, show_default=True,
-              help="Draw map.png and convergence.png (about 0.3 s of the command).")
+              help="Draw map.png, convergence.png and profile.png (in a second process, while this one plans).")
 @click.option("--fit-profile", is_flag=True,
               help="Plan each UAV's speeds within the [mission] vehicle's limits (clamped, with a warning) "
                    "instead of refusing a speed outside them.")
@@ -28,7 +28,7 @@ from .common import EXIT_RUNTIME, done_fast_exit, handle_errors, output_options,
 def plan_cmd(scenario, output, seed, generations, population, images, fit_profile, as_json, verbose, quiet):
     """Plan coordinated paths for SCENARIO (a .toml file; default: the
     built-in paper case 1) and write plan.json, timeline.csv, map.png,
-    convergence.png and the missions of the scenario's [mission] section
+    convergence.png, profile.png and the missions of the scenario's [mission] section
     (see `uavmission export`) to the output directory."""
     from ..planner.image_worker import ImageWorker
 
@@ -45,8 +45,6 @@ def plan_cmd(scenario, output, seed, generations, population, images, fit_profil
 
 
 def _plan(scenario, output, seed, generations, population, images, as_json, verbose, quiet, worker, fit_profile):
-    from tqdm import tqdm
-
     from ..errors import MissionError, MissionTimingError
     from ..pipeline import write_plan_dir
     from ..planner.output import summary
@@ -71,29 +69,16 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
     terrain = build_terrain(sc)
     check_points(sc, terrain, CoordinationProblem(sc, terrain))  # bad points fail before the bar
     out_dir = output if output is not None else Path("out") / sc.name
-    from ..planner import _compiled
+    from .. import _compiled
 
     if _compiled.needs_build() and not quiet:  # once per install: not a generation's time in the bar
         click.echo("uavmission: compiling the planner's kernels (once per installation, about 20 s) ...", err=True)
     _compiled.ensure_loaded()
     n_gen = sc.doc.de.generations
-    bar = tqdm(total=n_gen, desc=sc.name, unit="gen", file=sys.stderr, disable=quiet or not n_gen,
-               leave=False, dynamic_ncols=True)
-
-    def progress(gen):
-        if bar.n >= bar.total:  # a restart of the DE: the bar grows by an attempt
-            bar.total += n_gen
-            bar.set_description(f"{sc.name} (attempt {bar.n // n_gen + 1})", refresh=False)
-        bar.update(1)
-        bar.set_postfix_str(f"best {gen.best:.4g}" + (" feasible" if gen.any_feasible else ""), refresh=False)
-
-    try:
-        result = plan(sc, terrain=terrain, callback=progress)
-    finally:
-        if bar.n < bar.total and not bar.disable:  # the refinement stopped early: a full bar at its end
-            bar.total = bar.n
-            bar.refresh()
-        bar.close()
+    if quiet or not n_gen:  # no bar: tqdm is not even imported
+        result = plan(sc, terrain=terrain)
+    else:
+        result = _plan_with_bar(sc, terrain, n_gen, plan)
     mission_error = None
     try:
         write_plan_dir(result, out_dir, images=images, image_worker=worker)
@@ -121,6 +106,28 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
         raise mission_error
 
 
+def _plan_with_bar(sc, terrain, n_gen: int, plan):
+    """``plan(sc)`` with a tqdm bar of its generations on stderr."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=n_gen, desc=sc.name, unit="gen", file=sys.stderr, leave=False, dynamic_ncols=True)
+
+    def progress(gen):
+        if bar.n >= bar.total:  # a restart of the DE: the bar grows by an attempt
+            bar.total += n_gen
+            bar.set_description(f"{sc.name} (attempt {bar.n // n_gen + 1})", refresh=False)
+        bar.update(1)
+        bar.set_postfix_str(f"best {gen.best:.4g}" + (" feasible" if gen.any_feasible else ""), refresh=False)
+
+    try:
+        return plan(sc, terrain=terrain, callback=progress)
+    finally:
+        if bar.n < bar.total:  # the refinement stopped early: a full bar at its end
+            bar.total = bar.n
+            bar.refresh()
+        bar.close()
+
+
 def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -> str:
     t = s["terms"]
     lines = [
@@ -137,7 +144,7 @@ def _table(s: dict, out_dir: Path, missions: bool = True, images: bool = True) -
     ]
     for u in s["uavs"]:
         lines.append(f"{u['name']:<12}{u['sysid']:>6}{u['arrival_s']:>12.2f}{u['length_m']:>12.1f}{u['approach_deg']:>14.1f}")
-    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv" + (", map.png, convergence.png" if images else "")
+    lines += ["", f"written to {out_dir}/ (plan.json, timeline.csv" + (", map.png, convergence.png, profile.png" if images else "")
                   + (", missions" if missions else "") + ")"]
     return "\n".join(lines)
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _compiled
 from .wind import UniformWind
 
 __all__ = ["FIRMWARE_TURNS", "L1Settings", "L1Turns", "WAYPOINT_TIME_TOL_S", "fly_l1", "l1_lateral_accel",
@@ -155,65 +156,16 @@ def fly_l1(points_m: np.ndarray, airspeeds_m_s: np.ndarray, accept_m: np.ndarray
     time ran out (twice the legs' length at the slowest ground speed, plus 2 minutes).
     """
     pts, va_leg, acc = _legs_with_run_on(points_m, airspeeds_m_s, accept_m, turns, run_on_m)
-    n_wp = len(pts) - 1
-    te, tn = pts[-2]
     we, wn = (wind.east_m_s, wind.north_m_s) if wind is not None else (0.0, 0.0)
-    wind_speed = math.hypot(we, wn)
     length = sum(math.dist(a, b) for a, b in zip(pts[:-2], pts[1:-1]))
-    t_max = 2.0 * length / max(min(va_leg) - wind_speed, 1.0) + 120.0
-    roll_lim = math.radians(turns.roll_limit_deg)
+    t_max = 2.0 * length / max(min(va_leg) - math.hypot(we, wn), 1.0) + 120.0
     lag = 1.0 if turns.roll_tau_s <= 0 else 1.0 - math.exp(-dt_s / turns.roll_tau_s)
-    dv_max = turns.accel_m_s2 * dt_s
-    l1s = turns.l1
-    e, n = pts[0]
-    psi = math.atan2(pts[1][1] - n, pts[1][0] - e)  # air heading, rad CCW from east
-    va, phi = va_leg[0], 0.0
-    best_d = [math.inf] * (n_wp + 1)
-    best_t = [math.nan] * (n_wp + 1)
-    best_d[0], best_t[0] = 0.0, 0.0
-    k, t = 1, 0.0  # flying to waypoint k
-    while t < t_max:
-        (ae, an), (be, bn) = pts[k - 1], pts[k]
-        ve, vn = va * math.cos(psi) + we, va * math.sin(psi) + wn
-        le, ln = be - ae, bn - an
-        ab = math.hypot(le, ln)
-        ue, un = (le / ab, ln / ab) if ab > 1e-9 else (0.0, 0.0)
-        along = (e - ae) * ue + (n - an) * un
-        cross = (e - ae) * un - (n - an) * ue
-        gs = math.hypot(ve, vn)
-        # Settled on the leg: skip the straight flight to just before the switch.
-        if (abs(cross) < 0.2 and abs(phi) < 1e-3 and abs(va - va_leg[k - 1]) < 1e-6 and along > 0.0
-                and abs(ve * un - vn * ue) < 1e-3 * gs and k < n_wp):
-            skip = ab - along - acc[k] - 2.0 * gs * dt_s
-            if skip > gs * dt_s:
-                e, n = e + ue * skip, n + un * skip
-                t += skip / (ve * ue + vn * un)
-                continue
-        a_lat = l1_lateral_accel((n, e), (vn, ve), (bn, be), (an, ae), l1s)
-        phi += (max(-roll_lim, min(roll_lim, math.atan(a_lat / G))) - phi) * lag
-        psi -= G * math.tan(phi) / max(va, 1.0) * dt_s  # a right bank turns clockwise
-        va += max(-dv_max, min(dv_max, va_leg[k - 1] - va))
-        ve, vn = va * math.cos(psi) + we, va * math.sin(psi) + wn
-        qe, qn = e + ve * dt_s, n + vn * dt_s
-        se, sn = qe - e, qn - n
-        s2 = max(se * se + sn * sn, 1e-12)
-        for i in (k - 1, k):  # the closest approach within the step, to the last and the next waypoint
-            if 1 <= i < n_wp:
-                wpe, wpn = pts[i]
-                u = min(1.0, max(0.0, ((wpe - e) * se + (wpn - n) * sn) / s2))
-                dd = math.hypot(e + u * se - wpe, n + u * sn - wpn)
-                if dd < best_d[i]:
-                    best_d[i], best_t[i] = dd, t + u * dt_s
-        e, n = qe, qn
-        t += dt_s
-        if k == n_wp:  # on the run-on: done once moving away from the target, past it
-            if (e - te) * ve + (n - tn) * vn > 0 and math.hypot(e - te, n - tn) > 2.0 * gs * dt_s:
-                break
-            continue
-        de, dn = e - be, n - bn
-        if math.hypot(de, dn) <= acc[k] or le * de + ln * dn > 0:  # Plane::verify_nav_wp
-            k += 1
-    return np.array(best_t[:n_wp])
+    out = np.empty(len(pts) - 1)
+    _compiled.kernels().fly_l1_steps(np.array(pts, dtype=np.float64), np.array(va_leg, dtype=np.float64),
+                                     np.array(acc, dtype=np.float64), float(we), float(wn), t_max,
+                                     math.radians(turns.roll_limit_deg), lag, turns.accel_m_s2 * dt_s,
+                                     float(turns.period_s), float(turns.damping), float(dt_s), out)
+    return out
 
 
 def turn_compensated_airspeeds(points_m: np.ndarray, t_s: np.ndarray, airspeeds_m_s: np.ndarray,

@@ -19,9 +19,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.sparse import csgraph
 
-from . import _compiled
+from .. import _scipy  # noqa: F401  (before scipy: see there)
+from scipy.sparse import csgraph  # noqa: E402
+
+from .. import _compiled
 from .seeding import _coarse, _grid_graph
 
 __all__ = ["GeodesicField", "search_chain"]

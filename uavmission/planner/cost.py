@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _compiled
+from .. import _compiled
 from ..flight import (Flight, UniformWind, as_wind, leg_ground_speeds_m_s, leg_lengths_m, ramp_durations_s,
                       ramp_times_s)
 from ..scenario import ResolvedScenario, free_waypoints_of

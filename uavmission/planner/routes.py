@@ -21,9 +21,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csgraph
 
-from . import _compiled
+from .. import _scipy  # noqa: F401  (before scipy: see there)
+from scipy.sparse import csgraph  # noqa: E402
+
+from .. import _compiled
 from .chains import GeodesicField, as_u8, search_chain
 from .clearance import problem_clearances
 from .cost import CoordinationProblem

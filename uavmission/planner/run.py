@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import _compiled
+from .. import _compiled
 from .clearance import LegClearance, path_violations
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation

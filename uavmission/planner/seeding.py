@@ -19,7 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import sparse
+
+from .. import _scipy  # noqa: F401  (before scipy: see there)
+from scipy import sparse  # noqa: E402
 from scipy.sparse import csgraph
 
 from .cost import CoordinationProblem

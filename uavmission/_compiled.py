@@ -1,12 +1,13 @@
-"""The compiled entry points the planner calls, loaded once per process.
+"""The compiled entry points the planner and the flight model call, loaded once per process.
 
-The entry points of :mod:`._kernels` that the planner calls from Python
+The entry points of :mod:`.planner._kernels` that the planner calls from Python
 (``population_terms``, ``retime_population``, ``population_spread``,
-``decode_one``, ``segments_free``) are built ahead of time with ``numba.pycc`` into one plain
+``decode_one``, ``segments_free``) and ArduPlane's L1 flight of
+:mod:`.flight._l1_kernel` (``fly_l1_steps``) are built ahead of time with ``numba.pycc`` into one plain
 extension module: loading it takes about a millisecond and needs neither numba
 nor LLVM, where numba's own cache first initialises numba's compiler
 (0.2-0.3 s per process) and then loads each dispatcher.  The module is built
-on first use (about 20 s, once per version of :mod:`._kernels`, in a child
+on first use (about 20 s, once per version of the kernels' source, in a child
 process) into the package's ``__pycache__`` beside numba's cache, or the
 user's cache directory where the package is read-only; its name carries a hash
 of the kernels' source, the signatures and the numpy and numba installations,
@@ -43,23 +44,26 @@ SIGNATURES = {
     "population_spread": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,f8,f8,{_A1})",
     "decode_one": f"void({_A1},{_A2},{_A1},{_A1},{_A1},i8,{_A3},{_A2})",
     "segments_free": f"void(u1[:,::1],f8,f8,f8,{_A2},{_A2},{_A1},u1[::1])",
+    "fly_l1_steps": f"void({_A2},{_A1},{_A1},f8,f8,f8,f8,f8,f8,f8,f8,f8,{_A1})",
 }
-BUILD_FORMAT = 2  # bump when the build recipe changes
-#: Entry points defined outside :mod:`._kernels`, by module (beside it in this package).
-_OTHER_MODULES = {"segments_free": "_grid_kernels"}
-_SOURCES = ("_kernels.py", "_grid_kernels.py")
+BUILD_FORMAT = 3  # bump when the build recipe changes
+#: Entry points defined outside :mod:`.planner._kernels`, by module (of this package).
+_OTHER_MODULES = {"segments_free": "planner._grid_kernels", "fly_l1_steps": "flight._l1_kernel"}
+_SOURCES = ("planner/_kernels.py", "planner/_grid_kernels.py", "flight/_l1_kernel.py")
 
 
 def _source_module(entry: str):
     """The module defining the JIT entry point ``entry``."""
-    return importlib.import_module(f"{__package__}.{_OTHER_MODULES.get(entry, '_kernels')}")
+    return importlib.import_module(f"{__package__}.{_OTHER_MODULES.get(entry, 'planner._kernels')}")
+
+
 _HERE = Path(__file__).resolve().parent
 
-_kernels: SimpleNamespace | None = None
+_kernels: SimpleNamespace | _Jit | None = None
 _load_s = 0.0
 
 
-def kernels() -> SimpleNamespace:
+def kernels() -> SimpleNamespace | _Jit:
     """The entry points (``population_terms``, ... as attributes; ``kind``:
     ``"aot"`` or ``"jit"``), loaded on the first call."""
     if _kernels is None:
@@ -103,23 +107,46 @@ def _from_aot(module) -> SimpleNamespace:
     return SimpleNamespace(kind="aot", **{name: getattr(module, name) for name in SIGNATURES})
 
 
-def _from_jit() -> SimpleNamespace:
-    """numba's dispatchers, each made ready for the planner's argument types now
-    (numba's initialisation and its cache load), not at its first real call."""
-    import numpy as np
+class _Jit:
+    """numba's dispatchers, each imported from its own source module on first use and made
+    ready for its argument types then (numba's initialisation and its cache load), not at its
+    first real call: the flight model's fallback loads the flight kernel, not the planner's."""
 
-    from . import _kernels as jit
+    kind = "jit"
+
+    def __getattr__(self, name: str):
+        if name not in SIGNATURES:
+            raise AttributeError(name)
+        global _load_s
+        t0 = time.perf_counter()
+        fn = getattr(_source_module(name), name)
+        _warm(name, fn)
+        setattr(self, name, fn)
+        _load_s += time.perf_counter() - t0  # counted as loading, as the ahead-of-time module's is
+        return fn
+
+
+def _warm(name: str, fn) -> None:
+    import numpy as np
 
     f8 = np.float64
     X, two, one = np.empty((0, 3)), np.empty((0, 2)), np.empty(2)
-    jit.population_terms(X, two, one, one, one, 1, np.zeros((1, 1, 1), np.uint8), f8(0), f8(0), f8(1), f8(1), f8(0),
-                         f8(0), f8(1), f8(0), f8(1), f8(0), f8(0), np.empty((0, 5)))
-    jit.retime_population(X, two, one, one, one, 1, one, one, 1, f8(0), f8(0), np.empty((0, 3)))
-    jit.population_spread(X, two, one, one, one, 1, f8(0), f8(0), np.empty(0))
-    jit.decode_one(np.empty(0), two, one, np.empty(0), np.empty(0), 1, np.empty((0, 3, 2)), np.empty((0, 3)))
-    _source_module("segments_free").segments_free(np.zeros((1, 1), np.uint8), f8(0), f8(0), f8(1), two, two,
-                                                  np.empty(0), np.empty(0, np.uint8))
-    return SimpleNamespace(kind="jit", **{name: getattr(_source_module(name), name) for name in SIGNATURES})
+    args = {
+        "population_terms": (X, two, one, one, one, 1, np.zeros((1, 1, 1), np.uint8), f8(0), f8(0), f8(1), f8(1),
+                             f8(0), f8(0), f8(1), f8(0), f8(1), f8(0), f8(0), np.empty((0, 5))),
+        "retime_population": (X, two, one, one, one, 1, one, one, 1, f8(0), f8(0), np.empty((0, 3))),
+        "population_spread": (X, two, one, one, one, 1, f8(0), f8(0), np.empty(0)),
+        "decode_one": (np.empty(0), two, one, np.empty(0), np.empty(0), 1, np.empty((0, 3, 2)), np.empty((0, 3))),
+        "segments_free": (np.zeros((1, 1), np.uint8), f8(0), f8(0), f8(1), two, two, np.empty(0),
+                          np.empty(0, np.uint8)),
+        "fly_l1_steps": (np.zeros((2, 2)), np.ones(1), np.zeros(2), f8(0), f8(0), f8(0), f8(0.7), f8(1), f8(0.1),
+                         f8(17), f8(0.75), f8(0.1), np.empty(1)),
+    }
+    fn(*args[name])
+
+
+def _from_jit() -> _Jit:
+    return _Jit()
 
 
 def module_name() -> str:
@@ -176,7 +203,7 @@ def _import(name: str, path: Path):
 def _build(name: str, directory: Path, file: str):
     log.info("compiling the planner's kernels ahead of time into %s (once per version, about 20 s)", directory)
     env = dict(os.environ)  # the child imports this very package
-    paths = [str(_HERE.parent.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    paths = [str(_HERE.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     env["PYTHONPATH"] = os.pathsep.join(paths)
     code = f"import sys, pathlib; from {__name__} import build; print(build(sys.argv[1], pathlib.Path(sys.argv[2])))"
     proc = subprocess.run([sys.executable, "-c", code, name, str(directory)], env=env,
@@ -198,9 +225,7 @@ def build(name: str, directory: Path) -> Path:
         warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
         from numba.pycc import CC
 
-        from . import _kernels as jit
-
-        cc = CC(name, source_module=jit)
+        cc = CC(name, source_module=_source_module("population_terms"))
         cc.target_cpu = ""  # the generic CPU of the platform: the file may be shared between machines
         for entry, signature in SIGNATURES.items():
             cc.export(entry, signature)(getattr(_source_module(entry), entry).py_func)
