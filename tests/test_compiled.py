@@ -104,11 +104,11 @@ def test_the_compiled_flight_loop_is_its_plain_python_source_bit_for_bit(monkeyp
         args = (np.array(p), np.array(v), np.array(a), wind.east_m_s, wind.north_m_s, 4000.0,
                 np.radians(turns.roll_limit_deg), 1.0 - np.exp(-0.1 / turns.roll_tau_s),
                 turns.accel_m_s2 * 0.1, turns.period_s, turns.damping, 0.1)
-        fast, slow = np.empty(len(p) - 1), np.empty(len(p) - 1)
-        compiled(*args, fast)
-        _l1_kernel.fly_l1_steps.py_func(*args, slow)
+        fast, slow = np.empty((2, len(p) - 1)), np.empty((2, len(p) - 1))
+        compiled(*args, fast[0], fast[1])
+        _l1_kernel.fly_l1_steps.py_func(*args, slow[0], slow[1])
         assert np.array_equal(fast, slow, equal_nan=True)
-        assert np.all(np.isfinite(fast)) and np.all(np.diff(fast) > 0)
+        assert np.all(np.isfinite(fast)) and np.all(np.diff(fast[0]) > 0)
 
 
 def test_scipy_is_imported_without_the_numpy_submodules_it_never_uses():

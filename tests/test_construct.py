@@ -299,3 +299,66 @@ def test_fixed_wing_plans_pass_their_targets_on_time_or_the_missions_say_which_u
     assert turns_of(_cub_problem(tmp_path, 270.0, "turn_timing = false\n")[1]) is None
     sc, problem = _cub_problem(tmp_path, 270.0)
     assert turn_gate_radius_m(problem, turns_of(problem)) > problem.approach_radius_m + 2 * 90.0
+
+
+def _cub_starts(tmp_path, starts, tag: str):
+    """missions/short3-j3cub.toml, calm, with its three starts moved to ``starts`` (east, north m)."""
+    import re
+
+    text = (MISSIONS / "short3-j3cub.toml").read_text()
+    it = iter(starts)
+    text = re.sub(r"start = \{ east_m = [-0-9.]+, north_m = [-0-9.]+ \}",
+                  lambda _: "start = {{ east_m = {:.1f}, north_m = {:.1f} }}".format(*next(it)), text)
+    path = tmp_path / f"cub-{tag}.toml"
+    path.write_text(text)
+    sc = resolve(load_scenario(path))
+    return sc, CoordinationProblem(sc, build_terrain(sc))
+
+
+def test_a_cub_sent_round_to_the_far_slot_still_passes_over_the_target(tmp_path):
+    """The UAV whose start is nearest can only arrive with the team from the far side: a turn
+    of about 140 degrees onto its final leg.  With the gates 271 m out a J3Cub (bank 40°, L1
+    15 s) flew that plan 100 m past the target, on time; now the planner moves the gates out
+    for that assignment and each Cub, flown with its turns, passes within TARGET_MISS_TOL_M."""
+    from uavmission.flight.l1 import TARGET_MISS_TOL_M
+    from uavmission.planner.turn_fit import _turn_flights, turns_of
+
+    sc, problem = _cub_starts(tmp_path, [(193.2, -2104.9), (1921.9, 1591.5), (-2392.7, -90.1)], "far")
+    c = construct(problem, sc.doc.coordination.margin_m)
+    assert c.ok, [x.message for x in c.causes]
+    rows = _turn_flights(problem, c.x, turns_of(problem))
+    assert len(rows) == 3
+    for j, off, _, miss in rows:
+        assert miss <= TARGET_MISS_TOL_M and abs(off) <= 0.5, (sc.doc.uav[j].name, off, miss)
+
+
+def test_cub_teams_pass_over_the_target_or_the_missions_say_which_uav_does_not(tmp_path):
+    """Random Cub teams (starts 1.8-2.8 km out, at bearings 90 degrees apart or more): flown
+    with their turns, every UAV passes within TARGET_MISS_TOL_M of the target, or the export
+    warns by name that it passes wide."""
+    import random
+    import warnings
+
+    from uavmission.errors import TurnTimingWarning
+    from uavmission.flight.l1 import TARGET_MISS_TOL_M
+    from uavmission.pipeline import write_plan_dir
+    from uavmission.planner.turn_fit import _turn_flights, turns_of
+
+    rng = random.Random(11)
+    for k in range(4):
+        while True:
+            bearings = sorted(rng.uniform(0.0, 360.0) for _ in range(3))
+            if min(np.diff(bearings + [bearings[0] + 360.0])) >= 90.0:
+                break
+        starts = [(r * math.sin(math.radians(b)), r * math.cos(math.radians(b)))
+                  for b, r in zip(bearings, (rng.uniform(1800.0, 2800.0) for _ in range(3)))]
+        sc, problem = _cub_starts(tmp_path, starts, str(k))
+        p = plan(sc, terrain=problem.terrain)
+        wide = {sc.doc.uav[j].name for j, _, _, miss in _turn_flights(problem, p.x, turns_of(problem))
+                if not miss <= TARGET_MISS_TOL_M}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            write_plan_dir(p, tmp_path / f"p{k}")
+        named = {u.name for u in sc.doc.uav for w in caught if issubclass(w.category, TurnTimingWarning)
+                 and str(w.message).startswith(u.name + ":") and "from the target" in str(w.message)}
+        assert wide == named, (k, wide, named)

@@ -131,4 +131,6 @@ def test_a_corner_passed_far_off_its_time_for_the_targets_sake_is_named():
         warnings.simplefilter("always")
         turn_timed_speeds(_Uav(pts, t), prof, np.array([30.0, 30.0]), None)
     msgs = [str(w.message) for w in caught if issubclass(w.category, TurnTimingWarning)]
-    assert len(msgs) == 1 and msgs[0].startswith("u7: to pass the target on time") and "waypoint 1" in msgs[0], msgs
+    assert msgs[0].startswith("u7: to pass the target on time") and "waypoint 1" in msgs[0], msgs
+    # and, after so sharp a turn onto 250 m, it is still coming back onto the line at the target
+    assert len(msgs) == 2 and msgs[1].startswith("u7: flown with its turns") and "m from the target" in msgs[1], msgs

@@ -44,7 +44,7 @@ SIGNATURES = {
     "population_spread": f"void({_A2},{_A2},{_A1},{_A1},{_A1},i8,f8,f8,{_A1})",
     "decode_one": f"void({_A1},{_A2},{_A1},{_A1},{_A1},i8,{_A3},{_A2})",
     "segments_free": f"void(u1[:,::1],f8,f8,f8,{_A2},{_A2},{_A1},u1[::1])",
-    "fly_l1_steps": f"void({_A2},{_A1},{_A1},f8,f8,f8,f8,f8,f8,f8,f8,f8,{_A1})",
+    "fly_l1_steps": f"void({_A2},{_A1},{_A1},f8,f8,f8,f8,f8,f8,f8,f8,f8,{_A1},{_A1})",
 }
 BUILD_FORMAT = 3  # bump when the build recipe changes
 #: Entry points defined outside :mod:`.planner._kernels`, by module (of this package).
@@ -140,7 +140,7 @@ def _warm(name: str, fn) -> None:
         "segments_free": (np.zeros((1, 1), np.uint8), f8(0), f8(0), f8(1), two, two, np.empty(0),
                           np.empty(0, np.uint8)),
         "fly_l1_steps": (np.zeros((2, 2)), np.ones(1), np.zeros(2), f8(0), f8(0), f8(0), f8(0.7), f8(1), f8(0.1),
-                         f8(17), f8(0.75), f8(0.1), np.empty(1)),
+                         f8(17), f8(0.75), f8(0.1), np.empty(1), np.empty(1)),
     }
     fn(*args[name])
 

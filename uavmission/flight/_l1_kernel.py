@@ -64,11 +64,12 @@ def _l1_accel(pn, pe, vn, ve, tn, te, an, ae, period_s, damping):
 
 # long: the one time loop of the flight, as documented in the module docstring
 @njit(cache=True)
-def fly_l1_steps(pts, va_leg, acc, we, wn, t_max, roll_lim, lag, dv_max, period_s, damping, dt_s, out):
+def fly_l1_steps(pts, va_leg, acc, we, wn, t_max, roll_lim, lag, dv_max, period_s, damping, dt_s, out, miss):
     """Fly ``pts (n_pts, 2)`` (east, north; the start, the waypoints, the target, the run-on
     point) at ``va_leg (n_pts - 1,)``, each point reached at ``acc (n_pts,)`` or once past
     it, for at most ``t_max`` s: ``out (n_pts - 1,)`` the time of the closest approach to
-    each point but the run-on (the start: 0; NaN if never near it)."""
+    each point but the run-on (the start: 0; NaN if never near it), ``miss (n_pts - 1,)``
+    its distance (m; inf if never near it)."""
     n_wp = pts.shape[0] - 1
     te, tn = pts[n_wp - 1, 0], pts[n_wp - 1, 1]
     best_d = [math.inf] * n_wp
@@ -120,3 +121,5 @@ def fly_l1_steps(pts, va_leg, acc, we, wn, t_max, roll_lim, lag, dv_max, period_
         de, dn = e - be, n - bn
         if _len(de, dn) <= acc[k] or le * de + ln * dn > 0:  # Plane::verify_nav_wp
             k += 1
+    for i in range(n_wp):
+        miss[i] = best_d[i]

@@ -33,13 +33,16 @@ import numpy as np
 from .. import _compiled
 from .wind import UniformWind
 
-__all__ = ["FIRMWARE_TURNS", "L1Settings", "L1Turns", "WAYPOINT_TIME_TOL_S", "fly_l1", "l1_lateral_accel",
+__all__ = ["FIRMWARE_TURNS", "L1Settings", "L1Turns", "TARGET_MISS_TOL_M", "WAYPOINT_TIME_TOL_S", "fly_l1", "l1_lateral_accel",
            "turn_compensated_airspeeds"]
 
 G = 9.80665
 #: Off its planned time by more than this at a waypoint before the target, a turn-timed flight is
 #: off schedule (``validate``'s default ``--max-time-error``).
 WAYPOINT_TIME_TOL_S = 2.0
+#: Passing the target farther than this from the point, a turn-timed flight misses it: the final
+#: leg was too short for the aircraft to settle on the approach line after the turn onto it.
+TARGET_MISS_TOL_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,8 @@ def _legs_with_run_on(points_m, airspeeds_m_s, accept_m, turns: L1Turns, run_on_
 
 
 def fly_l1(points_m: np.ndarray, airspeeds_m_s: np.ndarray, accept_m: np.ndarray, turns: L1Turns = L1Turns(),
-           wind: UniformWind | None = None, *, run_on_m: float | None = None, dt_s: float = 0.1) -> np.ndarray:
+           wind: UniformWind | None = None, *, run_on_m: float | None = None, dt_s: float = 0.1,
+           miss_m: np.ndarray | None = None) -> np.ndarray:
     """Fly the legs ``points_m (n_wp, 2)`` (east, north m; the first the start, the last the
     target) at ``airspeeds_m_s (n_leg,)`` (calm air: ground speeds), each waypoint reached at
     ``accept_m (n_wp,)`` or once past it (see the module docstring).
@@ -154,6 +158,8 @@ def fly_l1(points_m: np.ndarray, airspeeds_m_s: np.ndarray, accept_m: np.ndarray
     Returns the times ``(n_wp,)`` (s from the start) of the closest approach to each waypoint
     (the first: 0), interpolated within the step; NaN for one it never came near before the
     time ran out (twice the legs' length at the slowest ground speed, plus 2 minutes).
+    ``miss_m (n_wp,)``, if given, is filled with the closest approaches' distances (m; inf for
+    a waypoint it never came near).
     """
     pts, va_leg, acc = _legs_with_run_on(points_m, airspeeds_m_s, accept_m, turns, run_on_m)
     we, wn = (wind.east_m_s, wind.north_m_s) if wind is not None else (0.0, 0.0)
@@ -161,10 +167,11 @@ def fly_l1(points_m: np.ndarray, airspeeds_m_s: np.ndarray, accept_m: np.ndarray
     t_max = 2.0 * length / max(min(va_leg) - math.hypot(we, wn), 1.0) + 120.0
     lag = 1.0 if turns.roll_tau_s <= 0 else 1.0 - math.exp(-dt_s / turns.roll_tau_s)
     out = np.empty(len(pts) - 1)
+    miss = np.empty(len(pts) - 1) if miss_m is None else miss_m
     _compiled.kernels().fly_l1_steps(np.array(pts, dtype=np.float64), np.array(va_leg, dtype=np.float64),
                                      np.array(acc, dtype=np.float64), float(we), float(wn), t_max,
                                      math.radians(turns.roll_limit_deg), lag, turns.accel_m_s2 * dt_s,
-                                     float(turns.period_s), float(turns.damping), float(dt_s), out)
+                                     float(turns.period_s), float(turns.damping), float(dt_s), out, miss)
     return out
 
 

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import MissionError
 from ..errors import RunOutWarning, TurnTimingWarning, WindError
 from ..flight import UniformWind, as_wind, leg_airspeeds_m_s, mean_leg_speeds
-from ..flight.l1 import WAYPOINT_TIME_TOL_S, turn_compensated_airspeeds
+from ..flight.l1 import TARGET_MISS_TOL_M, WAYPOINT_TIME_TOL_S, fly_l1, turn_compensated_airspeeds
 from ..frame import EnuFrame
 from ..plandir import PlanDocument, UavRecord
 from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_MISSION, NAV_DELAY, NAV_LOITER_UNLIM,
@@ -116,6 +116,15 @@ def _turn_timed(u: UavRecord, prof: VehicleProfile, speeds_m_s: np.ndarray,
                    f"{prof.speed_min_m_s:g}..{prof.speed_max_m_s:g} m/s, it passes its waypoint {k} after the start "
                    f"{passes[k] - t_s[k]:+.1f} s off its planned time (a sharp turn onto a short leg; re-plan "
                    f"with gentler corners, or wider limits)")
+    miss = np.empty(t_s.size)
+    fly_l1(u.points_m, va, accept, prof.turns, wind, miss_m=miss)
+    if not miss[-1] <= TARGET_MISS_TOL_M:
+        pts = np.asarray(u.points_m, dtype=float)
+        final_m = float(np.hypot(*(pts[-1] - pts[-2])))
+        _turn_warn(f"{u.name}: flown with its turns ({prof.name}: bank {prof.roll_limit_deg:g}°, L1 period "
+                   f"{prof.l1_period_s:g} s), it passes {miss[-1]:.0f} m from the target: its final leg of "
+                   f"{final_m:.0f} m is too short to settle on the approach line after the turn onto it "
+                   f"(re-plan with gentler corners or a longer final leg)")
     if abs(off) > TURN_TIMING_WARN_S:
         _turn_warn(f"{u.name}: its turns at the waypoints ({prof.name}: bank {prof.roll_limit_deg:g}°, L1 period "
                    f"{prof.l1_period_s:g} s) cost time its leg speeds cannot make up within "

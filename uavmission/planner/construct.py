@@ -33,7 +33,7 @@ import numpy as np
 from .assignment import min_cost_assignment
 from .cost import CoordinationProblem, paths_from_waypoints
 from ..scenario import ACCEPTANCE_RADIUS_M
-from .turn_fit import turn_gate_radius_m, turn_shortfall, turns_of
+from .turn_fit import TurnShortPlans
 from .routes import RoutePlanner
 from .separation import Tracks, min_separation_m, pair_conflicts
 from .terminal import SlotSet, min_gap_rad, open_azimuths, ray_free, sectors_text, slot_sets, terminal_limits
@@ -260,7 +260,7 @@ def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | N
                                                                          for f in GATE_FACTORS]
     # A fixed wing's plan whose final leg cannot hold the turn onto it (turn_fit) is kept aside,
     # and the gates moved out for it.
-    turns, turn_short = turns_of(problem), None
+    short = TurnShortPlans(problem)
     i = 0
     while i < len(pairs):
         (factor, R), i = pairs[i], i + 1
@@ -277,35 +277,34 @@ def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | N
         mats = _cost_matrices(problem, rp, sets, free)
         banned: list[tuple[int, float]] = []
         tried: set = set()
+        again = short.again_at(free)
         for _ in range(BUILDS_PER_RADIUS):
             if builds >= budget:
                 causes.append(Cause("separation", f"no plan was constructed in {budget} slot assignments "
                                                   f"(the constructive planner's limit)"))
                 break
             # Re-ranked after each failed build, without the gates a route could not be fitted to.
-            fresh = [(total, s, cols) for total, s, cols in _assign(problem, rp, sets, free, mats, tuple(banned))
-                     if tuple(np.round(np.degrees(s.az_rad[cols]))) not in tried]
-            if not fresh:
-                break
-            total, s, cols = fresh[0]
-            if total >= 1e12:  # no route to any gate left: enclosed, unless the bans closed them (causes say)
-                if not banned:
-                    causes.append(_enclosed_cause(problem, rp))
-                break
-            az = s.az_rad[cols]
+            if again:
+                az = again.pop()
+            else:
+                fresh = [(total, s, cols) for total, s, cols in _assign(problem, rp, sets, free, mats, tuple(banned))
+                         if tuple(np.round(np.degrees(s.az_rad[cols]))) not in tried]
+                if not fresh:
+                    break
+                total, s, cols = fresh[0]
+                if total >= 1e12:  # no route to any gate left: enclosed, unless the bans closed them (causes say)
+                    if not banned:
+                        causes.append(_enclosed_cause(problem, rp))
+                    break
+                az = s.az_rad[cols]
             tried.add(tuple(np.round(np.degrees(az))))
             result = _build(problem, rp, az, margin_m)
             builds += 1
             if isinstance(result, Construction):
-                if not result.short_of_margin and turns is not None and turn_shortfall(problem, result.x, turns):
-                    if turn_short is None:  # a flyable plan in hand: a few more tries for one on time
+                if not result.short_of_margin and short.offer(result, az):
+                    if short.first:  # a flyable plan in hand: a few more tries for one on time
                         budget = min(budget, builds + TURN_RETRIES)
-                    turn_short = turn_short or result
-                    wide = turn_gate_radius_m(problem, turns)
-                    if wide > R and all(r < wide for _, r in pairs):
-                        log.info("%s: a final leg of %.0f m is too short for the turn onto it; gates out to %.0f m",
-                                 problem.scenario.name, R - problem.approach_radius_m, wide)
-                        pairs[i:i] = [(factor, R + f * (wide - R)) for f in (0.5, 1.0, 1.5)]
+                    pairs[i:i] = [(factor, r) for r in short.wider_gates(R, [r for _, r in pairs])]
                     break
                 if not result.short_of_margin:
                     return result
@@ -314,8 +313,8 @@ def construct(problem: CoordinationProblem, margin_m: float, max_builds: int | N
                 continue
             causes.extend(result)
             banned.extend((j, float(az[j])) for c in result if isinstance(c, _FitCause) for j in c.uavs)
-    if turn_short is not None:
-        return turn_short  # the missions warn which UAV is off the planned time (missions.build)
+    if short.best is not None:
+        return short.best  # the missions warn which UAV is off the planned time (missions.build)
     if reduced is not None:
         log.warning("%s: the constructed plan keeps d_safe but not all of separation_margin_m = %g m: %s",
                     problem.scenario.name, margin_m, "; ".join(reduced.short_of_margin[:3]))
