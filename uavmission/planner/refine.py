@@ -40,6 +40,28 @@ def _speeds(c, alpha, vmin, vmax):
     return np.where(a >= 0, c + a * (vmax - c), c + a * (c - vmin))
 
 
+def _alphas(problem: CoordinationProblem, waypoints_m: np.ndarray, c: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """The factor ``alpha (nC, n_uav)`` of each UAV's speeds ``c (n_uav, n_free)`` on its path
+    ``waypoints_m (n_uav, n_wp, 2)`` that arrives at ``targets (nC, n_uav)`` s: 60 bisection
+    steps, each UAV's distinct targets at once (a UAV's candidates share most of theirs; the
+    arithmetic per element is that of every candidate on its own)."""
+    vmin, vmax = problem.vmin, problem.vmax
+    out = np.empty(targets.shape)
+    for j in range(problem.n_uav):
+        want, inv = np.unique(targets[:, j], return_inverse=True)
+        m = want.size
+        a_lo, a_hi = np.full(m, -1.0), np.full(m, 1.0)
+        ends = (np.full((m, 1), problem.v0[j]), np.full((m, 1), problem.vf[j]))
+        for _ in range(60):
+            a = 0.5 * (a_lo + a_hi)
+            v = np.concatenate([ends[0], _speeds(c[j][None], a, vmin[j], vmax[j]), ends[1]], axis=1)
+            late = problem.arrival_s(waypoints_m[j][None], v) > want
+            a_lo = np.where(late, a, a_lo)  # too late: speed up
+            a_hi = np.where(late, a_hi, a)
+        out[:, j] = (0.5 * (a_lo + a_hi))[inv.ravel()]
+    return out
+
+
 def arrival_range_s(problem: CoordinationProblem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Earliest and latest arrival ``(n_uav,)`` each UAV can make on the paths
     of ``x (n_var,)``: its free-waypoint speeds all the way to its top
@@ -97,17 +119,7 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
     targets = np.vstack(targets)  # (nC, n_uav)
     nT = targets.shape[0]
     cand = np.repeat(X[None], nT, axis=0)  # (nC, n_uav, n_free, 3)
-    # Every UAV's bisection at once, (nC, n_uav): the same arithmetic per element as one UAV at a time.
-    a_lo = np.full((nT, n), -1.0)
-    a_hi = np.full((nT, n), 1.0)
-    ends = (np.broadcast_to(problem.v0[None, :, None], (nT, n, 1)), np.broadcast_to(problem.vf[None, :, None], (nT, n, 1)))
-    for _ in range(60):
-        a = 0.5 * (a_lo + a_hi)
-        v = np.concatenate([ends[0], _speeds(c[None], a, vmin[:, None], vmax[:, None]), ends[1]], axis=2)
-        late = problem.arrival_s(paths.waypoints_m, v) > targets
-        a_lo = np.where(late, a, a_lo)  # too late: speed up
-        a_hi = np.where(late, a_hi, a)
-    cand[:, :, :, 2] = _speeds(c[None], 0.5 * (a_lo + a_hi), vmin[:, None], vmax[:, None])
+    cand[:, :, :, 2] = _speeds(c[None], _alphas(problem, paths.waypoints_m, c, targets), vmin[:, None], vmax[:, None])
     flat = cand.reshape(nT, -1)
     terms = problem.terms(np.vstack([x[None], flat]))
     cost = problem.cost(terms)
