@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uavmission.planner import plots
+from uavmission.planner import image_worker, plots
 from uavmission.planner.image_worker import ImageWorker, convergence_title, plot_view, render
 from uavmission.planner.run import plan
 from uavmission.scenario import load_scenario, resolve
@@ -41,9 +41,12 @@ def test_the_worker_draws_the_same_bytes_as_this_process(quick_plan, tmp_path, m
     try:
         assert worker._proc is not None
         worker.submit(quick_plan)
-        for name in ("map.png", "convergence.png", "profile.png"):
-            worker.png(name, tmp_path / name)
-        assert worker._pngs  # from the child, not drawn here
+        worker._sender.join(60)  # as in `plan`, which writes its other files first: the request is sent
+        with monkeypatch.context() as m:  # drawing here would fail: the bytes must come from the child
+            m.setattr(image_worker, "render", lambda *a, **k: pytest.fail("drawn here, not by the worker"))
+            for name in ("map.png", "convergence.png", "profile.png"):
+                worker.png(name, tmp_path / name)
+        assert worker._proc is not None and worker._proc.returncode == 0
     finally:
         worker.close()
     here = _drawn_here(quick_plan)

@@ -143,6 +143,21 @@ def parse_instant(text: str, option: str) -> float:
 #: Set by a command whose work is complete and written when it returns, with no thread or child
 #: left that must finish: the console script (:func:`uavmission.cli.main.main`) then ends the
 #: process at once instead of tearing the interpreter down (a fifth of a second after a plan).
+#: The BLAS libraries' thread settings (OpenBLAS, MKL, Accelerate).
+BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """One BLAS thread for this process and its children, unless the user set one: the
+    planner's linear algebra is a few small matrices, and OpenBLAS's idle threads spin on the
+    CPU the image worker draws on (``plan`` with images: 1.6 s -> 1.3 s here).  It also keeps a
+    plan independent of the machine's core count.  Effective only before numpy is imported."""
+    if "numpy" in sys.modules:
+        return
+    for var in BLAS_THREAD_VARS:
+        os.environ.setdefault(var, "1")
+
+
 FAST_EXIT = {"ok": False}
 
 

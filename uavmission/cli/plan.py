@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .common import EXIT_RUNTIME, done_fast_exit, handle_errors, output_options, setup_logging
+from .common import EXIT_RUNTIME, done_fast_exit, handle_errors, one_blas_thread, output_options, setup_logging
 
 
 @click.command("plan")
@@ -31,6 +31,8 @@ def plan_cmd(scenario, output, seed, generations, population, images, fit_profil
     convergence.png, profile.png and the missions of the scenario's [mission] section
     (see `uavmission export`) to the output directory."""
     from ..planner.image_worker import ImageWorker
+
+    one_blas_thread()  # before numpy is imported; the image worker inherits it
 
     # The images are drawn by a second process, which imports matplotlib while this one plans.
     worker = ImageWorker.start() if images else None

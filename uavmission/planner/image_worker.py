@@ -73,18 +73,55 @@ def convergence_title(plan: "Plan") -> str:
     return f"{plan.scenario.name}: convergence (seed {plan.seed})"
 
 
-def render(view: SimpleNamespace, title: str) -> dict[str, bytes]:
-    """``{"map.png": ..., "convergence.png": ..., "profile.png": ...}`` of a :func:`plot_view`."""
+def render(view: SimpleNamespace, title: str, names: tuple[str, ...] = ("map.png", "convergence.png", "profile.png")
+           ) -> dict[str, bytes]:
+    """``{"map.png": ..., "convergence.png": ..., "profile.png": ...}`` of a :func:`plot_view`
+    (those of ``names``)."""
     from . import plots
 
+    draws = {"map.png": lambda buf: plots.plot_map(view, buf),
+             "convergence.png": lambda buf: plots.plot_convergence(view.result, buf, title=title),
+             "profile.png": lambda buf: plots.plot_profile(view, buf)}
     out = {}
-    for name, draw in (("map.png", lambda buf: plots.plot_map(view, buf)),
-                       ("convergence.png", lambda buf: plots.plot_convergence(view.result, buf, title=title)),
-                       ("profile.png", lambda buf: plots.plot_profile(view, buf))):
+    for name in names:
         buf = io.BytesIO()
-        draw(buf)
+        draws[name](buf)
         out[name] = buf.getvalue()
     return out
+
+
+def _render_two_ways(view: SimpleNamespace, title: str) -> dict[str, bytes]:
+    """:func:`render`, the map drawn by a fork of this process while this one draws the other
+    two (the planning process only waits by then: the two CPUs draw); sequentially where there
+    is no fork, or if the fork fails."""
+    if not hasattr(os, "fork"):
+        return render(view, title)
+    r, w = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(r)
+        os.close(w)
+        return render(view, title)
+    if pid == 0:  # pragma: no cover  (the fork: draw the map, hand it over, leave at once)
+        os.close(r)
+        code = 1
+        try:
+            with os.fdopen(w, "wb") as f:
+                f.write(pickle.dumps(render(view, title, ("map.png",)), protocol=pickle.HIGHEST_PROTOCOL))
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    out = render(view, title, ("convergence.png", "profile.png"))
+    with os.fdopen(r, "rb") as f:
+        data = f.read()
+    _, status = os.waitpid(pid, 0)
+    try:
+        out.update(pickle.loads(data) if status == 0 else render(view, title, ("map.png",)))
+    except (pickle.UnpicklingError, EOFError):
+        out.update(render(view, title, ("map.png",)))
+    return {name: out[name] for name in ("map.png", "convergence.png", "profile.png")}
 
 
 class ImageWorker:
@@ -140,6 +177,11 @@ class ImageWorker:
         if self._proc is None:
             return {}
         try:
+            if self._sender is not None:  # the request is written (and stdin closed) before the reply is read
+                self._sender.join(_TIMEOUT_S)
+                if self._sender.is_alive():
+                    raise subprocess.TimeoutExpired("image worker", _TIMEOUT_S)
+                self._proc.stdin = None  # closed by the sender: communicate() must not flush it
             data, _ = self._proc.communicate(timeout=_TIMEOUT_S)
             if self._proc.returncode == 0:
                 return pickle.loads(data)
@@ -156,6 +198,8 @@ class ImageWorker:
             proc.kill()
             proc.wait()
         for f in () if proc is None else (proc.stdin, proc.stdout):
+            if f is None:
+                continue
             try:
                 f.close()
             except (OSError, ValueError):
@@ -193,8 +237,11 @@ def serve() -> None:  # pragma: no cover  (the child; tests/test_image_worker.py
     try:
         _warm_up()
         view, title = pickle.loads(sys.stdin.buffer.read())
-        out = pickle.dumps(render(view, title), protocol=pickle.HIGHEST_PROTOCOL)
+        out = pickle.dumps(_render_two_ways(view, title), protocol=pickle.HIGHEST_PROTOCOL)
         sys.stdout.buffer.write(out)
         sys.stdout.buffer.flush()
+        # The reply is complete: end now, without the interpreter's teardown of matplotlib and
+        # numpy (a tenth of a second the parent would wait for, reading to the end of the pipe).
+        os._exit(0)
     except KeyboardInterrupt:  # Ctrl-C reaches the whole process group: the parent reports it
         os._exit(130)
