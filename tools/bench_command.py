@@ -103,6 +103,9 @@ def _round(scenario: Path, out: Path) -> dict[str, float]:
     ours = json.loads(text)
     r["paper_optimizer"], r["paper_evaluations"] = ours["optimizer_s"], ours["evaluations"]
     r["paper_eps"] = ours["evaluations"] / ours["optimizer_s"]
+    # Every cost evaluation of that optimiser time: the DE's and the time-on-target refinement's.
+    r["paper_cost_evaluations"] = ours.get("cost_evaluations", ours["evaluations"])
+    r["paper_all_eps"] = r["paper_cost_evaluations"] / ours["optimizer_s"]
     r["version"], r["version_cpu"], _ = _run(_uavmission() + ["--version"])
     r["help"], r["help_cpu"], _ = _run(_uavmission() + ["plan", "--help"])
     r["python"], r["python_cpu"], _ = _run([sys.executable, "-c", "pass"])
@@ -131,7 +134,9 @@ def _report(name: str, rounds: list[dict[str, float]]) -> list[str]:
         f"{verdict(thr_ratio >= FLOOR_THROUGHPUT)}",
         f"      the paper's DE alone ([de] algorithm = \"paper\"): the command {m['paper_plan']:.3f} s, "
         f"optimizer_s {m['paper_optimizer']:.3f} s for {m['paper_evaluations']:.0f} evaluations, "
-        f"{m['paper_eps']:.0f} evaluations/s: {paper_ratio:.1f} x the peer's",
+        f"{m['paper_eps']:.0f} evaluations/s: {paper_ratio:.1f} x the peer's; counting the refinement's "
+        f"too, {m['paper_cost_evaluations']:.0f} cost evaluations, {m['paper_all_eps']:.0f}/s: "
+        f"{m['paper_all_eps'] / m['peer_eps']:.1f} x",
         f"  (c) uavmission --version           {m['version']:7.3f} s (CPU {m['version_cpu']:.3f} s)   floor <= "
         f"{FLOOR_VERSION_S} s: {verdict(m['version'] <= FLOOR_VERSION_S)}",
         f"      uavmission plan --help         {m['help']:7.3f} s (CPU {m['help_cpu']:.3f} s)",

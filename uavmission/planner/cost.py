@@ -113,6 +113,7 @@ class CoordinationProblem:
         doc = scenario.doc
         self.scenario = scenario
         self.terrain = terrain
+        self.rows_evaluated = 0  # design vectors through terms(): every cost evaluation, the DE's and the rest
         self.n_uav = scenario.n_uav
         self.n_free = free_waypoints_of(doc)
         self.n_var = self.n_uav * self.n_free * 3
@@ -207,6 +208,7 @@ class CoordinationProblem:
             raise ValueError(f"design vectors have {X.shape[1]} variables; this problem has {self.n_var}")
         out = np.empty((X.shape[0], N_TERMS))
         t = self.terrain
+        self.rows_evaluated += X.shape[0]
         _compiled.kernels().population_terms(
             X, self.starts, self.target, self.v0, self.vf, self.n_free, self.masks,
             t.east0_m, t.north0_m, t.cell_m, self.sample_spacing_m, self.sample_penalty,

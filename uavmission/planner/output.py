@@ -65,6 +65,8 @@ def summary(plan: Plan) -> dict[str, Any]:
         # Over every attempt (restarts of the DE included): what the run cost.
         "generations_total": plan.generations_total or plan.result.nit,
         "evaluations_total": plan.evaluations_total or plan.result.nfev,
+        # Every design vector the cost evaluated within optimizer_s: the DE's and the refinement's.
+        "cost_evaluations": plan.cost_evaluations,
         "optimizer_s": _f(plan.optimizer_s, 3),
         "kernel_load_s": _f(plan.kernel_load_s, 4),  # of optimizer_s: loading the compiled kernels
         "seed": plan.seed,

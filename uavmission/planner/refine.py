@@ -40,25 +40,36 @@ def _speeds(c, alpha, vmin, vmax):
     return np.where(a >= 0, c + a * (vmax - c), c + a * (c - vmin))
 
 
-def _alphas(problem: CoordinationProblem, waypoints_m: np.ndarray, c: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """The factor ``alpha (nC, n_uav)`` of each UAV's speeds ``c (n_uav, n_free)`` on its path
-    ``waypoints_m (n_uav, n_wp, 2)`` that arrives at ``targets (nC, n_uav)`` s: 60 bisection
-    steps, each UAV's distinct targets at once (a UAV's candidates share most of theirs; the
-    arithmetic per element is that of every candidate on its own)."""
-    vmin, vmax = problem.vmin, problem.vmax
-    out = np.empty(targets.shape)
-    for j in range(problem.n_uav):
-        want, inv = np.unique(targets[:, j], return_inverse=True)
-        m = want.size
-        a_lo, a_hi = np.full(m, -1.0), np.full(m, 1.0)
-        ends = (np.full((m, 1), problem.v0[j]), np.full((m, 1), problem.vf[j]))
-        for _ in range(60):
-            a = 0.5 * (a_lo + a_hi)
-            v = np.concatenate([ends[0], _speeds(c[j][None], a, vmin[j], vmax[j]), ends[1]], axis=1)
-            late = problem.arrival_s(waypoints_m[j][None], v) > want
-            a_lo = np.where(late, a, a_lo)  # too late: speed up
-            a_hi = np.where(late, a_hi, a)
-        out[:, j] = (0.5 * (a_lo + a_hi))[inv.ravel()]
+def _alphas(problem: CoordinationProblem, jobs: list["_Job"]) -> list[np.ndarray]:
+    """For each job, the factor ``alpha (nC, n_uav)`` of each UAV's speeds ``c (n_uav, n_free)``
+    on its path that arrives at ``targets (nC, n_uav)`` s: 60 bisection steps over every job's
+    and UAV's distinct targets at once (a UAV's candidates share most of theirs; the arithmetic
+    per element is that of every candidate on its own, so the result is the same bit for bit)."""
+    rows, invs = [], []
+    for k, job in enumerate(jobs):
+        for j in range(problem.n_uav):
+            want, inv = np.unique(job.targets[:, j], return_inverse=True)
+            rows.append((k, j, want))
+            invs.append(inv.ravel())
+    sizes = [want.size for _, _, want in rows]
+    want = np.concatenate([w for _, _, w in rows])
+    job_of = np.repeat([k for k, _, _ in rows], sizes)
+    uav_of = np.repeat([j for _, j, _ in rows], sizes)
+    c = np.stack([jobs[k].c[j] for k, j, _ in rows])[np.repeat(np.arange(len(rows)), sizes)]  # (M, n_free)
+    wp = np.stack([job.waypoints_m for job in jobs])[job_of, uav_of]  # (M, n_wp, 2)
+    vmin, vmax = problem.vmin[uav_of][:, None], problem.vmax[uav_of][:, None]
+    ends = (problem.v0[uav_of][:, None], problem.vf[uav_of][:, None])
+    a_lo, a_hi = np.full(want.size, -1.0), np.full(want.size, 1.0)
+    for _ in range(60):
+        a = 0.5 * (a_lo + a_hi)
+        v = np.concatenate([ends[0], _speeds(c, a, vmin, vmax), ends[1]], axis=1)
+        late = problem.arrival_s(wp, v) > want
+        a_lo = np.where(late, a, a_lo)  # too late: speed up
+        a_hi = np.where(late, a_hi, a)
+    alpha = np.split(0.5 * (a_lo + a_hi), np.cumsum(sizes)[:-1])
+    out = [np.empty(job.targets.shape) for job in jobs]
+    for (k, j, _), al, inv in zip(rows, alpha, invs):
+        out[k][:, j] = al[inv]
     return out
 
 
@@ -78,6 +89,17 @@ def arrival_range_s(problem: CoordinationProblem, x: np.ndarray) -> tuple[np.nda
     return at(1.0), at(-1.0)
 
 
+@dataclass
+class _Job:
+    """One design vector's candidate schedules, waiting for their speeds (:func:`_alphas`)."""
+
+    x: np.ndarray  # (n_var,)
+    before_s: float
+    c: np.ndarray  # (n_uav, n_free) its speeds at the free waypoints
+    waypoints_m: np.ndarray  # (n_uav, n_wp, 2)
+    targets: np.ndarray  # (nC, n_uav) the arrival times of each candidate
+
+
 def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: float = 0.01,
                    n_candidates: int = 33, stagger_frac: float = 0.0045) -> Refinement:
     """Re-time the legs of ``x (n_var,)`` so that all UAVs arrive together.
@@ -85,15 +107,41 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
     Returns the refined vector only if it stays feasible (f2 = f4 = 0 when
     the input was) and does not cost more than the input.
     """
+    return time_on_target_many(problem, [x], tolerance_s=tolerance_s, n_candidates=n_candidates,
+                               stagger_frac=stagger_frac)[0]
+
+
+def time_on_target_many(problem: CoordinationProblem, xs: list[np.ndarray], *, tolerance_s: float = 0.01,
+                        n_candidates: int = 33, stagger_frac: float = 0.0045) -> list[Refinement]:
+    """:func:`time_on_target` of each of ``xs`` (design vectors ``(n_var,)``), computed together:
+    one bisection and one batch of the cost for all (each result as on its own, bit for bit)."""
+    done: list[Refinement | _Job] = [_prepare(problem, x, tolerance_s, n_candidates, stagger_frac) for x in xs]
+    jobs = [j for j in done if isinstance(j, _Job)]
+    if not jobs:
+        return done  # type: ignore[return-value]
+    vmin, vmax = problem.vmin, problem.vmax
+    flats = []
+    for job, alpha in zip(jobs, _alphas(problem, jobs)):
+        cand = np.repeat(job.x.reshape(problem.n_uav, problem.n_free, 3)[None], job.targets.shape[0], axis=0)
+        cand[:, :, :, 2] = _speeds(job.c[None], alpha, vmin[:, None], vmax[:, None])  # (nC, n_uav, n_free, 3)
+        flats.append(cand.reshape(job.targets.shape[0], -1))
+    terms_all = problem.terms(np.vstack([row for job, flat in zip(jobs, flats) for row in (job.x[None], flat)]))
+    bounds = np.cumsum([0] + [1 + f.shape[0] for f in flats])
+    results = iter(_choose(problem, job, flat, terms_all[b0:b1])
+                   for job, flat, b0, b1 in zip(jobs, flats, bounds[:-1], bounds[1:]))
+    return [next(results) if isinstance(d, _Job) else d for d in done]
+
+
+def _prepare(problem: CoordinationProblem, x: np.ndarray, tolerance_s: float, n_candidates: int,
+             stagger_frac: float) -> "Refinement | _Job":
+    """The candidate schedules of ``x``, or its result where there is nothing to re-time."""
     x = np.asarray(x, dtype=float).ravel()
     paths = problem.decode(x)
     arr = paths.arrival_s
     before = float(arr.max() - arr.min())
     if problem.n_uav < 2 or before <= tolerance_s:
         return Refinement(x, before, before, False, "arrivals already together")
-    vmin, vmax = problem.vmin, problem.vmax
-    X = x.reshape(problem.n_uav, problem.n_free, 3)
-    c = X[:, :, 2]
+    c = x.reshape(problem.n_uav, problem.n_free, 3)[:, :, 2]
     earliest, latest = arrival_range_s(problem, x)
     lo_T, hi_T = float(earliest.max()), float(latest.min())
     if lo_T > hi_T:
@@ -116,15 +164,16 @@ def time_on_target(problem: CoordinationProblem, x: np.ndarray, *, tolerance_s: 
     targets = [np.repeat(Ts[:, None], n, axis=1)]
     for T in Ts[:5]:
         targets.append(np.clip(T + stagger_frac * T * grid[1:], earliest, latest))
-    targets = np.vstack(targets)  # (nC, n_uav)
-    nT = targets.shape[0]
-    cand = np.repeat(X[None], nT, axis=0)  # (nC, n_uav, n_free, 3)
-    cand[:, :, :, 2] = _speeds(c[None], _alphas(problem, paths.waypoints_m, c, targets), vmin[:, None], vmax[:, None])
-    flat = cand.reshape(nT, -1)
-    terms = problem.terms(np.vstack([x[None], flat]))
+    return _Job(x, before, c, paths.waypoints_m, np.vstack(targets))
+
+
+def _choose(problem: CoordinationProblem, job: _Job, flat: np.ndarray, terms: np.ndarray) -> Refinement:
+    """The cheapest feasible candidate of ``flat (nC, n_var)`` (``terms (1 + nC, 5)``: the
+    input's first), if it costs no more than the input."""
+    x, before = job.x, job.before_s
     cost = problem.cost(terms)
     feas = problem.feasible(terms)
-    ok = feas[1:] if feas[0] else np.ones(nT, bool)
+    ok = feas[1:] if feas[0] else np.ones(flat.shape[0], bool)
     ok &= cost[1:] <= cost[0]
     if not ok.any():
         return Refinement(x, before, before, False,

@@ -15,7 +15,7 @@ from .clearance import LegClearance, path_violations
 from .cost import CoordinationProblem, Paths
 from .de import DEResult, DifferentialEvolution, Generation
 from ..errors import FrameError, InfeasiblePlanWarning
-from .refine import Refinement, time_on_target
+from .refine import Refinement, time_on_target_many
 from ..scenario import ResolvedScenario
 from .construct import Construction
 from .constructive import construct_scenario, refine_constructed
@@ -114,6 +114,8 @@ class Plan:
     #: Over every attempt: the DE's generations and cost evaluations (``result`` is the kept one's).
     generations_total: int = 0
     evaluations_total: int = 0
+    #: Every cost evaluation within ``optimizer_s`` (the DE's, the time-on-target refinement's, the checks').
+    cost_evaluations: int = 0
 
     @property
     def feasible(self) -> bool:
@@ -164,24 +166,24 @@ def _refine_best(problem: CoordinationProblem, result: DEResult, n_try: int = 50
     have paths whose lengths no speed schedule can make arrive together."""
     pop, cost, feas = result.population, result.population_cost, result.population_feasible
     order = [i for i in np.argsort(cost, kind="stable") if feas[i]] or [int(np.argmin(cost))]
-    best = None
     seen: list[np.ndarray] = []
     for i in order:
-        if any(np.array_equal(pop[i], s) for s in seen):
-            continue
-        seen.append(pop[i])
-        r = time_on_target(problem, pop[i])
-        terms = problem.terms(r.x[None])
-        feasible = bool(problem.feasible(terms)[0])
+        if not any(np.array_equal(pop[i], s) for s in seen):
+            seen.append(pop[i])
+            if len(seen) >= n_try:
+                break
+    refined = time_on_target_many(problem, seen)  # together: one bisection, one batch of the cost
+    terms = problem.terms(np.stack([r.x for r in refined]))
+    best = None
+    for r, t in zip(refined, terms):
+        feasible = bool(problem.feasible(t[None])[0])
         # Feasible first, then kept apart as the missions fly it (each leg
         # at its mean speed, not the planned ramp), then arriving together
         # (the point of the refinement), then cost.
         flown_apart = feasible and mission_separation_m(problem, r.x) >= problem.d_safe_m
-        key = (not feasible, not flown_apart, r.spread_after_s > TOT_TOLERANCE_S, float(problem.cost(terms)[0]))
+        key = (not feasible, not flown_apart, r.spread_after_s > TOT_TOLERANCE_S, float(problem.cost(t[None])[0]))
         if best is None or key < best[0]:
             best = (key, r)
-        if len(seen) >= n_try:
-            break
     assert best is not None
     return best[1].x, best[1]
 
@@ -313,6 +315,7 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
         _, result, x, refinement = best
         source = "de"
     optimizer_s = time.perf_counter() - t0
+    cost_evaluations = problem.rows_evaluated  # within optimizer_s: the DE's, the refinement's, the checks'
     feasible = bool(problem.feasible(problem.terms(x[None]))[0])
     clearance, gaps = _verdict(sc, problem, result, x, source, feasible)
     feasible = feasible and not (clearance or gaps)
@@ -326,4 +329,5 @@ def plan(sc: ResolvedScenario, *, seed: int | None = None, generations: int | No
     terms = problem.terms(x[None])[0]
     return Plan(sc, terrain, problem, result, x, refinement, paths, timeline, terms, int(seed), optimizer_s,
                 attempts=k + 1, construction=construction, source=source, kernel_load_s=kernel_load_s,
-                clearance=clearance, separation_gaps=gaps, generations_total=totals[0], evaluations_total=totals[1])
+                clearance=clearance, separation_gaps=gaps, generations_total=totals[0], evaluations_total=totals[1],
+                cost_evaluations=cost_evaluations)
