@@ -114,15 +114,18 @@ def test_the_compiled_flight_loop_is_its_plain_python_source_bit_for_bit(monkeyp
 def test_scipy_is_imported_without_the_numpy_submodules_it_never_uses():
     """``uavmission/_scipy.py``: planning imports scipy without ``numpy.f2py``,
     ``numpy.ma`` or ``numpy.testing`` (a tenth of a second of every command), and scipy's
-    array-API clone of numpy still answers those names, with numpy's own modules."""
+    array-API clone of numpy still answers those names, with numpy's own modules; and the
+    docstrings scipy marks with their array-API support keep their text and get the note, unparsed."""
     code = ("import uavmission.planner.routes, sys, numpy; "
             "late = [m for m in ('numpy.f2py', 'numpy.ma', 'numpy.testing', 'unittest') if m in sys.modules]; "
             "from scipy._lib.array_api_compat import numpy as clone; "
             "from scipy.optimize import least_squares; "
             "r = least_squares(lambda x: x - 2.0, numpy.zeros(2)); "
-            "print(late, clone.ma is numpy.ma, clone.testing is numpy.testing, bool(abs(r.x - 2).max() < 1e-9))")
+            "print(late, clone.ma is numpy.ma, clone.testing is numpy.testing, bool(abs(r.x - 2).max() < 1e-9)); "
+            "from scipy import ndimage; d = ndimage.distance_transform_edt.__doc__; "
+            "print(d.startswith('Exact Euclidean distance transform.'), 'Array API' in d)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
-    assert out.stdout.split() == ["[]", "True", "True", "True"]
+    assert out.stdout.split() == ["[]", "True", "True", "True", "True", "True"]
 
 
 def test_export_and_validate_load_neither_numba_nor_the_planner(tmp_path):
