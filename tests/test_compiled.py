@@ -145,3 +145,26 @@ def test_export_and_validate_load_neither_numba_nor_the_planner(tmp_path):
         assert not {"numba", "uavmission.planner"} & loaded, argv
         assert "uavmission.flight.l1" in loaded, argv
     assert list((tmp_path / "m").glob("*.waypoints")), "export wrote no mission"
+
+
+def test_the_compiled_dem_peaks_are_numpys_bit_for_bit():
+    """``dem_peaks.cell_peaks``' lattice runs compiled; its numpy reference gives the same
+    highest pixels, off the DEM (-inf) and on NaN pixels included."""
+    from uavmission import dem_peaks
+
+    rng = np.random.default_rng(5)
+    for ny_px, nx_px, ny, nx in ((40, 50, 9, 11), (17, 13, 30, 25)):
+        z = rng.normal(100.0, 40.0, (ny_px, nx_px))
+        z[rng.random(z.shape) < 0.02] = np.nan
+        theta = rng.uniform(0, np.pi)
+        scale = rng.uniform(0.3, 3.0)
+        e, n = np.meshgrid(np.arange(nx) - nx / 2, np.arange(ny) - ny / 2)
+        rows = ny_px / 2 + scale * (np.sin(theta) * e + np.cos(theta) * n) + rng.normal(0, 0.01, e.shape)
+        cols = nx_px + scale * (np.cos(theta) * e - np.sin(theta) * n)  # the east half off the DEM
+        jac = [(np.gradient(a, axis=1), np.gradient(a, axis=0)) for a in (rows, cols)]
+        u = np.linspace(-0.5, 0.5, 7)
+        ref = dem_peaks._cell_peaks_numpy(z, rows, cols, jac, u)
+        out = np.empty((ny, nx))
+        _compiled.kernels().cell_peaks_lattice(z, rows, cols, *(a for pair in jac for a in pair), u, out)
+        assert np.array_equal(out, ref, equal_nan=True)
+        assert np.isneginf(ref).any() and np.isnan(ref).any() and np.isfinite(ref).any()

@@ -2,8 +2,9 @@
 
 The entry points of :mod:`.planner._kernels` that the planner calls from Python
 (``population_terms``, ``retime_population``, ``population_spread``,
-``decode_one``, ``segments_free``) and ArduPlane's L1 flight of
-:mod:`.flight._l1_kernel` (``fly_l1_steps``) are built ahead of time with ``numba.pycc`` into one plain
+``decode_one``, ``segments_free``), ArduPlane's L1 flight of
+:mod:`.flight._l1_kernel` (``fly_l1_steps``) and the DEM's sub-cell peaks of
+:mod:`._terrain_kernels` (``cell_peaks_lattice``) are built ahead of time with ``numba.pycc`` into one plain
 extension module: loading it takes about a millisecond and needs neither numba
 nor LLVM, where numba's own cache first initialises numba's compiler
 (0.2-0.3 s per process) and then loads each dispatcher.  The module is built
@@ -45,11 +46,13 @@ SIGNATURES = {
     "decode_one": f"void({_A1},{_A2},{_A1},{_A1},{_A1},i8,{_A3},{_A2})",
     "segments_free": f"void(u1[:,::1],f8,f8,f8,{_A2},{_A2},{_A1},u1[::1])",
     "fly_l1_steps": f"void({_A2},{_A1},{_A1},f8,f8,f8,f8,f8,f8,f8,f8,f8,{_A1},{_A1})",
+    "cell_peaks_lattice": f"void({_A2},{_A2},{_A2},{_A2},{_A2},{_A2},{_A2},{_A1},{_A2})",
 }
 BUILD_FORMAT = 3  # bump when the build recipe changes
 #: Entry points defined outside :mod:`.planner._kernels`, by module (of this package).
-_OTHER_MODULES = {"segments_free": "planner._grid_kernels", "fly_l1_steps": "flight._l1_kernel"}
-_SOURCES = ("planner/_kernels.py", "planner/_grid_kernels.py", "flight/_l1_kernel.py")
+_OTHER_MODULES = {"segments_free": "planner._grid_kernels", "fly_l1_steps": "flight._l1_kernel",
+                  "cell_peaks_lattice": "_terrain_kernels"}
+_SOURCES = ("planner/_kernels.py", "planner/_grid_kernels.py", "flight/_l1_kernel.py", "_terrain_kernels.py")
 
 
 def _source_module(entry: str):
@@ -141,6 +144,7 @@ def _warm(name: str, fn) -> None:
                           np.empty(0, np.uint8)),
         "fly_l1_steps": (np.zeros((2, 2)), np.ones(1), np.zeros(2), f8(0), f8(0), f8(0), f8(0.7), f8(1), f8(0.1),
                          f8(17), f8(0.75), f8(0.1), np.empty(1), np.empty(1)),
+        "cell_peaks_lattice": (*(np.zeros((1, 1)) for _ in range(7)), np.zeros(1), np.empty((1, 1))),
     }
     fn(*args[name])
 

@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from . import _compiled
+
 __all__ = ["PEAK_WORK", "cell_peaks"]
 
 
@@ -22,9 +24,6 @@ def cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     local Jacobian of the cells' centres, and the pixel holding each sample (the DEM's own value
     there) counts.  A lattice that would be too much work falls back to a max filter as wide as a
     cell's footprint at the four pixels around its centre, which covers every such pixel and more."""
-    from . import _scipy  # noqa: F401  (before scipy: see there)
-    from scipy import ndimage
-
     ny, nx = rows.shape
     ny_px, nx_px = z.shape
     # Pixels per cell along east and north, per cell (one-sided at the grid's edges).
@@ -37,6 +36,9 @@ def cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
                  float(np.max(np.abs(jac[1][0]) + np.abs(jac[1][1]), initial=0.0)))
     steps = int(math.ceil(2.0 * extent)) + 1  # lattice points a side: spacing <= half a pixel
     if ny * nx * steps * steps > PEAK_WORK:
+        from . import _scipy  # noqa: F401  (before scipy: see there)
+        from scipy import ndimage
+
         half = [0.5 * extent, 0.5 * extent]
         size = tuple(int(min(2 * math.ceil(h) + 1, 129)) for h in half)
         mf = ndimage.maximum_filter(z, size=size, mode="nearest")
@@ -45,6 +47,19 @@ def cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         r1, c1 = np.minimum(r0 + 1, ny_px - 1), np.minimum(c0 + 1, nx_px - 1)
         return np.maximum(np.maximum(mf[r0, c0], mf[r0, c1]), np.maximum(mf[r1, c0], mf[r1, c1]))
     u = np.linspace(-0.5, 0.5, steps)
+    out = np.empty((ny, nx))
+    c2 = np.ascontiguousarray
+    _compiled.kernels().cell_peaks_lattice(c2(z, dtype=np.float64), c2(rows, dtype=np.float64),
+                                           c2(cols, dtype=np.float64), *(c2(a, dtype=np.float64) for pair in jac
+                                                                        for a in pair), u, out)
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def _cell_peaks_numpy(z: np.ndarray, rows: np.ndarray, cols: np.ndarray, jac, u: np.ndarray) -> np.ndarray:
+    """The lattice of :func:`cell_peaks` in numpy, one sample of every cell at a time (the
+    compiled kernel's reference, ``tests/test_compiled.py``); ``-inf`` where no sample is on the DEM."""
+    ny, nx = rows.shape
+    ny_px, nx_px = z.shape
     out = np.full((ny, nx), -np.inf)
     flat = z.ravel()
     r, c, v = (np.empty((ny, nx)) for _ in range(3))
@@ -67,4 +82,4 @@ def cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
             idx += c.astype(np.int64)
             np.take(flat, idx, out=v)
             np.maximum(out, v, out=out, where=ok)
-    return np.where(np.isfinite(out), out, 0.0)
+    return out
