@@ -4,6 +4,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
@@ -30,7 +32,17 @@ def _f(x: float, nd: int = 6) -> float | None:
 
 
 def summary(plan: Plan) -> dict[str, Any]:
-    """The machine-readable summary printed by ``uavmission plan --json``."""
+    """The machine-readable summary printed by ``uavmission plan --json`` (a fresh copy each
+    call: ``plan.json`` and the command's output both want it, and for a large team it costs
+    a tenth of a second)."""
+    cached = plan.__dict__.get("_summary")
+    if cached is None:
+        cached = _summary(plan)
+        object.__setattr__(plan, "_summary", cached)  # a frozen Plan: computed once, from what never changes
+    return copy.deepcopy(cached)
+
+
+def _summary(plan: Plan) -> dict[str, Any]:
     t = plan.terms
     ff = plan.result.first_feasible_generation
     sep = plan.min_separation_m
