@@ -666,3 +666,30 @@ def test_start_takes_an_armed_copter_on_the_ground_without_extended_sys_state_fo
             assert row["result"] == "ACCEPTED" and row["mode_after"] == AUTO[kind], row
             assert v.is_auto() and not v.landed and v.current_seq == m.start_seq
             assert not [d for _, d in v.events_of("statustext") if "Missing Takeoff" in d["text"]]
+
+
+def test_the_geofence_simplification_keeps_the_same_vertices_on_both_paths(monkeypatch):
+    """Douglas–Peucker in ``missions/fence.py`` runs on Python floats below ``_SMALL`` points and on
+    numpy above: the same arithmetic, so the same vertices (grid-like outlines with ties, closed
+    loops, long and short) whichever path a polyline takes; and the bounding-box filter before
+    the inside test drops only points the even-odd rule leaves outside."""
+    import numpy as np
+
+    from uavmission.missions import fence
+
+    rng = np.random.default_rng(2)
+    for t in range(300):
+        pts = np.cumsum(rng.normal(0.0, 50.0, (int(rng.integers(3, 200)), 2)), axis=0)
+        if t % 2:
+            pts = np.round(pts / 25.0) * 25.0
+        if t % 5 == 0:
+            pts[-1] = pts[0]
+        tol = float(rng.uniform(1.0, 120.0))
+        mixed = fence._simplify(pts, tol)
+        monkeypatch.setattr(fence, "_SMALL", 2)  # numpy all the way down
+        assert np.array_equal(fence._simplify(pts, tol), mixed), t
+        monkeypatch.undo()
+        ring = fence._ring(np.vstack([pts, pts[:1]]), tol)
+        probe = rng.uniform(pts.min() - 100.0, pts.max() + 100.0, (400, 2))
+        inside = fence._inside(ring, probe)
+        assert set(map(tuple, probe[inside])) <= set(map(tuple, fence._near_box(ring, probe)))

@@ -48,10 +48,18 @@ class FencePolygon:
     inclusion: bool = False
 
 
+#: Below this many points a polyline is simplified on Python floats (the same IEEE arithmetic as
+#: numpy's, without its per-call cost, which is most of a small outline's time).
+_SMALL = 48
+
+
 def _simplify(points: np.ndarray, tol: float) -> np.ndarray:
     """Douglas–Peucker on an open polyline ``(n, 2)``."""
     if len(points) < 3:
         return points
+    if len(points) <= _SMALL:
+        xy = points.tolist()
+        return np.array([xy[i] for i in _keep_small(xy, 0, len(xy) - 1, tol)], dtype=float).reshape(-1, 2)
     a, b = points[0], points[-1]
     ab = b - a
     norm = math.hypot(*ab)
@@ -62,6 +70,26 @@ def _simplify(points: np.ndarray, tol: float) -> np.ndarray:
         return np.array([a, b])
     left, right = _simplify(points[:k + 1], tol), _simplify(points[k:], tol)
     return np.vstack([left[:-1], right])
+
+
+def _keep_small(xy: list, i: int, j: int, tol: float) -> list[int]:
+    """The indices :func:`_simplify` keeps of ``xy[i..j]`` (lists of two floats), ``i`` and
+    ``j`` included: the same products, differences and quotients as its numpy branch, so the
+    same points (a zero-length chord, as there, by the distance from its end, ``np.hypot``)."""
+    if j - i < 2:
+        return list(range(i, j + 1))
+    (ax, ay), (bx, by) = xy[i], xy[j]
+    abx, aby = bx - ax, by - ay
+    norm = math.hypot(abx, aby)
+    if norm > 0:
+        d = [abs(abx * (y - ay) - aby * (x - ax)) / norm for x, y in xy[i:j + 1]]
+    else:
+        d = np.hypot(*(np.asarray(xy[i:j + 1]) - (ax, ay)).T).tolist()
+    k = max(range(len(d)), key=d.__getitem__)  # the first of the largest, as np.argmax
+    if d[k] <= tol:
+        return [i, j]
+    k += i
+    return _keep_small(xy, i, k, tol)[:-1] + _keep_small(xy, k, j, tol)
 
 
 def _ring(loop: np.ndarray, tol: float) -> np.ndarray:
@@ -101,6 +129,16 @@ def _inside(ring: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return np.count_nonzero(crosses, axis=1) % 2 == 1
 
 
+def _near_box(ring: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The points of ``pts`` ``(m, 2)`` within the bounding box of ``ring`` (a micrometre wider
+    east and west, for the rounding of the crossing abscissa): no other can be inside it by
+    :func:`_inside` (beyond the box north or south no edge is crossed; east, none to its right;
+    west, every crossing is, an even number)."""
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    x, y = pts[:, 0], pts[:, 1]
+    return pts[(y >= lo[1]) & (y <= hi[1]) & (x >= lo[0] - 1e-6) & (x <= hi[0] + 1e-6)]
+
+
 def _path_samples(points_m, step_m: float) -> np.ndarray:
     pts = np.asarray(points_m, dtype=float)
     out = [pts[:1]]
@@ -124,7 +162,7 @@ def _rings_clear_of(loops, path: np.ndarray, tol: float, memo: dict | None = Non
     rings = []
     for i, lp in enumerate(loops):
         r = ring(i, lp, tol)
-        if len(r) >= 3 and _inside(r, path).any():
+        if len(r) >= 3 and _inside(r, _near_box(r, path)).any():
             r = ring(i, lp, 1e-6)  # the cell-edge outline itself, which the path stays out of
         rings.append(r)
     return rings
