@@ -96,3 +96,29 @@ def test_the_map_frames_the_flight(scenario, dem, monkeypatch, tmp_path):
     assert (lo >= [w, s]).all() and (hi <= [e, n]).all()
     fill = (hi - lo) / [e - w, n - s]
     assert (fill >= 0.5).all(), (scenario, fill)
+
+
+def test_the_worker_waits_for_a_free_cpu_now_not_for_the_minutes_load_average(monkeypatch):
+    """The worker starts when a CPU is free at this moment (Linux: the runnable count), so a
+    plan run just after another command still gets it; with every CPU busy it does not start."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from uavmission.planner import image_worker
+
+    monkeypatch.delenv("UAVMISSION_IMAGE_WORKER", raising=False)
+    if image_worker._others_running() is None or len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("no runnable count here")
+    monkeypatch.setattr(os, "getloadavg", lambda: (5.0, 5.0, 5.0))  # a busy minute behind us
+    # (a few looks: another test may hold a CPU for a moment)
+    assert any(image_worker._cpu_free("") or time.sleep(0.05) for _ in range(40))
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in os.sched_getaffinity(0)]
+    try:
+        time.sleep(0.5)
+        assert not image_worker._cpu_free("")
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()

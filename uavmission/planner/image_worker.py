@@ -9,8 +9,9 @@ plans.  The plan is then sent to it as plain data (:func:`plot_view`: what the
 figures read of a :class:`~.run.Plan`, numpy arrays, numbers and strings) and
 the PNGs come back as bytes, drawn by the same functions as in this process:
 the same files.  The child is started only when a CPU is free for it (at least
-two, and the load average at most one less than their number): on a busy
-machine it would only compete with this process.  Without it, or if it fails
+two, and at most one less than their number running or waiting at that moment;
+where that cannot be read, the load average): on a busy machine it would only
+compete with this process.  Without it, or if it fails
 in any way, the images are drawn here.  ``UAVMISSION_IMAGE_WORKER=0`` turns
 the child off, ``=1`` starts it whatever the load.
 """
@@ -213,11 +214,26 @@ def _cpu_free(setting: str) -> bool:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cpus = os.cpu_count() or 1
+    if cpus < 2:
+        return False
+    busy = _others_running()
+    if busy is None:
+        try:
+            busy = os.getloadavg()[0]
+        except (AttributeError, OSError):  # no load average (Windows): assume the machine is ours
+            busy = 0.0
+    return busy <= cpus - 1
+
+
+def _others_running() -> float | None:
+    """How many other tasks run or wait for a CPU at this moment (Linux: ``/proc/loadavg``'s
+    runnable count, less this process), or None where it cannot be read.  A moment's count, not
+    the minute's load average, which still counts a command that has just ended."""
     try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):  # no load average (Windows): assume the machine is ours
-        load = 0.0
-    return cpus >= 2 and load <= cpus - 1
+        with open("/proc/loadavg", encoding="ascii") as f:
+            return max(float(f.read().split()[3].split("/")[0]) - 1.0, 0.0)
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def _warm_up() -> None:
