@@ -210,7 +210,8 @@ def plot_map(plan: "Plan", path) -> None:
     rows = -(-len(handles) // 2)
     # The map's height follows the view's shape (the axes keep equal scales): no empty bands.
     w, s, e, n = _view(plan)
-    legend_in, title_in, map_in = 0.25 + 0.2 * rows, 1.05, 7.7 * min(max((n - s) / max(e - w, 1e-9), 0.4), 1.25)
+    # The title's three lines above the top axis's longitude label (1.05 in let them touch).
+    legend_in, title_in, map_in = 0.25 + 0.2 * rows, 1.3, 7.7 * min(max((n - s) / max(e - w, 1e-9), 0.4), 1.25)
     height_in = map_in + legend_in + title_in + 0.5
     fig.set_size_inches(10.0, height_in)
     fig.subplots_adjust(left=0.09, right=0.97, bottom=(legend_in + 0.45) / height_in,
