@@ -43,7 +43,8 @@ class _Doc:
 
     def __str__(self) -> str:
         notes = "\n\n".join(str(n) for n in self._notes)
-        return f"{getattr(self, '_sig', '')}\n{self._doc}" + (f"\n\nNotes\n-----\n{notes}" if notes else "")
+        # The decorator drops the first line (numpydoc's signature line): an empty one here.
+        return f"\n{self._doc}" + (f"\n\nNotes\n-----\n{notes}" if notes else "")
 
 
 _KEEP = {"typing", "fft", "linalg", "random"}  # loaded by the clone itself, or by the planner anyway
