@@ -25,6 +25,8 @@ from ..scenario import ACCEPTANCE_RADIUS_M
 __all__ = ["TurnShortPlans", "turn_gate_radius_m", "turn_rank", "turn_shortfall", "turns_of"]
 
 G = 9.80665
+#: A target pass this far off the plan (s) after the turn allowance counts as short.
+TURN_TOL_S = 0.5
 log = logging.getLogger("uavmission.planner.construct")  # its messages are the constructive planner's
 
 
@@ -52,21 +54,28 @@ def turn_gate_radius_m(problem, turns: L1Turns) -> float:
     return problem.approach_radius_m + acc + 2.0 * radius + l1
 
 
-def turn_shortfall(problem, x: np.ndarray, turns: L1Turns, tol_s: float = 0.5) -> list[tuple[int, float]]:
+def turn_shortfall(problem, x: np.ndarray, turns: L1Turns, tol_s: float = TURN_TOL_S) -> list[tuple[int, float]]:
     """``(uav index, s off)`` for each UAV of ``x (n_var,)`` that passes its target more than
     ``tol_s`` off the planned time (or not near it: inf), or more than
     :data:`~uavmission.flight.l1.TARGET_MISS_TOL_M` from the point, or a waypoint before it more
     than :data:`~uavmission.flight.l1.WAYPOINT_TIME_TOL_S` off, even with the turn allowance, its
     airspeeds within ``[mission]``'s limits (default: its own speed range)."""
-    return [(j, off) for j, off, before, miss in _turn_flights(problem, x, turns)
+    return _short(_turn_flights(problem, x, turns), tol_s)
+
+
+def _short(rows: list[tuple[int, float, float, float]], tol_s: float) -> list[tuple[int, float]]:
+    return [(j, off) for j, off, before, miss in rows
             if abs(off) > tol_s or not before <= WAYPOINT_TIME_TOL_S or not miss <= TARGET_MISS_TOL_M]
 
 
-def turn_rank(problem, x: np.ndarray, turns: L1Turns, tol_s: float = 0.5) -> tuple[int, int, float]:
+def turn_rank(problem, x: np.ndarray, turns: L1Turns, tol_s: float = TURN_TOL_S) -> tuple[int, int, float]:
     """How badly ``x``'s turns fly, to keep the least bad of the plans :func:`turn_shortfall`
     names: the UAVs that miss the target point, those off its time, then the worst waypoint
     error before it (s); lower is better."""
-    rows = _turn_flights(problem, x, turns)
+    return _rank(_turn_flights(problem, x, turns), tol_s)
+
+
+def _rank(rows: list[tuple[int, float, float, float]], tol_s: float) -> tuple[int, int, float]:
     return (sum(not miss <= TARGET_MISS_TOL_M for *_, miss in rows), sum(abs(off) > tol_s for _, off, *_ in rows),
             max((before for _, _, before, _ in rows), default=0.0))
 
@@ -110,9 +119,12 @@ class TurnShortPlans:
 
     def offer(self, result, az: np.ndarray) -> bool:
         """Whether the plan ``result`` (of slot azimuths ``az (n_uav,)``) flies short; kept if so."""
-        if self.turns is None or not turn_shortfall(self.problem, result.x, self.turns):
+        if self.turns is None:
             return False
-        rank = turn_rank(self.problem, result.x, self.turns)
+        rows = _turn_flights(self.problem, result.x, self.turns)  # flown once, for both verdicts
+        if not _short(rows, TURN_TOL_S):
+            return False
+        rank = _rank(rows, TURN_TOL_S)
         self.first = self.best is None
         if self.first:
             self._az = np.asarray(az, dtype=float)
