@@ -147,11 +147,39 @@ def test_export_and_validate_load_neither_numba_nor_the_planner(tmp_path):
     assert list((tmp_path / "m").glob("*.waypoints")), "export wrote no mission"
 
 
+def _cell_peaks_numpy(z: np.ndarray, rows: np.ndarray, cols: np.ndarray, jac, u: np.ndarray) -> np.ndarray:
+    """The lattice of ``dem_peaks.cell_peaks`` in numpy (what it was before it was compiled), one
+    sample of every cell at a time; ``-inf`` where no sample is on the DEM."""
+    ny, nx = rows.shape
+    ny_px, nx_px = z.shape
+    out = np.full((ny, nx), -np.inf)
+    flat = z.ravel()
+    r, c, v = (np.empty((ny, nx)) for _ in range(3))
+    ok, ok_c = np.empty((ny, nx), bool), np.empty((ny, nx), bool)
+    idx = np.empty((ny, nx), np.int64)
+    for ue in u:
+        # (rows + ue * de) + un * dn, as the sum is written: the same samples, in place.
+        r_e, c_e = rows + ue * jac[0][0], cols + ue * jac[1][0]
+        for un in u:
+            np.rint(r_e + un * jac[0][1], out=r)
+            np.rint(c_e + un * jac[1][1], out=c)
+            np.greater_equal(r, 0, out=ok)
+            ok &= r < ny_px
+            np.greater_equal(c, 0, out=ok_c)
+            ok &= ok_c
+            ok &= c < nx_px
+            np.clip(r, 0, ny_px - 1, out=r)
+            np.clip(c, 0, nx_px - 1, out=c)
+            np.multiply(r.astype(np.int64), nx_px, out=idx)
+            idx += c.astype(np.int64)
+            np.take(flat, idx, out=v)
+            np.maximum(out, v, out=out, where=ok)
+    return out
+
+
 def test_the_compiled_dem_peaks_are_numpys_bit_for_bit():
     """``dem_peaks.cell_peaks``' lattice runs compiled; its numpy reference gives the same
     highest pixels, off the DEM (-inf) and on NaN pixels included."""
-    from uavmission import dem_peaks
-
     rng = np.random.default_rng(5)
     for ny_px, nx_px, ny, nx in ((40, 50, 9, 11), (17, 13, 30, 25)):
         z = rng.normal(100.0, 40.0, (ny_px, nx_px))
@@ -163,7 +191,7 @@ def test_the_compiled_dem_peaks_are_numpys_bit_for_bit():
         cols = nx_px + scale * (np.cos(theta) * e - np.sin(theta) * n)  # the east half off the DEM
         jac = [(np.gradient(a, axis=1), np.gradient(a, axis=0)) for a in (rows, cols)]
         u = np.linspace(-0.5, 0.5, 7)
-        ref = dem_peaks._cell_peaks_numpy(z, rows, cols, jac, u)
+        ref = _cell_peaks_numpy(z, rows, cols, jac, u)
         out = np.empty((ny, nx))
         _compiled.kernels().cell_peaks_lattice(z, rows, cols, *(a for pair in jac for a in pair), u, out)
         assert np.array_equal(out, ref, equal_nan=True)

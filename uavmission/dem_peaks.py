@@ -54,32 +54,3 @@ def cell_peaks(z: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
                                                                         for a in pair), u, out)
     return np.where(np.isfinite(out), out, 0.0)
 
-
-def _cell_peaks_numpy(z: np.ndarray, rows: np.ndarray, cols: np.ndarray, jac, u: np.ndarray) -> np.ndarray:
-    """The lattice of :func:`cell_peaks` in numpy, one sample of every cell at a time (the
-    compiled kernel's reference, ``tests/test_compiled.py``); ``-inf`` where no sample is on the DEM."""
-    ny, nx = rows.shape
-    ny_px, nx_px = z.shape
-    out = np.full((ny, nx), -np.inf)
-    flat = z.ravel()
-    r, c, v = (np.empty((ny, nx)) for _ in range(3))
-    ok, ok_c = np.empty((ny, nx), bool), np.empty((ny, nx), bool)
-    idx = np.empty((ny, nx), np.int64)
-    for ue in u:
-        # (rows + ue * de) + un * dn, as the sum is written: the same samples, in place.
-        r_e, c_e = rows + ue * jac[0][0], cols + ue * jac[1][0]
-        for un in u:
-            np.rint(r_e + un * jac[0][1], out=r)
-            np.rint(c_e + un * jac[1][1], out=c)
-            np.greater_equal(r, 0, out=ok)
-            ok &= r < ny_px
-            np.greater_equal(c, 0, out=ok_c)
-            ok &= ok_c
-            ok &= c < nx_px
-            np.clip(r, 0, ny_px - 1, out=r)
-            np.clip(c, 0, nx_px - 1, out=c)
-            np.multiply(r.astype(np.int64), nx_px, out=idx)
-            idx += c.astype(np.int64)
-            np.take(flat, idx, out=v)
-            np.maximum(out, v, out=out, where=ok)
-    return out

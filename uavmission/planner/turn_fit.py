@@ -22,7 +22,7 @@ from ..flight.l1 import (FIRMWARE_TURNS, TARGET_MISS_TOL_M, WAYPOINT_TIME_TOL_S,
                          turn_compensated_airspeeds)
 from ..scenario import ACCEPTANCE_RADIUS_M
 
-__all__ = ["TurnShortPlans", "turn_gate_radius_m", "turn_rank", "turn_shortfall", "turns_of"]
+__all__ = ["TurnShortPlans", "turn_gate_radius_m", "turn_shortfall", "turns_of"]
 
 G = 9.80665
 #: A target pass this far off the plan (s) after the turn allowance counts as short.
@@ -68,14 +68,10 @@ def _short(rows: list[tuple[int, float, float, float]], tol_s: float) -> list[tu
             if abs(off) > tol_s or not before <= WAYPOINT_TIME_TOL_S or not miss <= TARGET_MISS_TOL_M]
 
 
-def turn_rank(problem, x: np.ndarray, turns: L1Turns, tol_s: float = TURN_TOL_S) -> tuple[int, int, float]:
-    """How badly ``x``'s turns fly, to keep the least bad of the plans :func:`turn_shortfall`
-    names: the UAVs that miss the target point, those off its time, then the worst waypoint
-    error before it (s); lower is better."""
-    return _rank(_turn_flights(problem, x, turns), tol_s)
-
-
 def _rank(rows: list[tuple[int, float, float, float]], tol_s: float) -> tuple[int, int, float]:
+    """How badly the flights ``rows`` (:func:`_turn_flights`) go, to keep the least bad of the short
+    plans: the UAVs that miss the target point, those off its time, then the worst waypoint error
+    before it (s); lower is better."""
     return (sum(not miss <= TARGET_MISS_TOL_M for *_, miss in rows), sum(abs(off) > tol_s for _, off, *_ in rows),
             max((before for _, _, before, _ in rows), default=0.0))
 
@@ -108,7 +104,7 @@ def _turn_flights(problem, x: np.ndarray, turns: L1Turns) -> list[tuple[int, flo
 
 class TurnShortPlans:
     """The constructed plans whose turns fly short (:func:`turn_shortfall`) for the constructive
-    planner: the least bad kept (:func:`turn_rank`: over the target first), and the slot
+    planner: the least bad kept (:func:`_rank`: over the target first), and the slot
     assignment of the first, built again first at the gates moved out for it; its routes made
     the timing work, only its final legs were too short, and the assignments the planner ranks
     first may be the ones whose arrival windows do not meet."""
