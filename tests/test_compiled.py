@@ -74,12 +74,76 @@ def test_version_and_help_load_no_heavy_library(argv):
 
 
 def test_planning_with_the_ahead_of_time_module_does_not_import_numba():
+    """Nor scipy's sparse graphs (their import, with ``scipy.linalg``, was a tenth of a second of
+    every ``plan``): the routes are searched by the compiled :func:`grid_dijkstra`."""
     if _compiled.kernels().kind != "aot":
         pytest.skip("no ahead-of-time build here")
     loaded = _modules_after(
         "from uavmission.scenario import load_scenario, resolve; from uavmission.planner.run import plan; "
         f"plan(resolve(load_scenario({str(ROOT / 'missions' / 'paper-case1.toml')!r})), generations=2)")
-    assert "numba" not in loaded
+    assert not {"numba", "scipy.sparse", "scipy.linalg"} & loaded
+
+
+def _grid_graph(free: np.ndarray, cell_m: float):
+    """The 8-connected graph of the free cells ``(ny, nx)`` for scipy's ``csgraph.dijkstra``
+    (how the planner searched its routes before :func:`grid_dijkstra`)."""
+    from scipy import sparse
+
+    ny, nx = free.shape
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    rows, cols, w = [], [], []
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr == dc == 0:
+                continue
+            r0, r1, c0, c1 = max(0, -dr), ny - max(0, dr), max(0, -dc), nx - max(0, dc)
+            ok = free[r0:r1, c0:c1] & free[r0 + dr:r1 + dr, c0 + dc:c1 + dc]
+            rows.append(idx[r0:r1, c0:c1][ok])
+            cols.append(idx[r0 + dr:r1 + dr, c0 + dc:c1 + dc][ok])
+            w.append(np.full(int(ok.sum()), cell_m * np.hypot(dr, dc)))
+    return sparse.csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(ny * nx,) * 2)
+
+
+@pytest.mark.parametrize("kind", ["discs", "coast", "noise"])
+def test_grid_routes_are_scipys_shortest_routes(kind):
+    """``seeding.grid_routes``: the route lengths are scipy's ``csgraph.dijkstra`` on the same
+    grid graph, bit for bit, on obstacles of every shape; every predecessor is a step along a
+    shortest route (its length plus the step is the cell's, exactly); unreachable cells have
+    neither (inf, -9999), and the source is its own end."""
+    from scipy.sparse import csgraph
+
+    from uavmission.planner.seeding import grid_routes
+
+    rng = np.random.default_rng({"discs": 1, "coast": 2, "noise": 3}[kind])
+    for _ in range(25):
+        ny, nx = (int(v) for v in rng.integers(8, 90, 2))
+        yy, xx = np.mgrid[:ny, :nx]
+        if kind == "discs":
+            free = np.ones((ny, nx), bool)
+            for _ in range(int(rng.integers(1, 7))):
+                cy, cx, rad = rng.integers(0, ny), rng.integers(0, nx), rng.integers(2, 25)
+                free &= (yy - cy) ** 2 + (xx - cx) ** 2 > rad ** 2
+        elif kind == "coast":
+            z = sum(np.sin(xx * rng.uniform(0.02, 0.3) + rng.uniform(0, 6))
+                    * np.cos(yy * rng.uniform(0.02, 0.3) + rng.uniform(0, 6)) for _ in range(3))
+            free = z < rng.uniform(-0.5, 1.0)
+        else:
+            free = rng.random((ny, nx)) > 0.35
+        src = int(rng.integers(0, ny * nx))
+        free.flat[src] = True
+        cell_m = float(rng.choice([1.0, 12.5, 30.0, 92.6174]))
+        ref = csgraph.dijkstra(_grid_graph(free, cell_m), directed=False, indices=src)
+        dist, pred = grid_routes(free, cell_m, src)
+        assert np.array_equal(dist, ref)
+        assert pred[src] == -9999 and dist[src] == 0.0
+        assert np.all(pred[~np.isfinite(dist)] == -9999)
+        v = np.flatnonzero(np.isfinite(dist) & (np.arange(ny * nx) != src))
+        u = pred[v]
+        assert np.all(u >= 0)
+        dr, dc = np.abs(u // nx - v // nx), np.abs(u % nx - v % nx)
+        assert np.all((np.maximum(dr, dc) == 1) & free.flat[u] & free.flat[v])
+        step = np.where((dr == 1) & (dc == 1), cell_m * np.hypot(1, 1), cell_m)
+        assert np.array_equal(dist[u] + step, dist[v])
 
 
 def test_the_compiled_flight_loop_is_its_plain_python_source_bit_for_bit(monkeypatch):
@@ -116,13 +180,13 @@ def test_scipy_is_imported_without_the_numpy_submodules_it_never_uses():
     ``numpy.ma`` or ``numpy.testing`` (a tenth of a second of every command), and scipy's
     array-API clone of numpy still answers those names, with numpy's own modules; and the
     docstrings scipy marks with their array-API support keep their text and get the note, unparsed."""
-    code = ("import uavmission.planner.routes, sys, numpy; "
+    code = ("import uavmission._scipy, sys, numpy; from scipy import ndimage; "
             "late = [m for m in ('numpy.f2py', 'numpy.ma', 'numpy.testing', 'unittest') if m in sys.modules]; "
             "from scipy._lib.array_api_compat import numpy as clone; "
             "from scipy.optimize import least_squares; "
             "r = least_squares(lambda x: x - 2.0, numpy.zeros(2)); "
             "print(late, clone.ma is numpy.ma, clone.testing is numpy.testing, bool(abs(r.x - 2).max() < 1e-9)); "
-            "from scipy import ndimage; d = ndimage.distance_transform_edt.__doc__; "
+            "d = ndimage.distance_transform_edt.__doc__; "
             "print(d.startswith('Exact Euclidean distance transform.'), 'Array API' in d)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.split() == ["[]", "True", "True", "True", "True", "True"]

@@ -2,7 +2,7 @@
 
 The entry points of :mod:`.planner._kernels` that the planner calls from Python
 (``population_terms``, ``retime_population``, ``population_spread``,
-``decode_one``, ``segments_free``), ArduPlane's L1 flight of
+``decode_one``, ``segments_free``, ``grid_dijkstra``), ArduPlane's L1 flight of
 :mod:`.flight._l1_kernel` (``fly_l1_steps``) and the DEM's sub-cell peaks of
 :mod:`._terrain_kernels` (``cell_peaks_lattice``) are built ahead of time with ``numba.pycc`` into one plain
 extension module: loading it takes about a millisecond and needs neither numba
@@ -47,10 +47,12 @@ SIGNATURES = {
     "segments_free": f"void(u1[:,::1],f8,f8,f8,{_A2},{_A2},{_A1},u1[::1])",
     "fly_l1_steps": f"void({_A2},{_A1},{_A1},f8,f8,f8,f8,f8,f8,f8,f8,f8,{_A1},{_A1})",
     "cell_peaks_lattice": f"void({_A2},{_A2},{_A2},{_A2},{_A2},{_A2},{_A2},{_A1},{_A2})",
+    "grid_dijkstra": f"void(u1[:,::1],f8,i8,{_A1},i8[::1])",
 }
 BUILD_FORMAT = 3  # bump when the build recipe changes
 #: Entry points defined outside :mod:`.planner._kernels`, by module (of this package).
-_OTHER_MODULES = {"segments_free": "planner._grid_kernels", "fly_l1_steps": "flight._l1_kernel",
+_OTHER_MODULES = {"segments_free": "planner._grid_kernels", "grid_dijkstra": "planner._grid_kernels",
+                  "fly_l1_steps": "flight._l1_kernel",
                   "cell_peaks_lattice": "_terrain_kernels"}
 _SOURCES = ("planner/_kernels.py", "planner/_grid_kernels.py", "flight/_l1_kernel.py", "_terrain_kernels.py")
 
@@ -145,6 +147,7 @@ def _warm(name: str, fn) -> None:
         "fly_l1_steps": (np.zeros((2, 2)), np.ones(1), np.zeros(2), f8(0), f8(0), f8(0), f8(0.7), f8(1), f8(0.1),
                          f8(17), f8(0.75), f8(0.1), np.empty(1), np.empty(1)),
         "cell_peaks_lattice": (*(np.zeros((1, 1)) for _ in range(7)), np.zeros(1), np.empty((1, 1))),
+        "grid_dijkstra": (np.ones((1, 1), np.uint8), f8(1), 0, np.empty(1), np.empty(1, np.int64)),
     }
     fn(*args[name])
 

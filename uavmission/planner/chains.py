@@ -20,11 +20,8 @@ import math
 
 import numpy as np
 
-from .. import _scipy  # noqa: F401  (before scipy: see there)
-from scipy.sparse import csgraph  # noqa: E402
-
 from .. import _compiled
-from .seeding import _coarse, _grid_graph
+from .seeding import _coarse, grid_routes
 
 __all__ = ["GeodesicField", "search_chain"]
 
@@ -38,7 +35,7 @@ class GeodesicField:
         gr, gc = (int(v) // f for v in terrain.cell_index(*goal))
         free[gr, gc] = True
         nx = free.shape[1]
-        dist = csgraph.dijkstra(_grid_graph(free, terrain.cell_m * f), directed=False, indices=gr * nx + gc)
+        dist = grid_routes(free, terrain.cell_m * f, gr * nx + gc)[0]
         self.dist = dist.reshape(free.shape)
         self.goal = np.asarray(goal, dtype=float)
         d = np.where(np.isfinite(self.dist), self.dist, np.nan)

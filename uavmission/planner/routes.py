@@ -22,14 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _scipy  # noqa: F401  (before scipy: see there)
-from scipy.sparse import csgraph  # noqa: E402
-
 from .. import _compiled
 from .chains import GeodesicField, as_u8, search_chain
 from .clearance import problem_clearances
 from .cost import CoordinationProblem
-from .seeding import ROUTE_GRID_CELLS, _chain, _coarse, _grid_graph, _resample, _split_longest
+from .seeding import ROUTE_GRID_CELLS, _chain, _coarse, _resample, _split_longest, grid_routes
 
 __all__ = ["RoutePlanner", "Fit"]
 
@@ -92,6 +89,7 @@ class RoutePlanner:
 
     def sdf(self, j: int) -> np.ndarray:
         """Signed distance (m) to the routing mask's boundary: > 0 in open water."""
+        from .. import _scipy  # noqa: F401  (before scipy: see there)
         from scipy import ndimage  # only for the least-squares fit
 
         k = self.mask_id[j]
@@ -113,9 +111,8 @@ class RoutePlanner:
         if key not in self._dijkstra:
             free = ~_coarse(self.routing_mask(j), f)
             free[sr, sc] = True
-            g = _grid_graph(free, t.cell_m * f)
             nx = free.shape[1]
-            dist, pred = csgraph.dijkstra(g, directed=False, indices=sr * nx + sc, return_predecessors=True)
+            dist, pred = grid_routes(free, t.cell_m * f, sr * nx + sc)
             self._dijkstra[key] = (dist, pred, nx)
         return self._dijkstra[key]
 
@@ -259,6 +256,7 @@ class RoutePlanner:
         k = len(guess) - 1
         if k < 2:
             return None
+        from .. import _scipy  # noqa: F401  (before scipy: see there)
         from scipy import optimize
 
         res = _Residuals(self, j, start, gate, k, goal)
@@ -314,6 +312,7 @@ class _Residuals:
         self.L0 = float(math.hypot(*(gate - start)))
 
     def _clearance(self, p: np.ndarray) -> np.ndarray:
+        from .. import _scipy  # noqa: F401  (before scipy: see there)
         from scipy import ndimage
 
         x = (p[..., 0] - self.e0) / self.cell - 0.5

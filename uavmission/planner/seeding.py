@@ -7,7 +7,7 @@ a *gate* outside the terminal zone (:data:`GATE_FACTORS`), the gates spread unif
 around it (the offset that keeps every gate and final approach in open water
 and the UAVs' order around the target), and reaches its gate by the
 shortest 8-connected route over the free cells of its grown-obstacle mask
-(Dijkstra, :func:`scipy.sparse.csgraph.dijkstra`).  Routes are resampled
+(Dijkstra, :func:`grid_routes`).  Routes are resampled
 into the path's free waypoints (the last one at the gate) and encoded as
 segments (length, turn), clipped to the bounds.  Part of the initial
 population starts there instead of at random; each restart of the DE tries
@@ -20,10 +20,7 @@ import math
 
 import numpy as np
 
-from .. import _scipy  # noqa: F401  (before scipy: see there)
-from scipy import sparse  # noqa: E402
-from scipy.sparse import csgraph
-
+from .. import _compiled
 from .cost import CoordinationProblem
 
 __all__ = ["approach_gates_m", "shortest_routes_m", "route_population"]
@@ -32,31 +29,22 @@ __all__ = ["approach_gates_m", "shortest_routes_m", "route_population"]
 # far out the final approach begins is a trade (room to converge against room for the route)
 # that no single radius wins everywhere.
 GATE_FACTORS = (1.2, 1.5, 1.35)
-_STEPS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
-def _grid_graph(free: np.ndarray, cell_m: float) -> sparse.csr_matrix:
-    """8-connected graph of the free cells ``(ny, nx)``, edge weights in metres."""
-    ny, nx = free.shape
-    idx = np.arange(ny * nx).reshape(ny, nx)
-    rows, cols, w = [], [], []
-    for dr, dc in _STEPS:
-        r0, r1 = max(0, -dr), ny - max(0, dr)
-        c0, c1 = max(0, -dc), nx - max(0, dc)
-        a = idx[r0:r1, c0:c1]
-        b = idx[r0 + dr:r1 + dr, c0 + dc:c1 + dc]
-        ok = free[r0:r1, c0:c1] & free[r0 + dr:r1 + dr, c0 + dc:c1 + dc]
-        rows.append(a[ok])
-        cols.append(b[ok])
-        w.append(np.full(int(ok.sum()), cell_m * math.hypot(dr, dc)))
-    n = ny * nx
-    return sparse.csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+def grid_routes(free: np.ndarray, cell_m: float, node: int) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest 8-connected routes from cell ``node`` (row * nx + col) over the free cells of
+    ``free (ny, nx)`` whose side is ``cell_m``: their lengths (m, inf where unreachable) and each
+    cell's predecessor (-9999: none), both ``(ny * nx,)``
+    (:func:`._grid_kernels.grid_dijkstra`)."""
+    n = free.size
+    dist, pred = np.empty(n), np.empty(n, np.int64)
+    _compiled.kernels().grid_dijkstra(np.ascontiguousarray(free, dtype=np.uint8), float(cell_m), int(node), dist, pred)
+    return dist, pred
 
 
 def _dijkstra(free: np.ndarray, cell_m: float, node: int) -> np.ndarray:
     """Predecessors of the shortest routes to ``node`` over the free cells."""
-    _, pred = csgraph.dijkstra(_grid_graph(free, cell_m), directed=False, indices=node, return_predecessors=True)
-    return pred
+    return grid_routes(free, cell_m, node)[1]
 
 
 #: Largest side (cells) of the grid the routes are searched on: a finer terrain is searched on
