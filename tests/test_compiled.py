@@ -260,3 +260,26 @@ def test_the_compiled_dem_peaks_are_numpys_bit_for_bit():
         _compiled.kernels().cell_peaks_lattice(z, rows, cols, *(a for pair in jac for a in pair), u, out)
         assert np.array_equal(out, ref, equal_nan=True)
         assert np.isneginf(ref).any() and np.isnan(ref).any() and np.isfinite(ref).any()
+
+
+def test_modules_loaded_lazily_are_the_real_modules_on_first_use():
+    """``uavmission/_lazy.py``: planning leaves scipy's ``pydoc`` unloaded (a placeholder); an
+    ``import`` binds the placeholder, and the first use, however it comes (an attribute, ``from
+    ... import``, a module bound before), gets the real module, which is then the one in
+    ``sys.modules`` and in its package."""
+    code = (
+        "import sys, json\n"
+        "from uavmission.scenario import load_scenario, resolve\n"
+        "from uavmission.planner.run import plan\n"
+        f"plan(resolve(load_scenario({str(ROOT / 'missions' / 'paper-case1.toml')!r})), generations=2)\n"
+        "print(type(sys.modules['pydoc']).__name__)\n"
+        "import pydoc\n"
+        "print(pydoc.getdoc(len).split()[0], type(sys.modules['pydoc']).__name__)\n"
+        "from uavmission._lazy import lazily\n"
+        "lazily('json.tool')\n"
+        "import json.tool as early\n"
+        "from json.tool import main\n"
+        "print(type(early).__name__, early.main is main, json.tool is sys.modules['json.tool'],\n"
+        "      type(json.tool).__name__)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == ["_Placeholder", "Return", "module", "_Placeholder", "True", "True", "module"]

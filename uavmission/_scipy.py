@@ -63,6 +63,9 @@ def _lean_import() -> None:
     if hide:
         numpy.__all__ = [n for n in all0 if n not in lazy]
         numpy.__dir__ = lambda: [n for n in dir0() if n not in lazy]
+    from ._lazy import lazily
+
+    lazily("pydoc")  # scipy's docstring parser's, for classes only (see _Doc)
     try:
         import scipy._lib._array_api as xp_api  # (the clone is made here)
     except ImportError:  # no array-API layer in this scipy: nothing to clone

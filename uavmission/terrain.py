@@ -15,6 +15,7 @@ Two sources fill it: :func:`synthetic_terrain` (the paper's eq. (20)) and
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -315,6 +316,15 @@ def _block_max(fine: np.ndarray, d: int) -> np.ndarray:
 
 #: Sub-steps per (sub-)cell side at which the synthetic terrain's peaks are sampled.
 PEAK_SUBSTEPS = 2
+#: Lattice side (samples) from which the peaks are sampled on two threads (a few ms each below).
+_THREADED_SIDE = 800
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
 
 
 def _synthetic_peak_m(cells: int, cell_m: float, east0_m: float, kw: dict) -> np.ndarray:
@@ -326,12 +336,24 @@ def _synthetic_peak_m(cells: int, cell_m: float, east0_m: float, kw: dict) -> np
     fine = east0_m + np.arange(cells * s + 1) * (cell_m / s)
     out = np.empty((cells, cells))
     rows = max(1, 2_000_000 // (s * (cells * s + 1)))  # cell rows per chunk: a few MB of samples
-    for r0 in range(0, cells, rows):
+    threads = min(_cpus(), 2) if cells * s >= _THREADED_SIDE else 1
+    rows = min(rows, -(-cells // threads))
+
+    def chunk(r0: int) -> None:
         r1 = min(cells, r0 + rows)
         z = _synthetic_grid_m(fine, fine[r0 * s:r1 * s + 1], **kw)
         # Max over each cell's s + 1 lattice rows, then its s + 1 columns.
         zr = np.max(np.stack([z[k:k + (r1 - r0) * s:s] for k in range(s + 1)]), axis=0)
         out[r0:r1] = np.max(np.stack([zr[:, k:k + cells * s:s] for k in range(s + 1)]), axis=0)
+
+    if threads > 1:  # numpy's sines and cosines run without the GIL: the chunks side by side
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(chunk, range(0, cells, rows)))
+    else:
+        for r0 in range(0, cells, rows):
+            chunk(r0)
     return np.ascontiguousarray(out)
 
 
