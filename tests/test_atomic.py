@@ -3,10 +3,14 @@ user's umask, and clean exits on SIGTERM and Ctrl-C."""
 
 from __future__ import annotations
 
+import fcntl
 import os
+import pty
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import threading
 import time
 from pathlib import Path
@@ -86,12 +90,26 @@ def test_a_signal_during_plan_exits_cleanly_within_a_second(tmp_path, sig, code)
     scenario = ROOT / "missions" / "unseen-24uav-8wp.toml"
     out = tmp_path / "out"
     # With the image worker (a second process drawing the PNGs): it goes with the command.
+    # stderr is a terminal, as where a user presses Ctrl-C: the progress bar shows there.
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 120 columns for the bar
     proc = subprocess.Popen([sys.executable, "-m", "uavmission.cli.main", "plan", str(scenario), "-o", str(out),
-                             "--generations", "100000"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             "--generations", "100000"], stdout=subprocess.DEVNULL, stderr=slave,
                             cwd=tmp_path, env=dict(os.environ, UAVMISSION_IMAGE_WORKER="1"))
+    os.close(slave)
     err_chunks: list[bytes] = []
-    reader = threading.Thread(target=lambda: err_chunks.extend(iter(lambda: proc.stderr.read1(4096), b"")),
-                              daemon=True)
+
+    def read_terminal():
+        while True:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:  # EIO: the command (and so the terminal's last writer) ended
+                return
+            if not chunk:
+                return
+            err_chunks.append(chunk)
+
+    reader = threading.Thread(target=read_terminal, daemon=True)
     reader.start()
     # Until the progress bar counts generations: imports, the kernels (compiled on a fresh
     # machine) and the seeding are done, the DE runs.
@@ -108,6 +126,7 @@ def test_a_signal_during_plan_exits_cleanly_within_a_second(tmp_path, sig, code)
         proc.kill()
     waited = time.monotonic() - t0
     reader.join(timeout=5)
+    os.close(master)
     err = b"".join(err_chunks)
     assert proc.returncode == code, err.decode()
     assert b"Traceback" not in err

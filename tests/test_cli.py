@@ -539,6 +539,15 @@ def test_a_missing_relative_dem_names_the_directory_it_was_looked_for_in(tmp_pat
     assert "dems/nowhere.tif" in r.stderr and f"directory {src.parent.resolve()}" in r.stderr
 
 
+def test_a_redirected_stderr_gets_no_progress_bar(tmp_path, write_scenario):
+    """stderr to a log file or a pipe (here Click's runner's buffer): no bar and none of its
+    carriage-return redraws in it, the summary as on a terminal."""
+    r = invoke("plan", write_scenario("ok.toml"), "-o", tmp_path / "o", "--generations", "5")
+    assert_exit(r, 0)
+    assert "COORDINATED" in r.stdout
+    assert "gen/s" not in r.stderr and "\r" not in r.stderr
+
+
 def test_quiet_hides_the_bar_and_warnings_but_not_the_summary(tmp_path, write_scenario):
     r = invoke("plan", write_scenario("ok.toml"), "-o", tmp_path / "o", "--generations", "5", "-q")
     assert_exit(r, 0)

@@ -77,7 +77,7 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
         click.echo("uavmission: compiling the planner's kernels (once per installation, about 20 s) ...", err=True)
     _compiled.ensure_loaded()
     n_gen = sc.doc.de.generations
-    if quiet or not n_gen:  # no bar: tqdm is not even imported
+    if quiet or not n_gen or not _interactive(sys.stderr):  # no bar: tqdm is not even imported
         result = plan(sc, terrain=terrain)
     else:
         result = _plan_with_bar(sc, terrain, n_gen, plan)
@@ -106,6 +106,15 @@ def _plan(scenario, output, seed, generations, population, images, as_json, verb
         sys.exit(EXIT_RUNTIME)
     if mission_error is not None:
         raise mission_error
+
+
+def _interactive(stream) -> bool:
+    """A bar only on a terminal: a redirected stderr (a log file, a pipe) gets the warnings and
+    errors without the bar's carriage-return redraws (as pip's and tqdm's own default do)."""
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
 
 
 def _plan_with_bar(sc, terrain, n_gen: int, plan):

@@ -69,8 +69,9 @@ def sweep_cmd(plan_dir, config_file, runs, seed, batch_runs, coordinator, wind_s
         raise PlanDirError(f"{plan_dir}: no such plan directory (make one with `uavmission plan SCENARIO -o DIR`)")
     team = load_team(plan_dir)
     total = cfg.runs * len(cfg.modes)
-    bar = tqdm(total=total, desc=f"sweep {team.name}", unit="flight", file=sys.stderr, disable=quiet,
-               leave=False, dynamic_ncols=True)
+    # disable=None: no bar when stderr is not a terminal (a log file, a pipe), as upload's.
+    bar = tqdm(total=total, desc=f"sweep {team.name}", unit="flight", file=sys.stderr,
+               disable=True if quiet else None, leave=False, dynamic_ncols=True)
     t0 = time.perf_counter()
     try:
         res = run_sweep(team, cfg, scheduler=scheduler, workers=workers,
