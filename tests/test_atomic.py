@@ -91,7 +91,10 @@ def test_a_signal_during_plan_exits_cleanly_within_a_second(tmp_path, sig, code)
     out = tmp_path / "out"
     # With the image worker (a second process drawing the PNGs): it goes with the command.
     # stderr is a terminal, as where a user presses Ctrl-C: the progress bar shows there.
-    master, slave = pty.openpty()
+    try:
+        master, slave = pty.openpty()
+    except OSError as exc:  # a machine without /dev/ptmx
+        pytest.skip(f"no pseudo-terminal here: {exc}")
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 120 columns for the bar
     proc = subprocess.Popen([sys.executable, "-m", "uavmission.cli.main", "plan", str(scenario), "-o", str(out),
                              "--generations", "100000"], stdout=subprocess.DEVNULL, stderr=slave,
