@@ -15,7 +15,6 @@ Two sources fill it: :func:`synthetic_terrain` (the paper's eq. (20)) and
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ._rasterio import import_rasterio
+from ._system import usable_cpus
 from .dem_peaks import cell_peaks
 from .errors import TerrainError, TerrainWarning
 from .frame import EnuFrame
@@ -320,13 +320,6 @@ PEAK_SUBSTEPS = 2
 _THREADED_SIDE = 800
 
 
-def _cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _synthetic_peak_m(cells: int, cell_m: float, east0_m: float, kw: dict) -> np.ndarray:
     """``(cells, cells)`` the highest of eq. (20) within each cell: its maximum over a lattice of
     ``PEAK_SUBSTEPS + 1`` points a side, edges and corners included, shared with the neighbours.
@@ -336,7 +329,7 @@ def _synthetic_peak_m(cells: int, cell_m: float, east0_m: float, kw: dict) -> np
     fine = east0_m + np.arange(cells * s + 1) * (cell_m / s)
     out = np.empty((cells, cells))
     rows = max(1, 2_000_000 // (s * (cells * s + 1)))  # cell rows per chunk: a few MB of samples
-    threads = min(_cpus(), 2) if cells * s >= _THREADED_SIDE else 1
+    threads = min(usable_cpus(), 2) if cells * s >= _THREADED_SIDE else 1
     rows = min(rows, -(-cells // threads))
 
     def chunk(r0: int) -> None:

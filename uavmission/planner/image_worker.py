@@ -29,6 +29,8 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
+from .._system import usable_cpus
+
 if TYPE_CHECKING:  # pragma: no cover
     from .run import Plan
 
@@ -210,10 +212,7 @@ class ImageWorker:
 def _cpu_free(setting: str) -> bool:
     if setting in ("0", "1"):
         return setting == "1"
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cpus = os.cpu_count() or 1
+    cpus = usable_cpus()
     if cpus < 2:
         return False
     busy = _others_running()
