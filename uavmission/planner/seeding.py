@@ -42,11 +42,6 @@ def grid_routes(free: np.ndarray, cell_m: float, node: int) -> tuple[np.ndarray,
     return dist, pred
 
 
-def _dijkstra(free: np.ndarray, cell_m: float, node: int) -> np.ndarray:
-    """Predecessors of the shortest routes to ``node`` over the free cells."""
-    return grid_routes(free, cell_m, node)[1]
-
-
 #: Largest side (cells) of the grid the routes are searched on: a finer terrain is searched on
 #: blocks of cells (a block is blocked if any of its cells is), so seeding stays a fraction of a
 #: second (and Ctrl-C is felt) however fine the terrain; the routes are then pulled tight on the
@@ -138,7 +133,7 @@ def shortest_routes_m(problem: CoordinationProblem, gate_factor: float = 1.2) ->
                 for i in range(problem.n_uav):
                     r0, c0 = (v // f for v in t.cell_index(problem.starts[i, 0], problem.starts[i, 1]))
                     free[int(r0), int(c0)] = True
-            cache[key] = _dijkstra(free, cell_m, goal)
+            cache[key] = grid_routes(free, cell_m, goal)[1]  # the predecessors towards the goal
         chain = _chain(cache[key], int(sr) * nx + int(sc_), goal)
         if chain is None:
             routes.append(None)
